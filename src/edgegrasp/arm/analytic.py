@@ -1,0 +1,175 @@
+"""Closed-form inverse kinematics for arms shaped like ours: every branch, exactly.
+
+Structure required (checked by :func:`supports_closed_form`): joints 1-3 intersect at the shoulder s,
+joints 5-6 intersect at the wrist centre F (so they do not move F), joint 4 between them. Then, for a
+target X_BG = (R, p) (Murray, Li & Sastry 1994, sec. 3.3, Paden-Kahan subproblems):
+
+1. F* = R p_GF + p. |F* - s| = |E4(a4) F0 - s| fixes a4 (a cos + b sin = c; up to 2 roots).
+2. With R_d = R R_M^T = R_s R4 R5 R6 and R_s (F1 - s) = F* - s, the wrist solves
+   R5 R6 b = a with a = R4^T (F1 - s), b = R_d^T (F* - s): subproblem 2 (up to 2 roots).
+3. R_s = R_d R6^T R5^T R4^T; R1 R2 omega3 = R_s omega3 is subproblem 2 again, and a3 follows from
+   subproblem 1. Up to 2 x 2 x 2 = 8 branches; angles are wrapped into the joint limits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from edgegrasp.arm.screw import hat3
+from edgegrasp.arm.spec import ArmSpec
+from edgegrasp.frames import inv_X
+
+_TOL = 1e-10
+_I3 = np.eye(3)
+_EMPTY = np.zeros((0, 6))
+_EMPTY.setflags(write=False)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is slow on tiny vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def supports_closed_form(spec: ArmSpec) -> bool:
+    """True when joints 1-3 meet in one point, joints 5-6 meet at F, and paired axes are not parallel."""
+    w, q = spec.omega, spec.q_points_m
+
+    def on_axis(j: int, point: np.ndarray) -> bool:
+        return bool(np.linalg.norm(np.cross(w[j], point - q[j])) < 1e-12)
+
+    shoulder = q[0]
+    return (
+        on_axis(1, shoulder)
+        and on_axis(2, shoulder)
+        and on_axis(4, spec.p_BF_home_m)
+        and on_axis(5, spec.p_BF_home_m)
+        and np.linalg.norm(np.cross(w[0], w[1])) > 1e-6
+        and np.linalg.norm(np.cross(w[4], w[5])) > 1e-6
+        and np.linalg.norm(np.cross(w[3], spec.p_BF_home_m - q[3])) > 1e-9
+    )
+
+
+def _subproblem1(w: np.ndarray, p: np.ndarray, q: np.ndarray) -> float:
+    """Angle t with exp([w] t) p = q (components along w ignored); 0 when p or q lies on the axis."""
+    pp = p - w * (w @ p)
+    qq = q - w * (w @ q)
+    if np.linalg.norm(pp) < _TOL or np.linalg.norm(qq) < _TOL:
+        return 0.0
+    return math.atan2(float(w @ _cross(pp, qq)), float(pp @ qq))
+
+
+def _subproblem2(w1: np.ndarray, w2: np.ndarray, p: np.ndarray, q: np.ndarray) -> list[tuple[float, float]]:
+    """All (t1, t2) with exp([w1] t1) exp([w2] t2) p = q, axes through the origin, not parallel."""
+    c12 = float(w1 @ w2)
+    den = c12 * c12 - 1.0
+    alpha = (c12 * float(w2 @ p) - float(w1 @ q)) / den
+    beta = (c12 * float(w1 @ q) - float(w2 @ p)) / den
+    w12 = _cross(w1, w2)
+    n2 = float(w12 @ w12)
+    g2 = (float(p @ p) - alpha * alpha - beta * beta - 2 * alpha * beta * c12) / n2
+    scale = max(float(p @ p), 1e-30)
+    if g2 < -1e-9 * scale:
+        return []
+    gammas = [0.0] if g2 <= 1e-14 * scale else [math.sqrt(g2), -math.sqrt(g2)]
+    out = []
+    for g in gammas:
+        c = alpha * w1 + beta * w2 + g * w12
+        out.append((_subproblem1(w1, c, q), _subproblem1(w2, p, c)))
+    return out
+
+
+def _wrap_into(angle: float, lo: float, hi: float, tol: float = 1e-9) -> float | None:
+    """angle + 2 pi k inside [lo, hi] (tolerance tol, then clipped), or None."""
+    k = math.ceil((lo - tol - angle) / (2 * math.pi))
+    a = angle + 2 * math.pi * k
+    if a <= hi + tol:
+        return min(max(a, lo), hi)
+    return None
+
+
+class ClosedFormIK:
+    """Closed-form IK of one :class:`ArmSpec`, with the target-independent terms precomputed."""
+
+    def __init__(self, spec: ArmSpec) -> None:
+        if not supports_closed_form(spec):
+            raise ValueError("this arm's axes do not have the shoulder/elbow/wrist structure closed-form IK needs")
+        self.spec = spec
+        w, qp = spec.omega, spec.q_points_m
+        self._w = w
+        self._K = [hat3(w[j]) for j in range(6)]
+        self._KK = [K @ K for K in self._K]
+        self._s = qp[0].copy()
+        self._q4 = qp[3].copy()
+        M_inv = inv_X(spec.M_G)
+        self._p_GF = M_inv[:3, :3] @ spec.p_BF_home_m + M_inv[:3, 3]
+        self._R_Mt = spec.M_G[:3, :3].T.copy()
+        self._u = spec.p_BF_home_m - qp[3]
+        v = self._s - qp[3]
+        w4 = w[3]
+        u_par, v_par = w4 * (w4 @ self._u), w4 * (w4 @ v)
+        u_perp, v_perp = self._u - u_par, v - v_par
+        # |R4 u - v|^2 = |u|^2 + |v|^2 - 2 (u_par.v_par + C cos t + D sin t)
+        self._C = float(u_perp @ v_perp)
+        self._D = float(_cross(w4, u_perp) @ v_perp)
+        self._E0 = 0.5 * (float(self._u @ self._u) + float(v @ v)) - float(u_par @ v_par)
+        self._e3 = _perpendicular(w[2])
+        self._lo, self._hi = spec.lower_rad, spec.upper_rad
+
+    def _rot(self, j: int, angle: float) -> np.ndarray:
+        """Rodrigues R = I + sin K + (1 - cos) K^2 for joint j's axis."""
+        return _I3 + math.sin(angle) * self._K[j] + (1.0 - math.cos(angle)) * self._KK[j]
+
+    def solve(self, X_BG: np.ndarray) -> np.ndarray:
+        """Every branch within the joint limits for the target X_BG (4, 4): (k, 6) rad, k in 0..8.
+
+        Exact up to rounding; callers verify with forward kinematics and may polish.
+        """
+        w, lo, hi = self._w, self._lo, self._hi
+        R, p = X_BG[:3, :3], X_BG[:3, 3]
+        f_d = R @ self._p_GF + p - self._s
+        R_d = R @ self._R_Mt
+        rad = math.hypot(self._C, self._D)
+        if rad < _TOL:
+            return _EMPTY
+        ratio = (self._E0 - 0.5 * float(f_d @ f_d)) / rad
+        if abs(ratio) > 1.0 + 1e-12:
+            return _EMPTY
+        phi = math.atan2(self._D, self._C)
+        da = math.acos(max(-1.0, min(1.0, ratio)))
+        a4_roots = [phi + da] if da < 1e-12 else [phi + da, phi - da]
+        b_vec = R_d.T @ f_d
+        sols: list[list[float]] = []
+        for a4_raw in a4_roots:
+            a4 = _wrap_into(a4_raw, lo[3], hi[3])
+            if a4 is None:
+                continue
+            R4 = self._rot(3, a4)
+            a_vec = R4.T @ (R4 @ self._u + self._q4 - self._s)
+            for a5_raw, a6_raw in _subproblem2(w[4], w[5], b_vec, a_vec):  # R5 R6 b = a
+                a5, a6 = _wrap_into(a5_raw, lo[4], hi[4]), _wrap_into(a6_raw, lo[5], hi[5])
+                if a5 is None or a6 is None:
+                    continue
+                R_s = R_d @ self._rot(5, a6).T @ self._rot(4, a5).T @ R4.T
+                for a1_raw, a2_raw in _subproblem2(w[0], w[1], w[2], R_s @ w[2]):  # R1 R2 w3 = R_s w3
+                    a1, a2 = _wrap_into(a1_raw, lo[0], hi[0]), _wrap_into(a2_raw, lo[1], hi[1])
+                    if a1 is None or a2 is None:
+                        continue
+                    R3 = (self._rot(0, a1) @ self._rot(1, a2)).T @ R_s
+                    a3 = _wrap_into(_subproblem1(w[2], self._e3, R3 @ self._e3), lo[2], hi[2])
+                    if a3 is not None:
+                        sols.append([a1, a2, a3, a4, a5, a6])
+        return np.array(sols) if sols else _EMPTY
+
+
+def ik_all(spec: ArmSpec, X_BG: np.ndarray) -> np.ndarray:
+    """Every closed-form IK branch within the joint limits: (k, 6) rad (see :class:`ClosedFormIK`)."""
+    return ClosedFormIK(spec).solve(X_BG)
+
+
+def _perpendicular(w: np.ndarray) -> np.ndarray:
+    """A unit vector orthogonal to unit w."""
+    e = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e = e - w * (w @ e)
+    return e / np.linalg.norm(e)

@@ -1,0 +1,417 @@
+"""Inverse kinematics on the Pinocchio model: damped least squares on SE(3), and the grasp family.
+
+Numerical IK (Levenberg-Marquardt / damped least squares, Sugihara 2011 damping): the error is the
+body twist e = log6(X_BG(q)^-1 X_BG*) (Pinocchio ``pin.log6``), its Jacobian -Jlog6 J_local, the step
+dq = (J^T J + lambda I)^-1 J^T e with lambda = damping * |e|^2 + min_damping, applied with
+``pin.integrate`` and projected onto the joint limits. Random restarts (seeded RNG) when progress
+stalls; a wall-clock budget. Never raises for an unreachable target: the result says why.
+
+The grasp family (design/arm.md): approach z_G tilted up to 45 deg from straight down, yaw from the
+object's symmetries; every candidate is solved and the best feasible one is chosen by joint-limit
+margin, manipulability and tilt.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+
+from edgegrasp.arm.model import ArmModel
+from edgegrasp.frames import inv_X, make_X, pin_from_X, pose_error
+
+IkMode = Literal["pose", "position"]
+IkMethod = Literal["auto", "dls"]
+Symmetry = Literal["parallel", "box", "cylinder"]
+
+
+@dataclass(frozen=True)
+class IkConfig:
+    """Solver settings. tol is on |log6| (m and rad together) for 'pose', on metres for 'position'."""
+
+    mode: IkMode = "pose"
+    method: IkMethod = "auto"  # auto: closed-form branches (when the arm allows) polished by DLS; dls: DLS only
+    dls_fallback: bool = True  # auto mode: if no closed-form branch is within limits, still search by DLS
+    tol: float = 1e-9
+    success_tol: float = 1e-5  # the TRAC-IK protocol's success threshold
+    max_iterations: int = 60  # per attempt
+    max_attempts: int = 200  # the seed plus random restarts
+    timeout_ms: float = 5.0
+    damping: float = 1e-3
+    min_damping: float = 1e-12
+    max_step_rad: float = 1.0  # largest joint-space step norm per iteration
+    stall_ratio: float = 0.999  # restart if |e| shrinks less than this over stall_window iterations
+    stall_window: int = 8
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("pose", "position"):
+            raise ValueError(f"unknown IK mode {self.mode!r}; expected 'pose' or 'position'")
+        if self.method not in ("auto", "dls"):
+            raise ValueError(f"unknown IK method {self.method!r}; expected 'auto' or 'dls'")
+        for name in ("tol", "success_tol", "timeout_ms", "max_step_rad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"IkConfig.{name} must be positive and finite, got {v}")
+        if self.max_iterations < 1 or self.max_attempts < 1:
+            raise ValueError("IkConfig.max_iterations and max_attempts must be >= 1")
+
+
+@dataclass(frozen=True)
+class IkResult:
+    """Outcome of one IK solve. q_rad (6,) is the best configuration found (within limits)."""
+
+    q_rad: np.ndarray
+    success: bool
+    error: float  # |log6| for pose mode, position error (m) for position mode
+    position_error_m: float
+    rotation_error_rad: float
+    iterations: int
+    attempts: int
+    time_ms: float
+    reason: str
+
+    def to_json_dict(self) -> dict[str, object]:
+        return {
+            "success": self.success,
+            "reason": self.reason,
+            "q_rad": self.q_rad.tolist(),
+            "error": self.error,
+            "position_error_m": self.position_error_m,
+            "rotation_error_rad": self.rotation_error_rad,
+            "iterations": self.iterations,
+            "attempts": self.attempts,
+            "time_ms": self.time_ms,
+        }
+
+
+def _check_target(X_target: np.ndarray) -> np.ndarray:
+    X = np.asarray(X_target, dtype=float)
+    if X.shape != (4, 4):
+        raise ValueError(f"target pose must be a (4, 4) transform, got shape {X.shape}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("target pose contains NaN or inf")
+    R = X[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise ValueError("target pose rotation is not a proper rotation matrix")
+    return X
+
+
+def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None:
+    """Cheap necessary condition from the spec: the wrist centre must lie in the reachable shell.
+
+    Joints 1-3 intersect at the shoulder q_1 and joints 5-6 at F, so |p_BF - q_1| lies in
+    [inner_radius, L1 + L2]. Returns a reason string when the target is certainly unreachable.
+    """
+    spec = arm.spec
+    shoulder = spec.q_points_m[0]
+    if mode == "pose":
+        p_GF = inv_X(spec.M_G)[:3, :3] @ spec.p_BF_home_m + inv_X(spec.M_G)[:3, 3]  # F in G, constant
+        p_BF = X_target[:3, :3] @ p_GF + X_target[:3, 3]
+        r = float(np.linalg.norm(p_BF - shoulder))
+        if r > spec.reach_m + 1e-9:
+            return f"unreachable: target wrist centre {r:.4f} m from the shoulder, beyond the reach {spec.reach_m:.4f} m"
+        if r < spec.inner_radius_m - 1e-9:
+            return (
+                f"unreachable: target wrist centre {r:.4f} m from the shoulder, inside the elbow-limited "
+                f"cavity (radius {spec.inner_radius_m:.5f} m)"
+            )
+    else:
+        r = float(np.linalg.norm(X_target[:3, 3] - shoulder))
+        if r > spec.reach_m + spec.hand_m + 1e-9:
+            return f"unreachable: target {r:.4f} m from the shoulder, beyond the TCP reach {spec.reach_m + spec.hand_m:.4f} m"
+    return None
+
+
+def solve_ik(
+    arm: ArmModel,
+    X_target: np.ndarray,
+    q_seed_rad: np.ndarray | None = None,
+    config: IkConfig | None = None,
+    rng: np.random.Generator | None = None,
+) -> IkResult:
+    """Solve X_BG(q) = X_target (pose mode) or p_BG(q) = p_target (position mode).
+
+    X_target: (4, 4) in B. q_seed_rad: (6,) first guess (clipped into limits; default mid-range).
+    Deterministic for a given seed, config and rng, unless the wall-clock budget cuts the search.
+    """
+    cfg = config or IkConfig()
+    X_t = _check_target(X_target)
+    model, data, fid = arm.model, arm.data, arm.tcp_frame
+    lo, hi = arm.lower_rad, arm.upper_rad
+    t0 = time.perf_counter()
+    deadline = t0 + cfg.timeout_ms * 1e-3
+    q0 = 0.5 * (lo + hi) if q_seed_rad is None else arm.spec.check_q(q_seed_rad)
+    if q0.ndim != 1:
+        raise ValueError(f"seed must be one configuration (6,), got {q0.shape}")
+    q = np.clip(q0, lo, hi)
+
+    def finish(q_best: np.ndarray, err: float, success: bool, iters: int, attempts: int, reason: str) -> IkResult:
+        X = arm.fk(q_best)
+        rot, dist = pose_error(X, X_t)
+        return IkResult(
+            q_rad=q_best.copy(),
+            success=success,
+            error=err,
+            position_error_m=dist,
+            rotation_error_rad=rot,
+            iterations=iters,
+            attempts=attempts,
+            time_ms=(time.perf_counter() - t0) * 1e3,
+            reason=reason,
+        )
+
+    why = reach_check(arm, X_t, cfg.mode)
+    if why is not None:
+        return finish(q, math.inf, False, 0, 0, why)
+
+    pose_mode = cfg.mode == "pose"
+    starts: list[np.ndarray] = [q]
+    n_branches = 0
+    if cfg.method == "auto" and pose_mode and arm.closed_form is not None:
+        branches = arm.closed_form.solve(X_t)
+        if len(branches) == 0 and not cfg.dls_fallback:
+            return finish(q, math.inf, False, 0, 0, "no closed-form IK branch within the joint limits")
+        # nearest branch to the seed first; the seed itself stays as the last deterministic start
+        order = np.argsort(np.abs(branches - q).sum(axis=1))
+        starts = [branches[i] for i in order] + starts
+        n_branches = len(branches)
+    oMdes = pin_from_X(X_t)
+    p_t = X_t[:3, 3].copy()
+    eye = np.eye(6)
+    rng = rng if rng is not None else np.random.default_rng(cfg.seed)
+    best_q, best_err = q.copy(), math.inf
+    iters = 0
+    attempt = 0
+    q = starts.pop(0)
+    while attempt < cfg.max_attempts:
+        attempt += 1
+        history: list[float] = []
+        for _ in range(cfg.max_iterations):
+            iters += 1
+            pin.forwardKinematics(model, data, q)
+            oMf = pin.updateFramePlacement(model, data, fid)
+            if pose_mode:
+                iMd = oMf.actInv(oMdes)
+                e = pin.log6(iMd).vector
+            else:
+                e = p_t - oMf.translation
+            err = float(np.sqrt(e @ e))
+            if err < best_err:
+                best_err, best_q = err, q.copy()
+            if err < cfg.tol:
+                break
+            pin.computeJointJacobians(model, data, q)
+            if pose_mode:
+                J = -pin.Jlog6(iMd.inverse()) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+                e = -e
+            else:
+                J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            lam = cfg.damping * err * err + cfg.min_damping
+            dq = np.linalg.solve(J.T @ J + lam * eye, J.T @ e)
+            step = float(np.sqrt(dq @ dq))
+            if step > cfg.max_step_rad:
+                dq *= cfg.max_step_rad / step
+            q = np.clip(pin.integrate(model, q, dq), lo, hi)
+            history.append(err)
+            if len(history) > cfg.stall_window and history[-1] > cfg.stall_ratio * history[-1 - cfg.stall_window]:
+                break
+            if time.perf_counter() > deadline:
+                break
+        if best_err < cfg.tol or time.perf_counter() > deadline:
+            break
+        q = starts.pop(0) if starts else rng.uniform(lo, hi)
+    success = best_err < cfg.success_tol
+    if success:
+        reason = "converged from a closed-form branch" if attempt <= n_branches else "converged by DLS"
+    elif time.perf_counter() > deadline:
+        reason = f"time budget {cfg.timeout_ms:g} ms spent after {attempt} attempts; best error {best_err:.3g}"
+    else:
+        reason = f"no solution within joint limits after {attempt} attempts; best error {best_err:.3g}"
+    return finish(best_q, best_err, success, iters, attempt, reason)
+
+
+# --- grasp family -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GraspFamilyConfig:
+    """The grasp family of design/arm.md and how candidates are ranked."""
+
+    max_tilt_rad: float = math.pi / 4  # approach up to 45 deg from straight down
+    tilt_levels: int = 3  # tilt samples above zero: max_tilt * k / tilt_levels, k = 1..tilt_levels
+    azimuth_samples: int = 8  # directions of the tilt around the vertical
+    cylinder_yaw_samples: int = 12  # yaw samples over [0, pi) for a rotationally symmetric object
+    weight_margin: float = 1.0  # joint-limit margin (fraction of range, normalised to 0..1)
+    weight_manipulability: float = 0.5  # Yoshikawa measure, normalised by the best candidate
+    weight_tilt: float = 0.5  # penalty per max_tilt of tilt
+    # The closed-form branches are exhaustive, so a candidate without one is infeasible: no DLS search.
+    ik: IkConfig = field(default_factory=lambda: IkConfig(timeout_ms=2.0, max_attempts=4, dls_fallback=False))
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.max_tilt_rad <= math.pi / 2):
+            raise ValueError("GraspFamilyConfig.max_tilt_rad must be within [0, pi/2]")
+        if self.tilt_levels < 0 or self.azimuth_samples < 1 or self.cylinder_yaw_samples < 1:
+            raise ValueError("GraspFamilyConfig sample counts must be positive")
+
+
+@dataclass(frozen=True)
+class GraspCandidate:
+    """One member of the family: TCP pose X_BG with its yaw (closing-axis direction) and tilt."""
+
+    X_BG: np.ndarray
+    yaw_rad: float
+    tilt_rad: float
+    azimuth_rad: float
+
+
+@dataclass(frozen=True)
+class GraspIkResult:
+    """Best feasible grasp of the family, or why none is feasible."""
+
+    success: bool
+    reason: str
+    q_rad: np.ndarray | None
+    X_BG: np.ndarray | None
+    yaw_rad: float
+    tilt_rad: float
+    azimuth_rad: float
+    score: float
+    margin: float  # smallest joint-limit distance as a fraction of that joint's range, 0..0.5
+    manipulability: float
+    n_candidates: int
+    n_in_reach: int
+    n_feasible: int
+    time_ms: float
+
+    def to_json_dict(self) -> dict[str, object]:
+        return {
+            "success": self.success,
+            "reason": self.reason,
+            "q_rad": None if self.q_rad is None else self.q_rad.tolist(),
+            "X_BG": None if self.X_BG is None else self.X_BG.tolist(),
+            "yaw_rad": self.yaw_rad,
+            "tilt_rad": self.tilt_rad,
+            "azimuth_rad": self.azimuth_rad,
+            "score": self.score,
+            "margin": self.margin,
+            "manipulability": self.manipulability,
+            "n_candidates": self.n_candidates,
+            "n_in_reach": self.n_in_reach,
+            "n_feasible": self.n_feasible,
+            "time_ms": self.time_ms,
+        }
+
+
+def grasp_yaws(yaw_rad: float, symmetry: Symmetry, cfg: GraspFamilyConfig) -> np.ndarray:
+    """Closing-axis yaws equivalent for the object: a parallel gripper grasps at yaw and yaw + pi;
+    a box also across its other side (yaw + pi/2, yaw + 3pi/2); a cylinder at any yaw (sampled)."""
+    if symmetry == "parallel":
+        steps = np.array([0.0, math.pi])
+    elif symmetry == "box":
+        steps = np.arange(4) * (math.pi / 2)
+    elif symmetry == "cylinder":
+        steps = np.arange(2 * cfg.cylinder_yaw_samples) * (math.pi / cfg.cylinder_yaw_samples)
+    else:
+        raise ValueError(f"unknown symmetry {symmetry!r}; expected 'parallel', 'box' or 'cylinder'")
+    return np.mod(yaw_rad + steps, 2 * math.pi)
+
+
+def grasp_pose(p_BG: np.ndarray, yaw_rad: float, tilt_rad: float, azimuth_rad: float) -> np.ndarray:
+    """TCP pose X_BG of one grasp: approach z_G tilted by tilt from -z_B towards azimuth, fingers
+    closing along the horizontal direction at yaw, made orthogonal to the approach."""
+    st, ct = math.sin(tilt_rad), math.cos(tilt_rad)
+    z_G = np.array([st * math.cos(azimuth_rad), st * math.sin(azimuth_rad), -ct])
+    c0 = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])  # R_z(yaw) e_y
+    y_G = c0 - (c0 @ z_G) * z_G
+    y_G /= np.linalg.norm(y_G)
+    x_G = np.cross(y_G, z_G)
+    return make_X(np.column_stack([x_G, y_G, z_G]), p_BG)
+
+
+def grasp_candidates(p_BG: np.ndarray, yaw_rad: float, symmetry: Symmetry, cfg: GraspFamilyConfig) -> list[GraspCandidate]:
+    """All members of the family for a grasp point p_BG (3,) m in B, ordered by tilt."""
+    out = []
+    tilts = [cfg.max_tilt_rad * k / cfg.tilt_levels for k in range(1, cfg.tilt_levels + 1)] if cfg.tilt_levels else []
+    for yaw in grasp_yaws(yaw_rad, symmetry, cfg):
+        out.append(GraspCandidate(grasp_pose(p_BG, yaw, 0.0, 0.0), float(yaw), 0.0, 0.0))
+    for tilt in tilts:
+        for yaw in grasp_yaws(yaw_rad, symmetry, cfg):
+            for k in range(cfg.azimuth_samples):
+                az = 2 * math.pi * k / cfg.azimuth_samples
+                out.append(GraspCandidate(grasp_pose(p_BG, yaw, tilt, az), float(yaw), tilt, az))
+    return out
+
+
+def joint_margin(arm: ArmModel, q_rad: np.ndarray) -> float:
+    """Smallest distance to a joint limit as a fraction of that joint's range (0 .. 0.5)."""
+    rng_ = arm.upper_rad - arm.lower_rad
+    return float(np.min(np.minimum(q_rad - arm.lower_rad, arm.upper_rad - q_rad) / rng_))
+
+
+def manipulability(arm: ArmModel, q_rad: np.ndarray) -> float:
+    """Yoshikawa's measure sqrt(det(J J^T)) of the TCP's local frame Jacobian."""
+    J = arm.frame_jacobian(q_rad)
+    return float(math.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+
+
+def solve_grasp_ik(
+    arm: ArmModel,
+    p_BG: np.ndarray,
+    yaw_rad: float,
+    symmetry: Symmetry = "parallel",
+    config: GraspFamilyConfig | None = None,
+    q_seed_rad: np.ndarray | None = None,
+) -> GraspIkResult:
+    """Best feasible grasp of the family at TCP point p_BG (3,) m in B, object yaw yaw_rad about z_B.
+
+    Each candidate's wrist centre is checked against the reachable shell, then solved by
+    :func:`solve_ik` warm-started from the last solution. Returns the candidate maximising
+    w_m * margin/0.5 + w_j * manip/manip_max - w_t * tilt/max_tilt, or the reason none is feasible.
+    """
+    cfg = config or GraspFamilyConfig()
+    p = np.asarray(p_BG, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"grasp point must be a finite (3,) position in metres, got {p!r}")
+    if not math.isfinite(yaw_rad):
+        raise ValueError("grasp yaw must be finite")
+    t0 = time.perf_counter()
+    cands = grasp_candidates(p, yaw_rad, symmetry, cfg)
+    in_reach = [c for c in cands if reach_check(arm, c.X_BG, "pose") is None]
+    feasible: list[tuple[GraspCandidate, np.ndarray, float, float]] = []
+    seed = q_seed_rad
+    rng = np.random.default_rng(cfg.ik.seed)
+    for c in in_reach:
+        res = solve_ik(arm, c.X_BG, seed, cfg.ik, rng)
+        if res.success:
+            feasible.append((c, res.q_rad, joint_margin(arm, res.q_rad), manipulability(arm, res.q_rad)))
+            seed = res.q_rad
+    elapsed = (time.perf_counter() - t0) * 1e3
+    if not feasible:
+        if not in_reach:
+            reason = (
+                f"no grasp: for all {len(cands)} candidates the wrist centre is outside the reachable shell "
+                f"[{arm.spec.inner_radius_m:.4f}, {arm.spec.reach_m:.4f}] m"
+            )
+        else:
+            reason = (
+                f"no grasp: {len(in_reach)} of {len(cands)} candidates are within reach but IK found no "
+                "solution inside the joint limits"
+            )
+        return GraspIkResult(False, reason, None, None, math.nan, math.nan, math.nan, math.nan, math.nan,
+                             math.nan, len(cands), len(in_reach), 0, elapsed)
+    manip_max = max(f[3] for f in feasible) or 1.0
+    tilt_norm = cfg.max_tilt_rad or 1.0
+
+    def score(f: tuple[GraspCandidate, np.ndarray, float, float]) -> float:
+        c, _, margin, manip = f
+        return cfg.weight_margin * margin / 0.5 + cfg.weight_manipulability * manip / manip_max - cfg.weight_tilt * c.tilt_rad / tilt_norm
+
+    best = max(feasible, key=score)
+    c, q, margin, manip = best
+    return GraspIkResult(True, "feasible", q, c.X_BG, c.yaw_rad, c.tilt_rad, c.azimuth_rad, score(best), margin,
+                         manip, len(cands), len(in_reach), len(feasible), elapsed)
