@@ -62,13 +62,11 @@ def rpy_to_R(rpy_rad: np.ndarray) -> np.ndarray:
 
 def R_to_rpy(R: np.ndarray) -> np.ndarray:
     """Inverse of :func:`rpy_to_R` -> (3,) rad; pitch in [-pi/2, pi/2] (yaw = 0 at gimbal lock)."""
-    sy = -R[2, 0]
-    if abs(sy) >= 1.0 - 1e-12:
-        pitch = math.copysign(math.pi / 2, sy)
+    cos_pitch = math.hypot(R[0, 0], R[1, 0])
+    pitch = math.atan2(-R[2, 0], cos_pitch)
+    if cos_pitch < 1e-12:
         return np.array([math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0])
-    return np.array(
-        [math.atan2(R[2, 1], R[2, 2]), math.asin(max(-1.0, min(1.0, sy))), math.atan2(R[1, 0], R[0, 0])]
-    )
+    return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
 
 
 def quat_xyzw_to_R(quat_xyzw: np.ndarray) -> np.ndarray:
@@ -106,9 +104,7 @@ def R_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
 
 def rotation_angle_rad(R: np.ndarray) -> float:
     """Angle (rad, in [0, pi]) of a rotation matrix, computed robustly near 0 and pi."""
-    s = 0.5 * math.sqrt(
-        (R[2, 1] - R[1, 2]) ** 2 + (R[0, 2] - R[2, 0]) ** 2 + (R[1, 0] - R[0, 1]) ** 2
-    )
+    s = 0.5 * math.sqrt((R[2, 1] - R[1, 2]) ** 2 + (R[0, 2] - R[2, 0]) ** 2 + (R[1, 0] - R[0, 1]) ** 2)
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
     return math.atan2(s, c)
 

@@ -40,7 +40,7 @@ def supports_closed_form(spec: ArmSpec) -> bool:
         return bool(np.linalg.norm(np.cross(w[j], point - q[j])) < 1e-12)
 
     shoulder = q[0]
-    return (
+    return bool(
         on_axis(1, shoulder)
         and on_axis(2, shoulder)
         and on_axis(4, spec.p_BF_home_m)

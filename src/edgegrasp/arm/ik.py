@@ -114,7 +114,9 @@ def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None
         p_BF = X_target[:3, :3] @ p_GF + X_target[:3, 3]
         r = float(np.linalg.norm(p_BF - shoulder))
         if r > spec.reach_m + 1e-9:
-            return f"unreachable: target wrist centre {r:.4f} m from the shoulder, beyond the reach {spec.reach_m:.4f} m"
+            return (
+                f"unreachable: target wrist centre {r:.4f} m from the shoulder, beyond the reach {spec.reach_m:.4f} m"
+            )
         if r < spec.inner_radius_m - 1e-9:
             return (
                 f"unreachable: target wrist centre {r:.4f} m from the shoulder, inside the elbow-limited "
@@ -123,7 +125,8 @@ def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None
     else:
         r = float(np.linalg.norm(X_target[:3, 3] - shoulder))
         if r > spec.reach_m + spec.hand_m + 1e-9:
-            return f"unreachable: target {r:.4f} m from the shoulder, beyond the TCP reach {spec.reach_m + spec.hand_m:.4f} m"
+            reach = spec.reach_m + spec.hand_m
+            return f"unreachable: target {r:.4f} m from the shoulder, beyond the TCP reach {reach:.4f} m"
     return None
 
 
@@ -333,7 +336,9 @@ def grasp_pose(p_BG: np.ndarray, yaw_rad: float, tilt_rad: float, azimuth_rad: f
     return make_X(np.column_stack([x_G, y_G, z_G]), p_BG)
 
 
-def grasp_candidates(p_BG: np.ndarray, yaw_rad: float, symmetry: Symmetry, cfg: GraspFamilyConfig) -> list[GraspCandidate]:
+def grasp_candidates(
+    p_BG: np.ndarray, yaw_rad: float, symmetry: Symmetry, cfg: GraspFamilyConfig
+) -> list[GraspCandidate]:
     """All members of the family for a grasp point p_BG (3,) m in B, ordered by tilt."""
     out = []
     tilts = [cfg.max_tilt_rad * k / cfg.tilt_levels for k in range(1, cfg.tilt_levels + 1)] if cfg.tilt_levels else []
@@ -402,16 +407,48 @@ def solve_grasp_ik(
                 f"no grasp: {len(in_reach)} of {len(cands)} candidates are within reach but IK found no "
                 "solution inside the joint limits"
             )
-        return GraspIkResult(False, reason, None, None, math.nan, math.nan, math.nan, math.nan, math.nan,
-                             math.nan, len(cands), len(in_reach), 0, elapsed)
+        return GraspIkResult(
+            False,
+            reason,
+            None,
+            None,
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            len(cands),
+            len(in_reach),
+            0,
+            elapsed,
+        )
     manip_max = max(f[3] for f in feasible) or 1.0
     tilt_norm = cfg.max_tilt_rad or 1.0
 
     def score(f: tuple[GraspCandidate, np.ndarray, float, float]) -> float:
         c, _, margin, manip = f
-        return cfg.weight_margin * margin / 0.5 + cfg.weight_manipulability * manip / manip_max - cfg.weight_tilt * c.tilt_rad / tilt_norm
+        return (
+            cfg.weight_margin * margin / 0.5
+            + cfg.weight_manipulability * manip / manip_max
+            - cfg.weight_tilt * c.tilt_rad / tilt_norm
+        )
 
     best = max(feasible, key=score)
     c, q, margin, manip = best
-    return GraspIkResult(True, "feasible", q, c.X_BG, c.yaw_rad, c.tilt_rad, c.azimuth_rad, score(best), margin,
-                         manip, len(cands), len(in_reach), len(feasible), elapsed)
+    return GraspIkResult(
+        True,
+        "feasible",
+        q,
+        c.X_BG,
+        c.yaw_rad,
+        c.tilt_rad,
+        c.azimuth_rad,
+        score(best),
+        margin,
+        manip,
+        len(cands),
+        len(in_reach),
+        len(feasible),
+        elapsed,
+    )

@@ -13,7 +13,8 @@ import numpy as np
 
 from edgegrasp.frames import inv_X
 
-_EPS_SMALL_ANGLE = 1e-6  # rad: below this, closed forms are replaced by their Taylor series
+_EPS_SMALL_ANGLE = 1e-6  # rad: log3 switches to its series below this
+_SERIES_BELOW_RAD = 1e-2  # rad: Rodrigues coefficients by Taylor series below this
 
 
 def hat3(omega: np.ndarray) -> np.ndarray:
@@ -40,15 +41,25 @@ def vee6(twist_hat: np.ndarray) -> np.ndarray:
     return np.concatenate([vee3(twist_hat[:3, :3]), twist_hat[:3, 3]])
 
 
+def _rodrigues_coefficients(theta: float) -> tuple[float, float, float]:
+    """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, by Taylor series below 1e-2 rad
+    (the closed forms cancel catastrophically there; the series' next term is below 1e-15)."""
+    if theta < _SERIES_BELOW_RAD:
+        t2 = theta * theta
+        return (
+            1.0 - t2 / 6.0 + t2 * t2 / 120.0,
+            0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+            1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
+        )
+    st, ct = math.sin(theta), math.cos(theta)
+    return st / theta, (1.0 - ct) / (theta * theta), (theta - st) / (theta**3)
+
+
 def exp3(omega_theta: np.ndarray) -> np.ndarray:
     """Rodrigues' formula: exponential coordinates omega*theta (3,) -> R (3, 3) (L&P eq. 3.51)."""
-    theta = float(np.linalg.norm(omega_theta))
+    A, B, _ = _rodrigues_coefficients(float(np.linalg.norm(omega_theta)))
     W = hat3(omega_theta)
-    if theta < _EPS_SMALL_ANGLE:
-        return np.eye(3) + W + 0.5 * W @ W
-    a = math.sin(theta) / theta
-    b = (1.0 - math.cos(theta)) / (theta * theta)
-    return np.eye(3) + a * W + b * W @ W
+    return np.eye(3) + A * W + B * (W @ W)
 
 
 def log3(R: np.ndarray) -> np.ndarray:
@@ -75,22 +86,17 @@ def log3(R: np.ndarray) -> np.ndarray:
 
 
 def exp6(twist_theta: np.ndarray) -> np.ndarray:
-    """Exponential of se(3): S*theta (6,) -> X (4, 4) in closed form (L&P Prop. 3.25, eq. 3.88)."""
-    omega_theta = twist_theta[:3]
-    v_theta = twist_theta[3:]
-    theta = float(np.linalg.norm(omega_theta))
-    X = np.eye(4)
-    if theta < _EPS_SMALL_ANGLE:
-        W = hat3(omega_theta)
-        X[:3, :3] = np.eye(3) + W + 0.5 * W @ W
-        X[:3, 3] = (np.eye(3) + 0.5 * W + W @ W / 6.0) @ v_theta
-        return X
-    W = hat3(omega_theta / theta)
+    """Exponential of se(3): S*theta (6,) -> X (4, 4) in closed form (L&P Prop. 3.25, eq. 3.88).
+
+    With W = [omega*theta]: R = I + A W + B W^2 and p = (I + B W + C W^2) v*theta, which is
+    G(theta) v of the book written so it holds for any |omega| including 0 (pure translation).
+    """
+    A, B, C = _rodrigues_coefficients(float(np.linalg.norm(twist_theta[:3])))
+    W = hat3(twist_theta[:3])
     WW = W @ W
-    st, ct = math.sin(theta), math.cos(theta)
-    X[:3, :3] = np.eye(3) + st * W + (1.0 - ct) * WW
-    G = np.eye(3) * theta + (1.0 - ct) * W + (theta - st) * WW  # G(theta), L&P eq. 3.87
-    X[:3, 3] = G @ (v_theta / theta)
+    X = np.eye(4)
+    X[:3, :3] = np.eye(3) + A * W + B * WW
+    X[:3, 3] = (np.eye(3) + B * W + C * WW) @ twist_theta[3:]
     return X
 
 

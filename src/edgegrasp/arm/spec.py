@@ -47,6 +47,11 @@ VELOCITY_LIMITS_RAD_S = (2.0, 2.0, 2.5, 2.5, 3.0, 3.0)
 EFFORT_LIMITS_NM = (40.0, 40.0, 20.0, 25.0, 8.0, 8.0)
 
 
+def _canon(a: np.ndarray) -> list[object]:
+    """Nested list with -0.0 folded into 0.0, so mirrored-twice specs hash equal."""
+    return (np.asarray(a, dtype=float) + 0.0).tolist()  # type: ignore[no-any-return]
+
+
 @dataclass(frozen=True)
 class GripperSpec:
     """Two-finger parallel gripper: fingers close along y_G, approach along +z_G."""
@@ -141,14 +146,14 @@ class ArmSpec:
             "forearm_m": self.forearm_m,
             "hand_m": self.hand_m,
             "joint_names": list(self.joint_names),
-            "omega": self.omega.tolist(),
-            "q_points_m": self.q_points_m.tolist(),
-            "limits_rad": self.limits_rad.tolist(),
-            "M_G": self.M_G.tolist(),
-            "p_BF_home_m": self.p_BF_home_m.tolist(),
-            "X_TB": self.X_TB.tolist(),
-            "velocity_limits_rad_s": self.velocity_limits_rad_s.tolist(),
-            "effort_limits_Nm": self.effort_limits_Nm.tolist(),
+            "omega": _canon(self.omega),
+            "q_points_m": _canon(self.q_points_m),
+            "limits_rad": _canon(self.limits_rad),
+            "M_G": _canon(self.M_G),
+            "p_BF_home_m": _canon(self.p_BF_home_m),
+            "X_TB": _canon(self.X_TB),
+            "velocity_limits_rad_s": _canon(self.velocity_limits_rad_s),
+            "effort_limits_Nm": _canon(self.effort_limits_Nm),
             "gripper": {
                 "stroke_m": self.gripper.stroke_m,
                 "finger_velocity_m_s": self.gripper.finger_velocity_m_s,
@@ -221,16 +226,33 @@ def default_arm(side: str = "right") -> ArmSpec:
         hand_m=LH,
         joint_names=JOINT_NAMES,
         omega=np.array(
-            [(0.0, -1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)]
+            [
+                (0.0, -1.0, 0.0),
+                (-1.0, 0.0, 0.0),
+                (0.0, 0.0, 1.0),
+                (0.0, -1.0, 0.0),
+                (0.0, 0.0, 1.0),
+                (0.0, -1.0, 0.0),
+            ]
         ),
         q_points_m=np.array([(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, -L1), wrist, wrist]),
         limits_rad=np.array(JOINT_LIMITS_RAD),
         M_G=np.array(
-            [[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -(L1 + L2 + LH)], [0.0, 0.0, 0.0, 1.0]]
+            [
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, -1.0, 0.0, 0.0],
+                [0.0, 0.0, -1.0, -(L1 + L2 + LH)],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
         ),
         p_BF_home_m=np.array(wrist),
         X_TB=np.array(
-            [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, -SHOULDER_HALF_WIDTH_M], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+            [
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0, -SHOULDER_HALF_WIDTH_M],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
         ),
         velocity_limits_rad_s=np.array(VELOCITY_LIMITS_RAD_S),
         effort_limits_Nm=np.array(EFFORT_LIMITS_NM),

@@ -10,8 +10,6 @@ opening between the pads is 0..stroke. The torso variant places both arms at X_T
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
+from edgegrasp.atomic import atomic_write_text
 from edgegrasp.frames import R_to_rpy
 
 
@@ -35,6 +34,7 @@ class LinkGeometry:
     wrist_link_mass_kg: float = 0.2
     hand_mass_kg: float = 0.4
     finger_mass_kg: float = 0.05
+    frame_mass_kg: float = 1e-3  # massless frames (base, F, G) get a token inertia: PyBullet assumes 1 kg
     palm_size_m: tuple[float, float, float] = (0.04, 0.11, 0.04)
     finger_size_m: tuple[float, float, float] = (0.02, 0.01, 0.05)
     finger_tip_past_tcp_m: float = 0.005
@@ -52,7 +52,9 @@ def _vec(v: np.ndarray | tuple[float, ...]) -> str:
     return " ".join(_f(x) for x in v)
 
 
-def _origin(parent: ET.Element, xyz: np.ndarray | tuple[float, ...], rpy: np.ndarray | tuple[float, ...] = (0, 0, 0)) -> None:
+def _origin(
+    parent: ET.Element, xyz: np.ndarray | tuple[float, ...], rpy: np.ndarray | tuple[float, ...] = (0, 0, 0)
+) -> None:
     ET.SubElement(parent, "origin", xyz=_vec(xyz), rpy=_vec(rpy))
 
 
@@ -100,12 +102,14 @@ def _inertial_rod(link: ET.Element, mass_kg: float, radius_m: float, a: np.ndarr
     ET.SubElement(inertial, "inertia", ixx=_f(diag[0]), ixy="0", ixz="0", iyy=_f(diag[1]), iyz="0", izz=_f(diag[2]))
 
 
-def _shape(link: ET.Element, kind: str, geometry: dict[str, str], xyz: np.ndarray, rpy: np.ndarray, material: str) -> None:
+def _shape(
+    link: ET.Element, kind: str, geometry: dict[str, str], xyz: np.ndarray, rpy: np.ndarray, material: str
+) -> None:
     for tag in ("visual", "collision"):
         el = ET.SubElement(link, tag)
         _origin(el, xyz, rpy)
         g = ET.SubElement(el, "geometry")
-        ET.SubElement(g, kind, **geometry)
+        ET.SubElement(g, kind, attrib=geometry)
         if tag == "visual":
             ET.SubElement(el, "material", name=material)
 
@@ -123,6 +127,12 @@ def _rod(link: ET.Element, a: np.ndarray, b: np.ndarray, radius_m: float, materi
     _shape(link, "sphere", {"radius": _f(radius_m * 1.15)}, b, np.zeros(3), "joint_dark")
 
 
+def _frame_link(robot: ET.Element, name: str, geo: LinkGeometry) -> None:
+    """A link that is only a frame (B, F, G), with a token inertia so simulators do not invent one."""
+    link = ET.SubElement(robot, "link", name=name)
+    _inertial_box(link, geo.frame_mass_kg, (0.01, 0.01, 0.01), np.zeros(3))
+
+
 def _fixed_joint(robot: ET.Element, name: str, parent: str, child: str, xyz: np.ndarray, rpy: np.ndarray) -> None:
     j = ET.SubElement(robot, "joint", name=name, type="fixed")
     _origin(j, xyz, rpy)
@@ -134,7 +144,7 @@ def _add_arm(robot: ET.Element, spec: ArmSpec, geo: LinkGeometry) -> str:
     """Append one arm's links and joints; returns the name of its base link (frame B)."""
     p = f"{spec.side}_"
     base = f"{p}base"
-    ET.SubElement(robot, "link", name=base)
+    _frame_link(robot, base, geo)
     parent, parent_q = base, np.zeros(3)
     q_pts = spec.q_points_m
     for i in range(6):
@@ -171,7 +181,7 @@ def _add_arm(robot: ET.Element, spec: ArmSpec, geo: LinkGeometry) -> str:
     # Wrist centre F, hand (at F, oriented like G), TCP G.
     p_F = spec.p_BF_home_m
     R_G = spec.M_G[:3, :3]
-    ET.SubElement(robot, "link", name=f"{p}wrist_centre")
+    _frame_link(robot, f"{p}wrist_centre", geo)
     _fixed_joint(robot, f"{p}wrist_centre_joint", parent, f"{p}wrist_centre", p_F - parent_q, np.zeros(3))
     hand = ET.SubElement(robot, "link", name=f"{p}hand")
     p_FG_in_G = R_G.T @ (spec.M_G[:3, 3] - p_F)  # TCP offset from F, in hand/G axes
@@ -191,7 +201,7 @@ def _add_arm(robot: ET.Element, spec: ArmSpec, geo: LinkGeometry) -> str:
     )
     _inertial_box(hand, geo.hand_mass_kg, palm, palm_centre)
     _fixed_joint(robot, f"{p}hand_joint", f"{p}wrist_centre", f"{p}hand", np.zeros(3), R_to_rpy(R_G))
-    ET.SubElement(robot, "link", name=f"{p}tcp")
+    _frame_link(robot, f"{p}tcp", geo)
     _fixed_joint(robot, f"{p}tcp_joint", f"{p}hand", f"{p}tcp", p_FG_in_G, np.zeros(3))
     half_stroke = spec.gripper.stroke_m / 2
     for name, sign in (("finger_left", 1.0), ("finger_right", -1.0)):
@@ -260,14 +270,4 @@ def torso_urdf(right: ArmSpec | None = None, left: ArmSpec | None = None, geomet
 
 def write_urdf(text: str, path: str | Path) -> Path:
     """Write URDF text atomically (temp file in the same folder, then rename); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, text)

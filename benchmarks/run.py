@@ -1,0 +1,185 @@
+"""`make bench`: speed and accuracy figures, each beside its baseline in the same run, as JSON.
+
+    python benchmarks/run.py --out benchmarks/results [--only ik_tracik,fk_vectorised] [--quick]
+
+Each benchmark writes ``<out>/<name>.json`` (atomically) with the machine, package versions, the git
+commit and its figures. Times are medians over repeats; compare ratios, not absolute numbers, across
+machines (these are noisy, 2-core machines).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from edgegrasp.arm.ik import IkConfig, solve_ik
+from edgegrasp.arm.kinematics import wrist_centres
+from edgegrasp.arm.model import ArmModel
+from edgegrasp.arm.spec import default_arm
+from edgegrasp.atomic import atomic_write_text
+
+
+def _environment() -> dict[str, object]:
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False
+        ).stdout.strip()
+    except OSError:
+        commit = ""
+    versions = {}
+    for pkg in ("numpy", "pin", "pybullet", "opencv-python-headless", "prefect", "pyarrow", "mcap"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "timestamp_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "git_commit": commit,
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "packages": versions,
+    }
+
+
+def bench_ik_tracik(quick: bool) -> dict[str, object]:
+    """TRAC-IK's protocol: random reachable poses (FK of random q in limits), a random seed
+    configuration, success = pose error < 1e-5 within a 5 ms budget. Closed form + DLS ("auto")
+    beside DLS alone ("dls", the generic solver, our baseline) on the same poses and seeds."""
+    n = 1000 if quick else 10_000
+    arm = ArmModel(default_arm("right"))
+    rng = np.random.default_rng(2024)
+    targets = [arm.fk(q) for q in rng.uniform(arm.lower_rad, arm.upper_rad, (n, 6))]
+    seeds = rng.uniform(arm.lower_rad, arm.upper_rad, (n, 6))
+    budget_ms = 5.0
+    out: dict[str, object] = {"poses": n, "budget_ms": budget_ms, "success_tol": 1e-5, "warmup_solves": 50}
+    for method in ("auto", "dls"):
+        cfg = IkConfig(method=method, timeout_ms=budget_ms)  # type: ignore[arg-type]
+        for q in np.random.default_rng(1).uniform(arm.lower_rad, arm.upper_rad, (50, 6)):  # warm caches
+            solve_ik(arm, arm.fk(q), None, cfg)
+        times = np.empty(n)
+        ok = np.zeros(n, dtype=bool)
+        errors = np.empty(n)
+        for i in range(n):
+            t0 = time.perf_counter()
+            res = solve_ik(arm, targets[i], seeds[i], cfg, np.random.default_rng([2024, i]))
+            times[i] = (time.perf_counter() - t0) * 1e3
+            ok[i] = res.success and times[i] <= budget_ms
+            errors[i] = res.error
+        out[method] = {
+            "success_rate": float(ok.mean()),
+            "failures": int((~ok).sum()),
+            "median_ms": float(np.median(times)),
+            "p95_ms": float(np.percentile(times, 95)),
+            "mean_ms": float(times.mean()),
+            "median_error": float(np.median(errors[ok])) if ok.any() else None,
+        }
+        print(
+            f"  ik {method:>4}: {100 * ok.mean():.2f} % solved, "
+            f"median {np.median(times):.3f} ms, p95 {np.percentile(times, 95):.3f} ms"
+        )
+    auto, dls = out["auto"], out["dls"]
+    out["speedup_median_auto_vs_dls"] = dls["median_ms"] / auto["median_ms"]  # type: ignore[index]
+    out["targets"] = {"success_rate_min": 0.999, "median_ms_max": 0.3}
+    out["meets_targets"] = bool(auto["success_rate"] >= 0.999 and auto["median_ms"] <= 0.3)  # type: ignore[index]
+    return out
+
+
+def bench_fk_vectorised(quick: bool) -> dict[str, object]:
+    """Wrist centres of 1,000,000 configurations: vectorised PoE (float64 and float32) vs a
+    per-configuration Pinocchio loop (forwardKinematics + updateFramePlacement), in one run."""
+    n = 100_000 if quick else 1_000_000
+    repeats = 3
+    spec = default_arm("right")
+    arm = ArmModel(spec)
+    Q = np.random.default_rng(7).uniform(spec.lower_rad, spec.upper_rad, (n, 6))
+
+    def timed(fn: Callable[[], np.ndarray]) -> tuple[float, np.ndarray]:
+        ts, result = [], None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            result = fn()
+            ts.append(time.perf_counter() - t0)
+        assert result is not None
+        return float(np.median(ts)), result
+
+    import pinocchio as pin
+
+    def pin_loop() -> np.ndarray:
+        out = np.empty((n, 3))
+        model, data, fid = arm.model, arm.data, arm.wrist_frame
+        for i in range(n):
+            pin.forwardKinematics(model, data, Q[i])
+            out[i] = pin.updateFramePlacement(model, data, fid).translation
+        return out
+
+    t_loop, P_loop = timed(pin_loop)
+    t64, P64 = timed(lambda: wrist_centres(spec, Q))
+    Q32 = Q.astype(np.float32)
+    t32, P32 = timed(lambda: wrist_centres(spec, Q32))
+    res = {
+        "configurations": n,
+        "repeats": repeats,
+        "pinocchio_loop_s": t_loop,
+        "pinocchio_loop_us_per_config": t_loop / n * 1e6,
+        "vectorised_f64_s": t64,
+        "vectorised_f32_s": t32,
+        "speedup_f64": t_loop / t64,
+        "speedup_f32": t_loop / t32,
+        "max_diff_f64_vs_pinocchio_m": float(np.abs(P64 - P_loop).max()),
+        "max_diff_f32_vs_pinocchio_m": float(np.abs(P32 - P_loop).max()),
+    }
+    print(
+        f"  fk: pinocchio loop {t_loop:.2f} s ({res['pinocchio_loop_us_per_config']:.2f} us/config), "
+        f"vectorised f64 {t64:.3f} s (x{res['speedup_f64']:.1f}), f32 {t32:.3f} s (x{res['speedup_f32']:.1f})"
+    )
+    return res
+
+
+BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
+    "ik_tracik": bench_ik_tracik,
+    "fk_vectorised": bench_fk_vectorised,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    parser.add_argument("--only", default="", help="comma-separated benchmark names: " + ", ".join(BENCHMARKS))
+    parser.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
+    args = parser.parse_args(argv)
+    names = [n for n in args.only.split(",") if n] or list(BENCHMARKS)
+    unknown = [n for n in names if n not in BENCHMARKS]
+    if unknown:
+        print(f"benchmarks: unknown benchmark(s) {unknown}; known: {list(BENCHMARKS)}", file=sys.stderr)
+        return 2
+    env = _environment()
+    for name in names:
+        print(f"{name}:")
+        t0 = time.perf_counter()
+        figures = BENCHMARKS[name](args.quick)
+        record = {
+            "benchmark": name,
+            "quick": args.quick,
+            "wall_s": time.perf_counter() - t0,
+            "environment": env,
+            **figures,
+        }
+        path = atomic_write_text(args.out / f"{name}.json", json.dumps(record, indent=2) + "\n")
+        print(f"  -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

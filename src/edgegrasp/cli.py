@@ -1,0 +1,222 @@
+"""The ``edgegrasp`` command line. Angles are radians and lengths metres unless a flag says otherwise.
+
+Every command prints JSON on stdout (or a short report for ``demo``). Bad input gives one line on
+stderr, ``edgegrasp: error: ...``, and exit status 2; never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+app = typer.Typer(
+    name="edgegrasp",
+    help="Vision-guided grasping with a 6-DOF humanoid arm (screw-theory kinematics, calibration, "
+    "perception, workspace analysis), simulated in PyBullet. Radians and metres unless a flag says otherwise.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+ArmOpt = Annotated[str, typer.Option("--arm", help="Which arm: right or left (each in its own base frame B).")]
+
+
+class InputError(ValueError):
+    """Bad user input: reported in one line with exit status 2."""
+
+
+def _floats(text: str, n: int, what: str) -> np.ndarray:
+    """Parse n numbers separated by spaces or commas, e.g. "0.3 0.4 0.5"."""
+    parts = text.replace(",", " ").split()
+    try:
+        vals = np.array([float(p) for p in parts])
+    except ValueError:
+        raise InputError(f"{what}: expected {n} numbers, got {text!r}") from None
+    if vals.shape != (n,):
+        raise InputError(f"{what}: expected {n} numbers, got {len(vals)} in {text!r}")
+    if not np.all(np.isfinite(vals)):
+        raise InputError(f"{what}: values must be finite, got {text!r}")
+    return vals
+
+
+def _arm_model(arm: str):  # type: ignore[no-untyped-def]
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.arm.spec import SIDES, default_arm
+
+    if arm not in SIDES:
+        raise InputError(f"--arm: unknown arm {arm!r}; expected 'right' or 'left'")
+    return ArmModel(default_arm(arm))
+
+
+def _pose_json(X: np.ndarray) -> dict[str, object]:
+    from edgegrasp.frames import R_to_quat_xyzw, R_to_rpy
+
+    return {
+        "X": X.tolist(),
+        "xyz_m": X[:3, 3].tolist(),
+        "quat_xyzw": R_to_quat_xyzw(X[:3, :3]).tolist(),
+        "rpy_rad": R_to_rpy(X[:3, :3]).tolist(),
+    }
+
+
+def _print(obj: object) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2) + "\n")
+
+
+@app.command()
+def fk(
+    q: Annotated[str, typer.Option("--q", help='Six joint angles in rad, e.g. "0.3 0.4 0.5 1.0 -0.2 0.6".')],
+    arm: ArmOpt = "right",
+    ignore_limits: Annotated[bool, typer.Option(help="Accept angles outside the joint limits.")] = False,
+) -> None:
+    """Forward kinematics: the TCP pose X_BG and the wrist centre p_BF for joint angles q."""
+    from edgegrasp.arm.kinematics import fk_p_BF
+
+    model = _arm_model(arm)
+    q_rad = _floats(q, 6, "--q")
+    try:
+        model.spec.check_q(q_rad, within_limits=not ignore_limits)
+    except ValueError as exc:
+        raise InputError(f"--q: {exc} (use --ignore-limits to evaluate anyway)") from None
+    X_BG = model.fk(q_rad)
+    _print(
+        {
+            "arm": arm,
+            "q_rad": q_rad.tolist(),
+            "X_BG": _pose_json(X_BG),
+            "p_BF_m": fk_p_BF(model.spec, q_rad).tolist(),
+        }
+    )
+
+
+@app.command()
+def ik(
+    xyz: Annotated[str, typer.Option("--xyz", help='TCP position in B, m: "x y z".')],
+    rpy: Annotated[str, typer.Option("--rpy", help='TCP orientation in B, URDF roll-pitch-yaw, rad: "r p y".')] = "",
+    arm: ArmOpt = "right",
+    mode: Annotated[str, typer.Option(help="pose (position + orientation) or position (position only).")] = "pose",
+    method: Annotated[str, typer.Option(help="auto (closed form + DLS) or dls (damped least squares only).")] = "auto",
+    seed_q: Annotated[str, typer.Option("--seed-q", help="Initial guess, six angles in rad (default mid-range).")] = "",
+    timeout_ms: Annotated[float, typer.Option(help="Wall-clock budget in milliseconds.")] = 5.0,
+    seed: Annotated[int, typer.Option(help="Seed of the random restarts.")] = 0,
+) -> None:
+    """Inverse kinematics: joint angles that put the TCP at the pose (xyz, rpy)."""
+    from edgegrasp.arm.ik import IkConfig, solve_ik
+    from edgegrasp.frames import make_X, rpy_to_R
+
+    model = _arm_model(arm)
+    if mode not in ("pose", "position"):
+        raise InputError(f"--mode: unknown mode {mode!r}; expected 'pose' or 'position'")
+    if mode == "pose" and not rpy:
+        raise InputError("--rpy is required in pose mode (or use --mode position)")
+    p = _floats(xyz, 3, "--xyz")
+    R = rpy_to_R(_floats(rpy, 3, "--rpy")) if rpy else np.eye(3)
+    q0 = _floats(seed_q, 6, "--seed-q") if seed_q else None
+    cfg = IkConfig(mode=mode, method=method, timeout_ms=timeout_ms, seed=seed)  # type: ignore[arg-type]
+    res = solve_ik(model, make_X(R, p), q0, cfg)
+    out = {"arm": arm, "mode": mode, **res.to_json_dict(), "X_BG_reached": _pose_json(model.fk(res.q_rad))}
+    _print(out)
+
+
+@app.command("grasp-ik")
+def grasp_ik(
+    xyz: Annotated[str, typer.Option("--xyz", help='Grasp point (TCP target) in B, m: "x y z".')],
+    yaw: Annotated[float, typer.Option("--yaw", help="Object yaw about z_B, rad (fingers close across it).")] = 0.0,
+    symmetry: Annotated[
+        str, typer.Option(help="parallel (yaw, yaw+pi), box (+pi/2 too) or cylinder (any yaw).")
+    ] = "parallel",
+    max_tilt_deg: Annotated[float, typer.Option(help="Largest approach tilt from vertical, degrees.")] = 45.0,
+    arm: ArmOpt = "right",
+) -> None:
+    """Best feasible grasp of the family (approach tilt, yaw symmetries) at a point, or why none."""
+    from edgegrasp.arm.ik import GraspFamilyConfig, solve_grasp_ik
+
+    model = _arm_model(arm)
+    if symmetry not in ("parallel", "box", "cylinder"):
+        raise InputError(f"--symmetry: unknown {symmetry!r}; expected parallel, box or cylinder")
+    if not (0.0 <= max_tilt_deg <= 90.0):
+        raise InputError(f"--max-tilt-deg must be within [0, 90], got {max_tilt_deg}")
+    cfg = GraspFamilyConfig(max_tilt_rad=math.radians(max_tilt_deg))
+    res = solve_grasp_ik(model, _floats(xyz, 3, "--xyz"), yaw, symmetry, cfg)  # type: ignore[arg-type]
+    _print({"arm": arm, "symmetry": symmetry, **res.to_json_dict()})
+
+
+@app.command()
+def urdf(
+    out: Annotated[Path, typer.Option("--out", help="Where to write the URDF file.")],
+    variant: Annotated[str, typer.Option(help="arm (one arm with gripper) or torso (both arms).")] = "arm",
+    arm: ArmOpt = "right",
+) -> None:
+    """Write the URDF generated from the arm spec (the file PyBullet and Pinocchio load)."""
+    from edgegrasp.arm.spec import SIDES, default_arm
+    from edgegrasp.arm.urdf import arm_urdf, torso_urdf, write_urdf
+
+    if variant not in ("arm", "torso"):
+        raise InputError(f"--variant: unknown {variant!r}; expected arm or torso")
+    if arm not in SIDES:
+        raise InputError(f"--arm: unknown arm {arm!r}; expected 'right' or 'left'")
+    text = arm_urdf(default_arm(arm)) if variant == "arm" else torso_urdf()
+    try:
+        path = write_urdf(text, out)
+    except OSError as exc:
+        raise InputError(f"--out: cannot write {out}: {exc.strerror}") from None
+    _print({"urdf": str(path), "variant": variant, "bytes": len(text)})
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(
+        "recordings/demo"
+    ),
+    samples: Annotated[int, typer.Option(help="Random poses for the IK round trip.")] = 300,
+    seed: Annotated[int, typer.Option(help="Seed of the random poses.")] = 0,
+) -> None:
+    """Small, real run of the foundation: FK against arm.md, IK round trips, grasp reachability."""
+    from edgegrasp.demo import run_demo
+
+    if samples <= 0:
+        raise InputError(f"--samples must be positive, got {samples}")
+    t0 = time.perf_counter()
+    try:
+        report = run_demo(out, samples=samples, seed=seed, echo=typer.echo)
+    except OSError as exc:
+        raise InputError(f"--out: cannot write to {out}: {exc.strerror}") from None
+    sys.stdout.write(f"\nwrote {report} in {time.perf_counter() - t0:.1f} s\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the app, turning bad input into one line on stderr and exit status 2."""
+    command = typer.main.get_command(app)
+    args = sys.argv[1:] if argv is None else argv
+    try:
+        command.main(args=args or ["--help"], prog_name="edgegrasp", standalone_mode=False)
+    except typer.Exit as exc:
+        return int(exc.exit_code or 0)
+    except typer.Abort:
+        sys.stderr.write("edgegrasp: aborted\n")
+        return 130
+    except ValueError as exc:  # InputError and validation errors from the library
+        sys.stderr.write(f"edgegrasp: error: {exc}\n")
+        return 2
+    except Exception as exc:
+        # Usage errors (unknown option or command, missing value). Typer either re-exports click's
+        # exceptions or vendors its own copy, so recognise them by their interface, not their class.
+        exit_code = getattr(exc, "exit_code", None)
+        if hasattr(exc, "format_message") and isinstance(exit_code, int):
+            message = " ".join(str(exc.format_message()).split())
+            sys.stderr.write(f"edgegrasp: error: {message}\n")
+            return exit_code
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
