@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,14 +12,23 @@ from edgegrasp.arm.model import ArmModel
 from edgegrasp.arm.spec import default_arm
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+def _find_shared_data() -> Path | None:
+    """../shared/data beside the repo (as the data README says), or EDGEGRASP_SHARED_DATA, or the
+    nearest ancestor holding shared/data (a clone may sit one level deeper)."""
+    env = os.environ.get("EDGEGRASP_SHARED_DATA")
+    candidates = [Path(env)] if env else []
+    candidates += [parent / "shared" / "data" for parent in REPO.parents]
+    return next((c for c in candidates if (c / "README.md").is_file()), None)
 
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    if not SHARED_DATA.is_dir():
-        pytest.fail(f"shared data folder not found at {SHARED_DATA} (expected ../shared/data beside the repo)")
-    return SHARED_DATA
+    found = _find_shared_data()
+    if found is None:
+        pytest.fail("shared data not found: expected ../shared/data beside the repo or EDGEGRASP_SHARED_DATA")
+    return found
 
 
 @pytest.fixture(scope="session", params=["right", "left"])
