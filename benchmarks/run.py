@@ -70,16 +70,20 @@ def bench_ik_tracik(quick: bool) -> dict[str, object]:
             solve_ik(arm, arm.fk(q), None, cfg)
         times = np.empty(n)
         ok = np.zeros(n, dtype=bool)
+        converged = np.zeros(n, dtype=bool)
         errors = np.empty(n)
         for i in range(n):
             t0 = time.perf_counter()
             res = solve_ik(arm, targets[i], seeds[i], cfg, np.random.default_rng([2024, i]))
             times[i] = (time.perf_counter() - t0) * 1e3
+            converged[i] = res.success
             ok[i] = res.success and times[i] <= budget_ms
             errors[i] = res.error
         out[method] = {
             "success_rate": float(ok.mean()),
             "failures": int((~ok).sum()),
+            # solved, but the wall clock exceeded the budget (scheduler noise on a shared machine)
+            "failures_converged_over_budget": int((converged & ~ok).sum()),
             "median_ms": float(np.median(times)),
             "p95_ms": float(np.percentile(times, 95)),
             "mean_ms": float(times.mean()),
