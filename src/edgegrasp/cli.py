@@ -172,6 +172,88 @@ def urdf(
 
 
 @app.command()
+def workspace(
+    samples: Annotated[
+        int, typer.Option(help="Monte Carlo joint samples per arm (the paper: up to 12,000,000).")
+    ] = 500_000,
+    seed: Annotated[int, typer.Option(help="Seed; chunk i draws from rng([seed, i]).")] = 0,
+    out: Annotated[Path, typer.Option("--out", help="Output folder (replaced atomically when done).")] = Path(
+        "recordings/workspace"
+    ),
+    arm: Annotated[
+        str, typer.Option(help="right, left or dual (both arms and their cooperative workspace).")
+    ] = "right",
+    point: Annotated[str, typer.Option(help="Reference point: wrist (centre F, the paper's) or tcp.")] = "wrist",
+    layers: Annotated[int, typer.Option(help="z layers of equal height.")] = 25,
+    sectors: Annotated[int, typer.Option(help="Fan sectors per layer.")] = 120,
+    fit: Annotated[
+        str, typer.Option(help="auto (breakpoints and degrees by held-out error) or paper (3 pieces).")
+    ] = "auto",
+    pseudo_factor: Annotated[float, typer.Option(help="Pseudo-boundary threshold / median neighbour distance.")] = 3.0,
+    chunk_size: Annotated[int, typer.Option(help="Samples per cached chunk (0: automatic).")] = 0,
+    workers: Annotated[int, typer.Option(help="Threads sampling chunks.")] = 2,
+    cache: Annotated[Path | None, typer.Option(help="Chunk cache folder (default: ~/.cache/edgegrasp).")] = None,
+    keep_points: Annotated[bool, typer.Option(help="Also write the cloud as Parquet and MCAP (large).")] = False,
+    reach: Annotated[bool, typer.Option(help="Compute the grasp-reachability map on the table plane.")] = True,
+    plots: Annotated[bool, typer.Option(help="Write the PNG plots.")] = True,
+    prefect: Annotated[
+        bool, typer.Option(help="Run as the Prefect flow 'workspace' (tasks cached by Prefect).")
+    ] = False,
+) -> None:
+    """Monte Carlo workspace analysis: boundaries, fits, areas, volume, convergence, dual arm, reachability."""
+    from edgegrasp.workspace.run import ReachConfig, arm_specs
+    from edgegrasp.workspace.sampling import WorkspaceConfig
+    from edgegrasp.workspace.store import ChunkStore, default_store_dir
+
+    if arm not in ("right", "left", "dual"):
+        raise InputError(f"--arm: unknown arm {arm!r}; expected right, left or dual")
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    cfg = WorkspaceConfig(
+        samples=samples,
+        seed=seed,
+        point=point,  # type: ignore[arg-type]
+        layers=layers,
+        sectors=sectors,
+        chunk_size=chunk_size,
+        pseudo_factor=pseudo_factor,
+        fit=fit,  # type: ignore[arg-type]
+    )
+    store_dir = cache or default_store_dir()
+    reach_cfg = ReachConfig() if reach else None
+    try:
+        if prefect:
+            from pipelines.workspace import workspace_flow
+
+            report = workspace_flow(
+                samples=samples, seed=seed, out=str(out), arm=arm, point=point, layers=layers, sectors=sectors,
+                fit=fit, pseudo_factor=pseudo_factor, chunk_size=chunk_size, cache=str(store_dir),
+                keep_points=keep_points, reach=reach, plots=plots,
+            )  # fmt: skip
+        else:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            from edgegrasp.workspace.run import run_workspace
+
+            total = cfg.samples * len(arm_specs(arm))
+            columns = (
+                TextColumn("sampling"),
+                BarColumn(),
+                TextColumn("{task.completed:,}/{task.total:,}"),
+                TimeElapsedColumn(),
+            )
+            with Progress(*columns, transient=True) as bar:
+                task = bar.add_task("samples", total=total)
+                report = run_workspace(
+                    arm, cfg, out, ChunkStore(store_dir), workers, keep_points, reach_cfg, plots,
+                    progress=lambda n: bar.advance(task, n),
+                )  # fmt: skip
+    except OSError as exc:
+        raise InputError(f"cannot write the workspace analysis to {out}: {exc.strerror or exc}") from None
+    _print(report)
+
+
+@app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(
         "recordings/demo"

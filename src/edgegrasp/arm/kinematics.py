@@ -75,6 +75,51 @@ def _rotate_about_axis(
     )
 
 
+def transform_home_point_columns(
+    spec: ArmSpec, q_rad: np.ndarray, p_home: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """As :func:`transform_home_point`, but returns the x, y, z columns as contiguous (n,) arrays."""
+    q = np.asarray(q_rad)
+    if q.ndim != 2 or q.shape[1] != 6:
+        raise ValueError(f"joint angles must have shape (n, 6), got {q.shape}")
+    dtype = q.dtype if q.dtype in (np.float32, np.float64) else np.dtype(np.float64)
+    q = q.astype(dtype, copy=False)
+    n = q.shape[0]
+    p0 = np.asarray(p_home, dtype=np.float64)
+    pts: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    for j in range(5, -1, -1):
+        w, qj = spec.omega[j], spec.q_points_m[j]
+        a = np.ascontiguousarray(q[:, j])
+        if pts is None:
+            v0 = p0 - qj
+            if np.linalg.norm(np.cross(w, v0)) < 1e-15:
+                continue  # the point lies on this axis: the rotation leaves it where it is
+            # First joint that moves the (still constant) point: p = q + A c + B s + C with
+            # A = v - w (w.v), B = w x v, C = w (w.v) (Rodrigues on a constant vector).
+            c, s_ = np.cos(a), np.sin(a)
+            A, B, C = v0 - w * (w @ v0), np.cross(w, v0), w * (w @ v0) + qj
+            pts = tuple(_affine(c, s_, A[i], B[i], C[i], n, dtype) for i in range(3))  # type: ignore[assignment]
+            continue
+        pts = _rotate_about_axis(pts, w.astype(dtype), qj.astype(dtype), np.cos(a), np.sin(a))
+    if pts is None:
+        return tuple(np.full(n, p0[i], dtype=dtype) for i in range(3))  # type: ignore[return-value]
+    return pts
+
+
+def _affine(c: np.ndarray, s: np.ndarray, A: float, B: float, C: float, n: int, dtype: np.dtype) -> np.ndarray:
+    """A c + B s + C, skipping the zero terms."""
+    out: np.ndarray | None = None
+    if A != 0.0:
+        out = c * dtype.type(A)
+    if B != 0.0:
+        out = s * dtype.type(B) if out is None else out + s * dtype.type(B)
+    if out is None:
+        return np.full(n, C, dtype=dtype)
+    if C != 0.0:
+        out += dtype.type(C)
+    return out
+
+
 def transform_home_point(spec: ArmSpec, q_rad: np.ndarray, p_home: np.ndarray) -> np.ndarray:
     """Positions of a point fixed to the last link, for many configurations (vectorised PoE).
 
@@ -83,25 +128,7 @@ def transform_home_point(spec: ArmSpec, q_rad: np.ndarray, p_home: np.ndarray) -
     exp([S1] a1) last, as p = e^[S1]a1 ... e^[S6]a6 p_home; a joint whose axis passes through the
     still-unmoved point leaves it fixed and is skipped exactly (joints 5, 6 for the wrist centre).
     """
-    q = np.asarray(q_rad)
-    if q.ndim != 2 or q.shape[1] != 6:
-        raise ValueError(f"joint angles must have shape (n, 6), got {q.shape}")
-    dtype = q.dtype if q.dtype in (np.float32, np.float64) else np.dtype(np.float64)
-    q = q.astype(dtype, copy=False)
-    n = q.shape[0]
-    p_home = np.asarray(p_home, dtype=np.float64)
-    pts: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-    for j in range(5, -1, -1):
-        w, qj = spec.omega[j], spec.q_points_m[j]
-        if pts is None and np.linalg.norm(np.cross(w, p_home - qj)) < 1e-15:
-            continue  # the point lies on this axis: the rotation leaves it where it is
-        if pts is None:
-            pts = tuple(np.full(n, p_home[i], dtype=dtype) for i in range(3))  # type: ignore[assignment]
-        a = q[:, j]
-        pts = _rotate_about_axis(pts, w.astype(dtype), qj.astype(dtype), np.cos(a), np.sin(a))  # type: ignore[arg-type]
-    if pts is None:
-        return np.broadcast_to(p_home.astype(dtype), (n, 3)).copy()
-    return np.stack(pts, axis=1)
+    return np.stack(transform_home_point_columns(spec, q_rad, p_home), axis=1)
 
 
 def wrist_centres(spec: ArmSpec, q_rad: np.ndarray) -> np.ndarray:

@@ -1,0 +1,197 @@
+"""Prefect flow ``workspace``: the offline Monte Carlo workspace analysis as cached, resumable tasks.
+
+One task per chunk, cached across runs under the chunk's key (arm spec hash, seed, chunk index and
+size, reference point, grid geometry, code version) with its small result record persisted to
+``<cache>/prefect-results``; the chunk's extrema live in the chunk store next to it. A killed run
+started again reuses every finished chunk and produces the same bytes. Each arm's analysis, the
+dual-arm intersection and the final atomic rename are thin tasks over ``edgegrasp.workspace``.
+
+Running the chunks elsewhere: the tasks only need the chunk store path, so a Dask cluster can run them
+with ``workspace_flow.with_options(task_runner=DaskTaskRunner(address=...))`` from prefect-dask, given a
+store folder (and result storage) that every worker and the flow can reach, e.g. a shared mount.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+from prefect.cache_policies import NO_CACHE
+from prefect.task_runners import ThreadPoolTaskRunner
+
+from edgegrasp.arm.spec import ArmSpec, default_arm
+from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse
+from edgegrasp.workspace.dual import cooperative
+from edgegrasp.workspace.outputs import commit_output_dir, new_output_dir, write_dual, write_summary
+from edgegrasp.workspace.run import ReachConfig, arm_specs, write_arm_folder
+from edgegrasp.workspace.sampling import ChunkExtrema, WorkspaceConfig, chunk_key, compute_chunk
+from edgegrasp.workspace.store import ChunkStore, default_store_dir
+
+
+@dataclass(frozen=True)
+class ChunkRecord:
+    """What a chunk task returns (and Prefect persists): where the chunk's extrema are, not the arrays."""
+
+    key: str
+    path: str
+    sha256: str
+    samples: int
+
+
+def _chunk_cache_key(context, parameters) -> str:  # type: ignore[no-untyped-def]
+    return f"edgegrasp-workspace-chunk-{parameters['key']}"
+
+
+@task(cache_key_fn=_chunk_cache_key, persist_result=True, task_run_name="chunk-{side}-{index}")
+def chunk_task(side: str, cfg: WorkspaceConfig, index: int, key: str, store: str) -> ChunkRecord:
+    """Compute (or find in the store) one chunk; returns its record."""
+    st = ChunkStore(store)
+    hit = st.get(key)
+    if hit is not None:
+        blob = st.path(key).read_bytes()
+        return ChunkRecord(key, str(st.path(key)), hashlib.sha256(blob).hexdigest(), hit.samples)
+    ch = compute_chunk(default_arm(side), cfg, index)
+    path, sha = st.put(key, ch)
+    return ChunkRecord(key, str(path), sha, ch.samples)
+
+
+def _load(record: ChunkRecord, spec: ArmSpec, cfg: WorkspaceConfig, index: int) -> tuple[ChunkExtrema, bool]:
+    """The chunk behind a (possibly cached) record; recomputed if its file vanished or changed."""
+    try:
+        blob = Path(record.path).read_bytes()
+        if hashlib.sha256(blob).hexdigest() == record.sha256:
+            return ChunkExtrema.from_bytes(blob), True
+    except (OSError, ValueError):
+        pass
+    return compute_chunk(spec, cfg, index), False
+
+
+@task(task_run_name="analyse-{side}", cache_policy=NO_CACHE)
+def analyse_task(side: str, cfg: WorkspaceConfig, records: list[ChunkRecord]) -> WorkspaceAnalysis:
+    spec = default_arm(side)
+    chunks = []
+    for i, rec in enumerate(records):
+        ch, ok = _load(rec, spec, cfg, i)
+        if not ok:
+            get_run_logger().warning("chunk %d of the %s arm was missing from the store; recomputed it", i, side)
+        chunks.append(ch)
+    return analyse(spec, cfg, chunks)
+
+
+@task(task_run_name="write-{side}", cache_policy=NO_CACHE)
+def write_task(
+    side: str,
+    cfg: WorkspaceConfig,
+    an: WorkspaceAnalysis,
+    folder: str,
+    run: dict,
+    reach: ReachConfig | None,
+    keep_points: bool,
+    plots: bool,
+) -> dict:
+    timings = write_arm_folder(default_arm(side), cfg, an, Path(folder), reach, keep_points, plots)
+    run = {**run, "timings_s": {**run["timings_s"], **timings}}
+    write_summary(an, Path(folder), run)
+    return run
+
+
+@task(cache_policy=NO_CACHE)
+def dual_task(right: WorkspaceAnalysis, left: WorkspaceAnalysis, folder: str, plots: bool) -> float:
+    from edgegrasp.arm.urdf import LinkGeometry
+
+    torso = LinkGeometry().torso_size_m
+    d = cooperative(right, left, default_arm("right"), default_arm("left"))
+    write_dual(d, Path(folder), (torso[0], torso[1]), plots)
+    return d.volume_m3
+
+
+def _artifact(report: dict, analyses: dict[str, WorkspaceAnalysis]) -> None:
+    lines = [f"# Workspace analysis: {report['arm']} arm, {report['samples']:,} samples, seed {report['seed']}", ""]
+    lines.append(f"Output folder: `{report['out']}`")
+    lines.append("")
+    for side, an in analyses.items():
+        r = report[side]
+        lines += [
+            f"## {side} arm",
+            f"- volume {an.volume_fit_m3:.4f} m³ (fits), {an.volume_voxel_m3:.4f} m³ (voxels)",
+            f"- chunks computed {r['chunks_computed']}, reused {r['chunks_reused']}",
+            f"- inside the analytic shell: {an.checks.get('inside_shell')}",
+            f"- outer boundary's distance to the sphere (mm): {an.checks.get('outer_distance_to_sphere_mm')}",
+            "",
+            "| layer | z_lo (m) | z_hi (m) | area fit (m²) | area grid (m²) | outer RMS (mm) |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        for L in an.layers:
+            rms = f"{1e3 * L.outer_fit.rms_m:.2f}" if L.outer_fit else "-"
+            lines.append(
+                f"| {L.index} | {L.z_lo_m:.3f} | {L.z_hi_m:.3f} | {L.area_fit_m2:.4f} | {L.area_grid_m2:.4f} | {rms} |"
+            )
+        lines.append("")
+    if "cooperative_volume_m3" in report:
+        lines.append(f"Cooperative (dual-arm) volume: {report['cooperative_volume_m3']:.4f} m³")
+    create_markdown_artifact("\n".join(lines), key="workspace-summary", description="Workspace analysis summary")
+
+
+@flow(name="workspace", task_runner=ThreadPoolTaskRunner(max_workers=2))
+def workspace_flow(
+    samples: int = 500_000,
+    seed: int = 0,
+    out: str = "recordings/workspace",
+    arm: str = "right",
+    point: str = "wrist",
+    layers: int = 25,
+    sectors: int = 120,
+    fit: str = "auto",
+    pseudo_factor: float = 3.0,
+    chunk_size: int = 0,
+    cache: str | None = None,
+    keep_points: bool = False,
+    reach: bool = True,
+    plots: bool = True,
+) -> dict:
+    """The workspace analysis of design/arm.md's arm(s); writes ``out`` atomically, returns a report."""
+    cfg = WorkspaceConfig(
+        samples=samples, seed=seed, point=point, layers=layers, sectors=sectors,  # type: ignore[arg-type]
+        chunk_size=chunk_size, pseudo_factor=pseudo_factor, fit=fit,  # type: ignore[arg-type]
+    )  # fmt: skip
+    specs = arm_specs(arm)
+    store = str(Path(cache) if cache else default_store_dir())
+    chunk = chunk_task.with_options(result_storage=Path(store) / "prefect-results")  # a Path: local, no block
+    t0 = time.perf_counter()
+    futures = {
+        s.side: [chunk.submit(s.side, cfg, i, chunk_key(s, cfg, i), store) for i in range(cfg.n_chunks)] for s in specs
+    }
+    tmp = new_output_dir(Path(out))
+    report: dict = {"out": out, "arm": arm, "samples": samples, "seed": seed}
+    analyses: dict[str, WorkspaceAnalysis] = {}
+    try:
+        for spec in specs:
+            records = [f.result() for f in futures[spec.side]]
+            reused = sum(1 for f in futures[spec.side] if f.state.name == "Cached")
+            t1 = time.perf_counter()
+            an = analyse_task(spec.side, cfg, records)
+            run = {
+                "chunks_computed": len(records) - reused,
+                "chunks_reused": reused,
+                "timings_s": {"chunks": t1 - t0, "analyse": time.perf_counter() - t1, **an.timings_s},
+            }
+            folder = tmp / spec.side if arm == "dual" else tmp
+            run = write_task(spec.side, cfg, an, str(folder), run, ReachConfig() if reach else None, keep_points, plots)
+            analyses[spec.side] = an
+            report[spec.side] = {
+                "volume_m3": an.volume_fit_m3,
+                **{k: run[k] for k in ("chunks_computed", "chunks_reused")},
+            }
+        if arm == "dual":
+            report["cooperative_volume_m3"] = dual_task(analyses["right"], analyses["left"], str(tmp / "dual"), plots)
+        commit_output_dir(tmp, Path(out))
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _artifact(report, analyses)
+    return report

@@ -1,0 +1,161 @@
+"""End-to-end workspace analysis without Prefect (the CLI's path; the Prefect flow wires the same steps).
+
+``run_workspace`` samples every chunk (reusing stored ones), analyses each arm, optionally the dual-arm
+cooperative workspace and the grasp-reachability map, and writes everything atomically to one folder.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from edgegrasp.arm.spec import ArmSpec, default_arm
+from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, run_chunks
+from edgegrasp.workspace.dual import cooperative
+from edgegrasp.workspace.outputs import (
+    cloud_chunks_to_files,
+    commit_output_dir,
+    new_output_dir,
+    write_arm,
+    write_dual,
+    write_reachability,
+    write_summary,
+)
+from edgegrasp.workspace.sampling import WorkspaceConfig, sample_points
+from edgegrasp.workspace.store import ChunkStore
+
+ArmChoice = Literal["right", "left", "dual"]
+PREVIEW_POINTS = 30_000  # points of chunk 0 drawn in cloud_projections.png
+
+
+@dataclass(frozen=True)
+class ReachConfig:
+    """Grid of the grasp-reachability map on a table plane, in B (design/arm.md's table region inside)."""
+
+    z_m: float = -0.30
+    x_range_m: tuple[float, float] = (0.0, 0.45)
+    y_range_m: tuple[float, float] = (-0.45, 0.25)
+    step_m: float = 0.05
+    object_yaw_samples: int = 4
+    symmetry: Literal["parallel", "box", "cylinder"] = "parallel"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.step_m) and self.step_m > 0) or self.object_yaw_samples < 1:
+            raise ValueError("reachability step_m and object_yaw_samples must be positive")
+
+    def axes(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """Grid axes; the left arm's region is the right's mirrored (y -> -y)."""
+        xs = np.arange(self.x_range_m[0], self.x_range_m[1] + 1e-9, self.step_m)
+        lo, hi = self.y_range_m if side == "right" else (-self.y_range_m[1], -self.y_range_m[0])
+        return xs, np.arange(lo, hi + 1e-9, self.step_m)
+
+
+def arm_specs(arm: str) -> list[ArmSpec]:
+    """The specs an --arm choice analyses (ValueError for an unknown name)."""
+    if arm == "dual":
+        return [default_arm("right"), default_arm("left")]
+    return [default_arm(arm)]
+
+
+def preview_points(spec: ArmSpec, cfg: WorkspaceConfig) -> np.ndarray:
+    """The first PREVIEW_POINTS samples of chunk 0, (n, 3) in B (recomputed: chunks are deterministic)."""
+    x, y, z = sample_points(spec, cfg, 0)
+    n = min(PREVIEW_POINTS, len(x))
+    return np.stack([x[:n], y[:n], z[:n]], axis=1)
+
+
+def reachability(spec: ArmSpec, reach: ReachConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(xs, ys, fraction_family, fraction_yaws) of the grasp family on the reach grid."""
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.arm.reach import grasp_reachability
+
+    xs, ys = reach.axes(spec.side)
+    yaws = np.arange(reach.object_yaw_samples) * (math.pi / reach.object_yaw_samples)
+    m = grasp_reachability(ArmModel(spec), xs, ys, reach.z_m, yaws, reach.symmetry)
+    return xs, ys, m.fraction_family, m.fraction_yaws
+
+
+def write_arm_folder(
+    spec: ArmSpec,
+    cfg: WorkspaceConfig,
+    an: WorkspaceAnalysis,
+    folder: Path,
+    reach: ReachConfig | None,
+    keep_points: bool,
+    plots: bool,
+) -> dict[str, float]:
+    """Everything one arm writes; returns the seconds each part took."""
+    t0 = time.perf_counter()
+    write_arm(an, folder, preview_points(spec, cfg) if plots else None, plots)
+    t1 = time.perf_counter()
+    timings = {"write_s": t1 - t0}
+    if reach is not None:
+        xs, ys, ff, fy = reachability(spec, reach)
+        write_reachability(folder, xs, ys, reach.z_m, ff, fy, plots)
+        timings["reachability_s"] = time.perf_counter() - t1
+    if keep_points:
+        t2 = time.perf_counter()
+        cloud_chunks_to_files(
+            (np.stack(sample_points(spec, cfg, i), axis=1) for i in range(cfg.n_chunks)), folder, frame_id="B"
+        )
+        timings["keep_points_s"] = time.perf_counter() - t2
+    return timings
+
+
+def run_workspace(
+    arm: str,
+    cfg: WorkspaceConfig,
+    out: Path,
+    store: ChunkStore | None = None,
+    workers: int = 2,
+    keep_points: bool = False,
+    reach: ReachConfig | None = None,
+    plots: bool = True,
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, object]:
+    """Analyse ``arm`` (right, left or dual) and write the results to ``out``; returns a short report."""
+    specs = arm_specs(arm)
+    tmp = new_output_dir(Path(out))
+    report: dict[str, object] = {"out": str(out), "arm": arm, "samples": cfg.samples, "seed": cfg.seed}
+    try:
+        analyses = []
+        for spec in specs:
+            t0 = time.perf_counter()
+            chunks, stats = run_chunks(spec, cfg, store, workers, progress)
+            t1 = time.perf_counter()
+            an = analyse(spec, cfg, chunks)
+            t2 = time.perf_counter()
+            run = {
+                "chunks_computed": stats["computed"],
+                "chunks_reused": stats["reused"],
+                "timings_s": {"chunks": t1 - t0, "analyse": t2 - t1, **an.timings_s},
+            }
+            folder = tmp / spec.side if arm == "dual" else tmp
+            run["timings_s"].update(write_arm_folder(spec, cfg, an, folder, reach, keep_points, plots))  # type: ignore[attr-defined]
+            write_summary(an, folder, run)
+            analyses.append(an)
+            report[spec.side] = {
+                "volume_m3": an.volume_fit_m3,
+                "chunks_computed": stats["computed"],
+                "chunks_reused": stats["reused"],
+                "seconds": run["timings_s"],
+            }
+        if arm == "dual":
+            from edgegrasp.arm.urdf import LinkGeometry
+
+            torso = LinkGeometry().torso_size_m
+            dual = cooperative(analyses[0], analyses[1], specs[0], specs[1])
+            write_dual(dual, tmp / "dual", (torso[0], torso[1]), plots)
+            report["cooperative_volume_m3"] = dual.volume_m3
+        commit_output_dir(tmp, Path(out))
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return report
