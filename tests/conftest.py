@@ -44,3 +44,21 @@ def right_arm() -> ArmModel:
 def random_q(spec, n: int, seed: int) -> np.ndarray:  # type: ignore[no-untyped-def]
     """n configurations uniformly within the joint limits, (n, 6) rad."""
     return np.random.default_rng(seed).uniform(spec.lower_rad, spec.upper_rad, (n, 6))
+
+
+@pytest.fixture(scope="session")
+def prefect_harness(tmp_path_factory):
+    """One real (temporary, local) Prefect API for the whole session, with its own PREFECT_HOME."""
+    home = tmp_path_factory.mktemp("prefect_home")
+    old = {k: os.environ.get(k) for k in ("PREFECT_HOME", "PREFECT_SERVER_ANALYTICS_ENABLED")}
+    os.environ["PREFECT_HOME"] = str(home)
+    os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
+    from prefect.testing.utilities import prefect_test_harness
+
+    with prefect_test_harness(server_startup_timeout=120):
+        yield home
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v

@@ -1,0 +1,117 @@
+"""The Prefect flow `workspace`: real Prefect, cached chunk tasks, resumption after a kill."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from edgegrasp.workspace.run import run_workspace
+from edgegrasp.workspace.sampling import WorkspaceConfig
+
+FILES = ["boundary.parquet", "fit.json", "voxels.parquet"]
+
+
+def _same_outputs(a: Path, b: Path) -> None:
+    for name in FILES:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    sa, sb = (json.loads((p / "summary.json").read_text()) for p in (a, b))
+    sa.pop("run"), sb.pop("run")
+    assert sa == sb
+
+
+def test_flow_caches_chunks_and_matches_the_engine(prefect_harness, tmp_path):
+    from prefect.client.orchestration import get_client
+
+    from pipelines.workspace import workspace_flow
+
+    kw = dict(samples=400_000, seed=2, cache=str(tmp_path / "cache"), reach=False, plots=False)
+    first = workspace_flow(out=str(tmp_path / "one"), **kw)
+    second = workspace_flow(out=str(tmp_path / "two"), **kw)
+    assert first["right"]["chunks_computed"] == 4 and first["right"]["chunks_reused"] == 0
+    assert second["right"]["chunks_reused"] == 4 and second["right"]["chunks_computed"] == 0
+    run_workspace("right", WorkspaceConfig(samples=400_000, seed=2), tmp_path / "engine", None, reach=None, plots=False)
+    _same_outputs(tmp_path / "one", tmp_path / "two")
+    _same_outputs(tmp_path / "one", tmp_path / "engine")
+    with get_client(sync_client=True) as client:
+        arts = client.read_artifacts()
+    assert any(a.key == "workspace-summary" and "volume" in (a.data or "") for a in arts)
+
+
+def test_flow_survives_a_vanished_chunk_file(prefect_harness, tmp_path):
+    from pipelines.workspace import workspace_flow
+
+    kw = dict(samples=200_000, seed=4, cache=str(tmp_path / "cache"), reach=False, plots=False)
+    workspace_flow(out=str(tmp_path / "one"), **kw)
+    victim = sorted((tmp_path / "cache").glob("*.npz"))[0]
+    victim.unlink()  # Prefect's cached record now points at a missing file
+    workspace_flow(out=str(tmp_path / "two"), **kw)
+    _same_outputs(tmp_path / "one", tmp_path / "two")
+
+
+SCRIPT = """
+import json, sys
+from pipelines.workspace import workspace_flow
+r = workspace_flow(samples=6_400_000, seed=9, chunk_size=100_000, out=sys.argv[1], cache=sys.argv[2],
+                   reach=False, plots=False)
+print("REPORT " + json.dumps(r))
+"""
+
+
+def _env(home: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(
+        PREFECT_HOME=str(home),
+        PREFECT_SERVER_ANALYTICS_ENABLED="false",
+        PYTHONPATH=str(Path(__file__).resolve().parents[2]),
+    )
+    env.pop("PREFECT_API_URL", None)  # each process runs its own temporary server on this PREFECT_HOME
+    return env
+
+
+def test_killed_run_resumes_with_identical_outputs(tmp_path):
+    out, cache, home = tmp_path / "out", tmp_path / "cache", tmp_path / "home"
+    home.mkdir()
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SCRIPT, str(out), str(cache)],
+        env=_env(home), start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    deadline = time.time() + 180
+    done_at_kill = 0
+    while time.time() < deadline:
+        done_at_kill = len(list(cache.glob("*.npz"))) if cache.exists() else 0
+        if done_at_kill >= 4 or proc.poll() is not None:
+            break
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)  # the flow and its temporary Prefect server, mid-run
+    proc.wait()
+    assert 4 <= done_at_kill < 64, f"kill did not land mid-run ({done_at_kill} chunks finished)"
+    assert not out.exists()  # nothing half-written
+    res = subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(out), str(cache)],
+        env=_env(home),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    report = json.loads(next(ln for ln in res.stdout.splitlines() if ln.startswith("REPORT "))[7:])
+    r = report["right"]
+    assert r["chunks_computed"] + r["chunks_reused"] == 64
+    assert r["chunks_reused"] >= done_at_kill - 2  # a chunk written just before the kill may not be recorded
+    cfg = WorkspaceConfig(samples=6_400_000, seed=9, chunk_size=100_000)
+    run_workspace("right", cfg, tmp_path / "engine", None, reach=None, plots=False)
+    _same_outputs(out, tmp_path / "engine")
+
+
+@pytest.mark.parametrize("bad", [{"samples": 0}, {"arm": "both"}, {"layers": -1}])
+def test_flow_rejects_bad_parameters(prefect_harness, tmp_path, bad):
+    from pipelines.workspace import workspace_flow
+
+    with pytest.raises(ValueError):
+        workspace_flow(**{"out": str(tmp_path / "o"), "cache": str(tmp_path / "c"), **bad})
+    assert not (tmp_path / "o").exists()
