@@ -151,9 +151,100 @@ def bench_fk_vectorised(quick: bool) -> dict[str, object]:
     return res
 
 
+def bench_workspace(quick: bool) -> dict[str, object]:
+    """The paper's Monte Carlo at 12,000,000 samples: FK + boundary extraction + pseudo-point removal +
+    fits, in a fresh process (3 repeats, medians; peak RSS), beside a per-configuration Pinocchio loop
+    doing FK alone on the same N; accuracy against arm.md's analytic shell and sphere; and the same
+    analysis as the Prefect flow (temporary local server), whose start and overhead are reported apart."""
+    import tempfile
+
+    n = 2_000_000 if quick else 12_000_000
+    here = Path(__file__).resolve().parent
+    env = dict(os.environ, PYTHONPATH=str(here.parent))
+    runs = []
+    for _ in range(3):
+        res = subprocess.run(
+            [sys.executable, str(here / "workspace_once.py"), str(n), "2"],
+            capture_output=True,
+            text=True,
+            env=env,
+            check=True,
+        )
+        runs.append(json.loads(res.stdout))
+    med = {
+        k: float(np.median([r[k] for r in runs])) for k in ("fk_and_extraction_s", "target_pipeline_s", "peak_rss_mb")
+    }
+    for k in ("merge_s", "boundary_and_pseudo_s", "fits_and_areas_s", "checks_s"):
+        med[k] = float(np.median([r[k] for r in runs]))
+
+    import pinocchio as pin
+
+    spec = default_arm("right")
+    arm = ArmModel(spec)
+    rng = np.random.default_rng(0)
+    model, data, fid = arm.model, arm.data, arm.wrist_frame
+    t0 = time.perf_counter()
+    done = 0
+    while done < n:  # same N, generated in blocks so the baseline is not memory bound
+        q = rng.uniform(spec.lower_rad, spec.upper_rad, (min(1_000_000, n - done), 6))
+        for qi in q:
+            pin.forwardKinematics(model, data, qi)
+            pin.updateFramePlacement(model, data, fid)
+        done += len(q)
+    t_loop = time.perf_counter() - t0
+
+    with tempfile.TemporaryDirectory() as tmp:
+        script = (
+            "import json, sys, time; t0 = time.perf_counter()\n"
+            "from pipelines.workspace import workspace_flow\n"
+            "t1 = time.perf_counter()\n"
+            f"r = workspace_flow(samples={n}, out=sys.argv[1], cache=sys.argv[2], reach=False, plots=False)\n"
+            "print('T', json.dumps({'import_s': t1 - t0, 'flow_s': time.perf_counter() - t1}))\n"
+        )
+        penv = dict(env, PREFECT_HOME=str(Path(tmp) / "home"), PREFECT_SERVER_ANALYTICS_ENABLED="false")
+        flows = []
+        for label in ("cold", "cached"):
+            t0 = time.perf_counter()
+            res = subprocess.run(
+                [sys.executable, "-c", script, str(Path(tmp) / "out"), str(Path(tmp) / "cache")],
+                capture_output=True, text=True, env=penv, check=True,
+            )  # fmt: skip
+            wall = time.perf_counter() - t0
+            line = next(ln for ln in res.stdout.splitlines() if ln.startswith("T "))
+            summary = json.loads((Path(tmp) / "out" / "summary.json").read_text())
+            flows.append({"run": label, "process_wall_s": wall, **json.loads(line[2:]), "summary_run": summary["run"]})
+    prefect_cold = flows[0]
+    res: dict[str, object] = {
+        "samples": n,
+        "repeats": len(runs),
+        "median": med,
+        "runs": runs,
+        "pinocchio_fk_loop_s": t_loop,
+        "speedup_vs_pinocchio_loop": t_loop / med["target_pipeline_s"],
+        "prefect": flows,
+        "prefect_overhead_s": prefect_cold["process_wall_s"] - med["target_pipeline_s"],
+        "accuracy": runs[0]["checks"],
+        "targets": {"pipeline_s_max": 1.5, "speedup_min": 10.0, "peak_rss_mb_max": 1536, "outer_to_sphere_mm_max": 2.0},
+    }
+    res["meets_targets"] = bool(
+        med["target_pipeline_s"] <= 1.5
+        and t_loop / med["target_pipeline_s"] >= 10
+        and med["peak_rss_mb"] <= 1536
+        and runs[0]["checks"]["inside_shell"]
+        and runs[0]["checks"]["outer_distance_to_sphere_mm"]["max"] <= 2.0
+    )
+    print(
+        f"  workspace {n:,}: pipeline {med['target_pipeline_s']:.2f} s (median of 3; FK+extraction "
+        f"{med['fk_and_extraction_s']:.2f} s), pinocchio FK loop {t_loop:.1f} s (x{t_loop / med['target_pipeline_s']:.1f}), "
+        f"peak {med['peak_rss_mb']:.0f} MB, prefect cold run {prefect_cold['process_wall_s']:.1f} s"
+    )
+    return res
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "ik_tracik": bench_ik_tracik,
     "fk_vectorised": bench_fk_vectorised,
+    "workspace": bench_workspace,
 }
 
 

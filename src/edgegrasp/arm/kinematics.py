@@ -89,7 +89,7 @@ def transform_home_point_columns(
     pts: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     for j in range(5, -1, -1):
         w, qj = spec.omega[j], spec.q_points_m[j]
-        a = np.ascontiguousarray(q[:, j])
+        a = q[:, j] if q.flags.f_contiguous else np.ascontiguousarray(q[:, j])
         if pts is None:
             v0 = p0 - qj
             if np.linalg.norm(np.cross(w, v0)) < 1e-15:

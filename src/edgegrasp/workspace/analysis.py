@@ -197,24 +197,25 @@ def analyse(spec: ArmSpec, cfg: WorkspaceConfig, chunks: list[ChunkExtrema]) -> 
     boundary = extract_boundary(merged, grids, cfg.pseudo_factor)
     t_boundary = time.perf_counter()
     z_edges = grids.z_edges_m
-    layers = []
     per_layer_samples = merged.count.reshape(grids.layers, grids.sectors).sum(axis=1)
-    for li in range(grids.layers):
+
+    def one_layer(li: int) -> LayerResult:
         inner, outer = _fit_layer(boundary, li, 0, cfg), _fit_layer(boundary, li, 1, cfg)
         area, occ = _layer_area(merged, grids, li, inner, outer)
-        layers.append(
-            LayerResult(
-                index=li,
-                z_lo_m=float(z_edges[li]),
-                z_hi_m=float(z_edges[li + 1]),
-                samples=int(per_layer_samples[li]),
-                occupied_sectors=occ,
-                inner_fit=inner,
-                outer_fit=outer,
-                area_fit_m2=area,
-                area_grid_m2=float(merged.cells[li].sum()) * cfg.grid_cell_m**2,
-            )
+        return LayerResult(
+            index=li,
+            z_lo_m=float(z_edges[li]),
+            z_hi_m=float(z_edges[li + 1]),
+            samples=int(per_layer_samples[li]),
+            occupied_sectors=occ,
+            inner_fit=inner,
+            outer_fit=outer,
+            area_fit_m2=area,
+            area_grid_m2=float(merged.cells[li].sum()) * cfg.grid_cell_m**2,
         )
+
+    with ThreadPoolExecutor(max_workers=2) as pool:  # layers are independent; LAPACK releases the GIL
+        layers = list(pool.map(one_layer, range(grids.layers)))
     t_fit = time.perf_counter()
     dz = grids.layer_height_m
     q, h = snapshots.get("quarter"), snapshots.get("half")

@@ -16,6 +16,7 @@ in alpha itself.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -108,7 +109,12 @@ class CurveFit:
 
 
 def _vander(t: np.ndarray, degree: int) -> np.ndarray:
-    return t[..., None] ** np.arange(degree + 1)
+    """Columns 1, t, ..., t^degree (by repeated products: float pow is slow)."""
+    V = np.empty((*np.shape(t), degree + 1))
+    V[..., 0] = 1.0
+    for k in range(1, degree + 1):
+        V[..., k] = V[..., k - 1] * t
+    return V
 
 
 def _lstsq(t: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
@@ -170,6 +176,19 @@ def fit_paper(alpha: np.ndarray, rho: np.ndarray, cfg: FitConfig | None = None) 
     return _finish("paper", alpha[order], rho[order], [tuple(p) for p in PAPER_PIECES], cfg.holdout_every)  # type: ignore[misc]
 
 
+@functools.cache
+def _partitions(M: int, max_pieces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every cyclic partition of M candidate breakpoints into 1..max_pieces arcs, padded with -1:
+    (breakpoint index, span in steps) per piece, arrays (n_partitions, max_pieces)."""
+    bps, spans = [], []
+    for n in range(1, max_pieces + 1):
+        for b in itertools.combinations(range(M), n):
+            s = [((b[(j + 1) % n] - b[j]) % M) or M for j in range(n)]
+            bps.append(list(b) + [-1] * (max_pieces - n))
+            spans.append(s + [1] * (max_pieces - n))
+    return np.array(bps), np.array(spans)
+
+
 def _arc_costs(
     a_tr: np.ndarray, r_tr: np.ndarray, a_te: np.ndarray, r_te: np.ndarray, starts: np.ndarray, M: int, D: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -187,11 +206,11 @@ def _arc_costs(
     rel_tr, rel_te = np.mod(a_tr[None, :] - st, TWO_PI), np.mod(a_te[None, :] - st, TWO_PI)
     w_tr, w_te = rel_tr < ln, rel_te < ln
     t_tr, t_te = 2 * rel_tr / ln - 1, 2 * rel_te / ln - 1
-    V = (t_tr[..., None] ** np.arange(D + 1)) * w_tr[..., None]
+    V = _vander(t_tr, D) * w_tr[..., None]
     Q, R = np.linalg.qr(V)
     qty = np.einsum("anj,an->aj", Q, r_tr * w_tr)
     n_tr, n_te = w_tr.sum(axis=1), w_te.sum(axis=1)
-    Vte = t_te[..., None] ** np.arange(D + 1)
+    Vte = _vander(t_te, D)
     cost_a = np.full(len(arcs), np.inf)
     deg_a = np.full(len(arcs), -1)
     eye = np.eye(D + 1)
@@ -220,22 +239,19 @@ def fit_auto(alpha: np.ndarray, rho: np.ndarray, cfg: FitConfig | None = None) -
     a_tr, r_tr, a_te, r_te = alpha[~test], rho[~test], alpha[test], rho[test]
     starts = np.arange(M) * (TWO_PI / M)
     cost, best_deg = _arc_costs(a_tr, r_tr, a_te, r_te, starts, M, D)
-    best: tuple[float, int, list[tuple[float, float, int]]] | None = None
-    candidates: list[tuple[float, int, list[tuple[float, float, int]]]] = []
-    for n_pieces in range(1, cfg.max_pieces + 1):
-        for bps in itertools.combinations(range(M), n_pieces):
-            spans = [((bps[(j + 1) % n_pieces] - bps[j]) % M) or M for j in range(n_pieces)]
-            total = sum(cost[b, s - 1] for b, s in zip(bps, spans, strict=True))
-            if not math.isfinite(total):
-                continue
-            spec = [
-                (float(starts[b]), s * TWO_PI / M, int(best_deg[b, s - 1])) for b, s in zip(bps, spans, strict=True)
-            ]
-            n_coef = sum(d + 1 for *_, d in spec if d >= 0)
-            candidates.append((total, n_coef, spec))
-    if not candidates:
+    bps, spans = _partitions(M, cfg.max_pieces)
+    total = np.where(bps >= 0, cost[np.maximum(bps, 0), spans - 1], 0.0).sum(axis=1)
+    degs = np.where(bps >= 0, best_deg[np.maximum(bps, 0), spans - 1], -1)
+    n_coef = np.where(degs >= 0, degs + 1, 0).sum(axis=1)
+    finite = np.isfinite(total)
+    if not finite.any():
         return fit_paper(alpha, rho, cfg)
-    lowest = min(c[0] for c in candidates)
-    near = [c for c in candidates if c[0] <= lowest * (1 + cfg.tie_tolerance) + 1e-18]
-    best = min(near, key=lambda c: (c[1], c[0]))
-    return _finish("auto", alpha, rho, best[2], cfg.holdout_every)
+    lowest = total[finite].min()
+    near = np.flatnonzero(finite & (total <= lowest * (1 + cfg.tie_tolerance) + 1e-18))
+    pick = near[np.lexsort((total[near], n_coef[near]))[0]]  # fewest coefficients, then lowest error
+    spec = [
+        (float(starts[b]), int(k) * TWO_PI / M, int(best_deg[b, k - 1]))
+        for b, k in zip(bps[pick], spans[pick], strict=True)
+        if b >= 0
+    ]
+    return _finish("auto", alpha, rho, spec, cfg.holdout_every)

@@ -29,7 +29,7 @@ from edgegrasp.arm.spec import ArmSpec
 
 RefPoint = Literal["wrist", "tcp"]
 CHUNK_FORMAT = 1  # bump when the content of a chunk file changes meaning
-MAX_AUTO_CHUNK = 1_000_000  # samples per chunk when the size is chosen automatically
+MAX_AUTO_CHUNK = 500_000  # samples per chunk when the size is chosen automatically (cache-friendlier)
 GRID_LADDER_M = (0.005, 0.01, 0.02, 0.025, 0.04, 0.05)
 
 
@@ -136,21 +136,25 @@ def home_point(spec: ArmSpec, point: RefPoint) -> np.ndarray:
     return spec.p_BF_home_m if point == "wrist" else spec.M_G[:3, 3]
 
 
-def sample_joint_angles(spec: ArmSpec, n: int, seed: int, chunk_index: int) -> np.ndarray:
-    """(n, 6) float32: alpha = alpha_min + (alpha_max - alpha_min) * rand, rand from rng([seed, chunk])."""
+def _joint_rows(spec: ArmSpec, n: int, seed: int, chunk_index: int) -> np.ndarray:
+    """(6, n) float32, one contiguous row per joint: alpha = alpha_min + (alpha_max - alpha_min) * rand."""
     rng = np.random.default_rng([seed, chunk_index])
-    lo = spec.lower_rad.astype(np.float32)
-    span = (spec.upper_rad - spec.lower_rad).astype(np.float32)
-    q = rng.random((n, 6), dtype=np.float32)
-    q *= span
-    q += lo
+    q = rng.random((6, n), dtype=np.float32)
+    for j in range(6):
+        q[j] *= np.float32(spec.upper_rad[j] - spec.lower_rad[j])
+        q[j] += np.float32(spec.lower_rad[j])
     return q
+
+
+def sample_joint_angles(spec: ArmSpec, n: int, seed: int, chunk_index: int) -> np.ndarray:
+    """(n, 6) float32 joint samples of chunk ``chunk_index``, drawn from rng([seed, chunk_index])."""
+    return _joint_rows(spec, n, seed, chunk_index).T
 
 
 def sample_points(spec: ArmSpec, cfg: WorkspaceConfig, chunk_index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The chunk's cloud as x, y, z columns, each (n,) float32 in B."""
-    q = sample_joint_angles(spec, cfg.chunk_samples(chunk_index), cfg.seed, chunk_index)
-    return transform_home_point_columns(spec, q, home_point(spec, cfg.point))
+    rows = _joint_rows(spec, cfg.chunk_samples(chunk_index), cfg.seed, chunk_index)
+    return transform_home_point_columns(spec, rows.T, home_point(spec, cfg.point))
 
 
 @dataclass
@@ -275,8 +279,12 @@ def reduce_points(x: np.ndarray, y: np.ndarray, z: np.ndarray, grids: Grids) -> 
     iy = _grid_index(ys, -h, grids.grid_cell_m, nc)
     cells = np.zeros(L * nc * nc, dtype=bool)
     cells[(layer * nc + ix) * nc + iy] = True
-    vx = _grid_index(xs, -h, grids.voxel_m, nv)
-    vy = _grid_index(ys, -h, grids.voxel_m, nv)
+    ratio = grids.voxel_m / grids.grid_cell_m
+    if abs(ratio - round(ratio)) < 1e-9 and nv * round(ratio) >= nc:  # voxels are whole cells: reuse the indices
+        k = round(ratio)
+        vx, vy = ix // k, iy // k
+    else:
+        vx, vy = _grid_index(xs, -h, grids.voxel_m, nv), _grid_index(ys, -h, grids.voxel_m, nv)
     vz = _grid_index(zs, -h, grids.voxel_m, nv)
     voxels = np.zeros(nv**3, dtype=bool)
     voxels[(vx * nv + vy) * nv + vz] = True
