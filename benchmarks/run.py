@@ -235,7 +235,8 @@ def bench_workspace(quick: bool) -> dict[str, object]:
     )
     print(
         f"  workspace {n:,}: pipeline {med['target_pipeline_s']:.2f} s (median of 3; FK+extraction "
-        f"{med['fk_and_extraction_s']:.2f} s), pinocchio FK loop {t_loop:.1f} s (x{t_loop / med['target_pipeline_s']:.1f}), "
+        f"{med['fk_and_extraction_s']:.2f} s), pinocchio FK loop {t_loop:.1f} s "
+        f"(x{t_loop / med['target_pipeline_s']:.1f}), "
         f"peak {med['peak_rss_mb']:.0f} MB, prefect cold run {prefect_cold['process_wall_s']:.1f} s"
     )
     return res

@@ -3,7 +3,8 @@
 1. Forward kinematics: the screw-theory PoE against Pinocchio (loading the generated URDF) on random
    configurations. 2. IK round trips (FK of random q, then IK from a random seed), closed form + DLS
    and DLS alone. 3. Grasp reachability of the arm.md grasp family over the table region in front of
-   the right shoulder. Writes the URDFs and ``demo_report.json`` into the output folder.
+   the right shoulder. 4. The workspace analysis of both arms at 500,000 samples (plots included).
+   Writes the URDFs, ``workspace/`` and ``demo_report.json`` into the output folder.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ TABLE_Y_M = (-0.30, 0.10)
 GRASP_Z_M = -0.30
 GRID_STEP_M = 0.05
 OBJECT_YAW_SAMPLES = 4
+WORKSPACE_SAMPLES = 500_000
 
 
 def _ik_round_trips(arm: ArmModel, n: int, seed: int, method: str) -> dict[str, object]:
@@ -81,6 +83,18 @@ def run_demo(out: Path, samples: int, seed: int, echo: Callable[[str], None]) ->
         f"{rmap.fraction_family.mean():.3f} of the family members"
     )
 
+    from edgegrasp.workspace.run import ReachConfig, run_workspace
+    from edgegrasp.workspace.sampling import WorkspaceConfig
+
+    t0 = time.perf_counter()
+    ws_cfg = WorkspaceConfig(samples=WORKSPACE_SAMPLES, seed=seed)
+    ws = run_workspace("dual", ws_cfg, out / "workspace", None, reach=ReachConfig())
+    right = ws["right"]
+    echo(
+        f"4. Workspace, Monte Carlo with {WORKSPACE_SAMPLES:,} samples per arm ({time.perf_counter() - t0:.1f} s): "
+        f"volume {right['volume_m3']:.3f} m^3 per arm, cooperative {ws['cooperative_volume_m3']:.3f} m^3; "  # type: ignore[index]
+        f"plots in {out / 'workspace'}/{{right,left,dual}}/*.png"
+    )
     urdfs = {
         "right_arm": write_urdf(arm_urdf(default_arm("right")), out / "right_arm.urdf"),
         "left_arm": write_urdf(arm_urdf(default_arm("left")), out / "left_arm.urdf"),
@@ -99,5 +113,6 @@ def run_demo(out: Path, samples: int, seed: int, echo: Callable[[str], None]) ->
             "fraction_family": rmap.fraction_family.tolist(),
         },
         "urdf": {k: str(v) for k, v in urdfs.items()},
+        "workspace": ws,
     }
     return atomic_write_text(out / "demo_report.json", json.dumps(report, indent=2) + "\n")

@@ -1,0 +1,28 @@
+"""Serve edgegrasp's deployments from this process (``prefect deployment run NAME/default``).
+
+    PREFECT_API_URL=http://127.0.0.1:4200/api python pipelines/serve.py
+
+Deployments: ``workspace/default`` (the offline workspace analysis). Parameters can be overridden per
+run, e.g. ``prefect deployment run workspace/default --param samples=12000000 --param arm=dual``.
+"""
+
+from __future__ import annotations
+
+from prefect import serve
+from prefect.deployments.runner import RunnerDeployment
+
+from pipelines.workspace import workspace_flow
+
+
+def deployments() -> list[RunnerDeployment]:
+    return [
+        workspace_flow.to_deployment(
+            name="default",
+            description="Monte Carlo workspace analysis of the arm (boundaries, fits, areas, dual arm, reachability).",
+            parameters={"samples": 500_000, "seed": 0, "out": "recordings/workspace", "arm": "right"},
+        )
+    ]
+
+
+if __name__ == "__main__":
+    serve(*deployments())

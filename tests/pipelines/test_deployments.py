@@ -1,0 +1,89 @@
+"""Deployments against a real Prefect server started here, on 127.0.0.1 with a temporary PREFECT_HOME."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+PREFECT = str(Path(sys.executable).parent / "prefect")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_http(url: str, timeout_s: float) -> None:
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        try:
+            with urllib.request.urlopen(url, timeout=2) as r:
+                if r.status == 200:
+                    return
+        except OSError:
+            time.sleep(0.5)
+    raise TimeoutError(f"{url} did not answer within {timeout_s} s")
+
+
+@pytest.fixture(scope="module")
+def prefect_server(tmp_path_factory):
+    home = tmp_path_factory.mktemp("server_home")
+    port = _free_port()
+    env = dict(os.environ, PREFECT_HOME=str(home), PREFECT_SERVER_ANALYTICS_ENABLED="false", PYTHONPATH=str(REPO))
+    env.pop("PREFECT_API_URL", None)
+    log = open(home / "server.log", "w")  # noqa: SIM115
+    server = subprocess.Popen(
+        [PREFECT, "server", "start", "--host", "127.0.0.1", "--port", str(port)],
+        env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    api = f"http://127.0.0.1:{port}/api"
+    try:
+        _wait_http(f"{api}/health", 120)
+        yield dict(env, PREFECT_API_URL=api)
+    finally:
+        server.terminate()
+        try:
+            server.wait(30)
+        except subprocess.TimeoutExpired:
+            server.kill()
+        log.close()
+
+
+def test_workspace_deployment_runs(prefect_server, tmp_path):
+    env = prefect_server
+    serve_log = open(tmp_path / "serve.log", "w")  # noqa: SIM115
+    serving = subprocess.Popen(
+        [sys.executable, str(REPO / "pipelines" / "serve.py")], env=env, cwd=REPO, stdout=serve_log,
+        stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    try:
+        out, cache = tmp_path / "ws", tmp_path / "cache"
+        deadline = time.time() + 120
+        while True:  # wait until the deployment is registered
+            ls = subprocess.run([PREFECT, "deployment", "ls"], env=env, capture_output=True, text=True)
+            if "workspace/default" in ls.stdout or time.time() > deadline:
+                break
+            time.sleep(1)
+        run = subprocess.run(
+            [PREFECT, "deployment", "run", "workspace/default", "--param", "samples=100000",
+             "--param", f"out={out}", "--param", f"cache={cache}", "--param", "reach=false", "--watch"],
+            env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["samples"] == 100_000 and summary["run"]["chunks_computed"] == 4
+    finally:
+        serving.terminate()
+        try:
+            serving.wait(30)
+        except subprocess.TimeoutExpired:
+            serving.kill()
+        serve_log.close()
