@@ -39,7 +39,7 @@ def prefect_server(tmp_path_factory):
     port = _free_port()
     env = dict(os.environ, PREFECT_HOME=str(home), PREFECT_SERVER_ANALYTICS_ENABLED="false", PYTHONPATH=str(REPO))
     env.pop("PREFECT_API_URL", None)
-    log = open(home / "server.log", "w")  # noqa: SIM115
+    log = open(home / "server.log", "w")
     server = subprocess.Popen(
         [PREFECT, "server", "start", "--host", "127.0.0.1", "--port", str(port)],
         env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
@@ -59,7 +59,7 @@ def prefect_server(tmp_path_factory):
 
 def test_workspace_deployment_runs(prefect_server, tmp_path):
     env = prefect_server
-    serve_log = open(tmp_path / "serve.log", "w")  # noqa: SIM115
+    serve_log = open(tmp_path / "serve.log", "w")
     serving = subprocess.Popen(
         [sys.executable, str(REPO / "pipelines" / "serve.py")], env=env, cwd=REPO, stdout=serve_log,
         stderr=subprocess.STDOUT, start_new_session=True,
