@@ -25,9 +25,10 @@ from prefect.cache_policies import NO_CACHE
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
+from edgegrasp.atomic import commit_output_dir, new_output_dir
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse
 from edgegrasp.workspace.dual import cooperative
-from edgegrasp.workspace.outputs import commit_output_dir, new_output_dir, write_dual, write_summary
+from edgegrasp.workspace.outputs import write_dual, write_summary
 from edgegrasp.workspace.run import ReachConfig, arm_specs, write_arm_folder
 from edgegrasp.workspace.sampling import ChunkExtrema, WorkspaceConfig, chunk_key, compute_chunk
 from edgegrasp.workspace.store import ChunkStore, default_store_dir

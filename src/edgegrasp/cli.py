@@ -253,6 +253,39 @@ def workspace(
     _print(report)
 
 
+@app.command("calibrate-camera")
+def calibrate_camera(
+    images: Annotated[Path, typer.Option("--images", help="Folder of board images (png, jpg, ...).")],
+    board: Annotated[
+        str,
+        typer.Option(
+            "--board",
+            help="chessboard:COLSxROWS:SQUARE_M (inner corners) or charuco:SQUARES_XxSQUARES_Y:SQUARE_M:MARKER_M:DICT",
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (intrinsics.json, YAMLs, corner images, plot).")],
+    outlier_factor: Annotated[float, typer.Option(help="Drop views whose RMS exceeds this x the median.")] = 3.0,
+    subpix_window: Annotated[int, typer.Option(help="cornerSubPix half window, px.")] = 5,
+) -> None:
+    """Zhang calibration of a camera from a folder of real board images (OpenCV, outlier views dropped)."""
+    from edgegrasp.camera.board import BoardSpec
+    from edgegrasp.camera.calibration import CalibrationConfig
+    from edgegrasp.camera.images import calibrate_images
+
+    spec = BoardSpec.parse(board)
+    if not (outlier_factor > 1.0) or subpix_window < 1:
+        raise InputError("--outlier-factor must exceed 1 and --subpix-window be at least 1")
+    try:
+        intr = calibrate_images(images, spec, out, CalibrationConfig(outlier_factor=outlier_factor), subpix_window)
+    except OSError as exc:
+        raise InputError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    d = intr.to_json_dict()
+    _print(
+        {k: d[k] for k in ("camera_matrix", "dist_coeffs", "rms_px", "views_used", "views_rejected")}
+        | {"out": str(out)}
+    )
+
+
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(

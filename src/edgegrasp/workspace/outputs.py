@@ -19,9 +19,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
-import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -29,35 +26,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from edgegrasp.atomic import atomic_write_text, current_umask
+from edgegrasp.atomic import atomic_write_text
 from edgegrasp.workspace.analysis import WorkspaceAnalysis
 from edgegrasp.workspace.dual import DualResult, arm_voxels
 from edgegrasp.workspace.query import voxels_table
 
 SUMMARY_FORMAT = 1
-
-
-def new_output_dir(final: Path) -> Path:
-    """A fresh temporary folder beside ``final`` (same file system, so the final rename is atomic)."""
-    final = Path(final)
-    parent = final.parent if str(final.parent) else Path(".")
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=parent))
-    os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; the result is an ordinary folder
-    return tmp
-
-
-def commit_output_dir(tmp: Path, final: Path) -> Path:
-    """Move the finished temporary folder to ``final``, replacing an older result there."""
-    final = Path(final)
-    old = None
-    if final.exists():
-        old = final.with_name(f".{final.name}.old-{os.getpid()}")
-        os.replace(final, old)
-    os.replace(tmp, final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-    return final
 
 
 def _json(path: Path, obj: object) -> Path:

@@ -17,12 +17,11 @@ from typing import Literal
 import numpy as np
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
+from edgegrasp.atomic import commit_output_dir, new_output_dir
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, run_chunks
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import (
     cloud_chunks_to_files,
-    commit_output_dir,
-    new_output_dir,
     write_arm,
     write_dual,
     write_reachability,

@@ -1,0 +1,1 @@
+"""The camera: boards, Zhang calibration, undistortion, and the calibration stage over image folders."""
