@@ -1,0 +1,94 @@
+"""The run directory: a versioned contract every stage writes into and every reader checks.
+
+    RUN/
+      meta/info.json      format version, scenario, code version, per-stage files with sha256
+      capture.mcap        frames, calibration, transforms, scene (the capture stage)
+      <stage files>       each later stage's MCAP / Parquet / JSON
+
+Readers refuse an unknown format version with a clear message. info.json is rewritten atomically each
+time a stage registers its files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from edgegrasp import __version__
+from edgegrasp.atomic import atomic_write_text
+
+FORMAT_VERSION = 1
+INFO = Path("meta") / "info.json"
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass
+class RunDir:
+    """A run directory and its metadata."""
+
+    root: Path
+    info: dict
+
+    @staticmethod
+    def create(root: str | Path, scenario: dict, code_version: str = __version__) -> RunDir:
+        """Start a run (the folder may exist; an existing info.json is replaced)."""
+        r = RunDir(
+            Path(root),
+            {"format_version": FORMAT_VERSION, "code_version": code_version, "scenario": scenario, "stages": {}},
+        )
+        (r.root / "meta").mkdir(parents=True, exist_ok=True)
+        r._write()
+        return r
+
+    @staticmethod
+    def open(root: str | Path) -> RunDir:
+        """Open an existing run; ValueError if it is not one or its format is unknown."""
+        path = Path(root) / INFO
+        try:
+            info = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{root} is not an edgegrasp run (no {INFO})") from None
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"cannot read {path}: {exc}") from None
+        version = info.get("format_version")
+        if version != FORMAT_VERSION:
+            raise ValueError(
+                f"{root}: recording format version {version!r} is not supported (this edgegrasp reads {FORMAT_VERSION})"
+            )
+        return RunDir(Path(root), info)
+
+    def _write(self) -> None:
+        atomic_write_text(self.root / INFO, json.dumps(self.info, indent=2, sort_keys=True) + "\n")
+
+    def path(self, name: str) -> Path:
+        return self.root / name
+
+    def register(self, stage: str, files: list[Path | str]) -> None:
+        """Record a stage's files (relative to the run) with size and sha256."""
+        entries = []
+        for f in files:
+            p = self.root / f if not Path(f).is_absolute() else Path(f)
+            entries.append({"path": str(p.relative_to(self.root)), "bytes": p.stat().st_size, "sha256": sha256_file(p)})
+        self.info["stages"][stage] = entries
+        self._write()
+
+    def verify(self) -> list[str]:
+        """Problems found (missing files, changed hashes); empty when the run is intact."""
+        problems = []
+        for stage, entries in self.info["stages"].items():
+            for e in entries:
+                p = self.root / e["path"]
+                if not p.is_file():
+                    problems.append(f"{stage}: {e['path']} is missing")
+                elif sha256_file(p) != e["sha256"]:
+                    problems.append(f"{stage}: {e['path']} changed since it was written")
+        return problems

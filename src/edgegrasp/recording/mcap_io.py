@@ -1,0 +1,223 @@
+"""MCAP recordings with Foxglove's well-known schemas (foxglove-sdk, protobuf), and their reading.
+
+Measured pitfalls, handled here:
+- foxglove-sdk's global context writes every message into every open file: each Recorder owns a
+  ``foxglove.Context`` and its channels.
+- ``open_mcap`` refuses to overwrite: we write to a temporary name and rename on close, so a reader
+  never sees half a file under the final name.
+- a crash leaves no summary, so the seeking reader fails; the writer flushes at least every
+  ``flush_interval_s`` (a crash loses at most that much), and :func:`recover` reads what reached the
+  disk with a non-seeking pass, CRC checks off, in file order.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import foxglove
+import numpy as np
+from foxglove import messages as fm
+from foxglove.channels import (
+    CameraCalibrationChannel,
+    FrameTransformChannel,
+    ImageAnnotationsChannel,
+    PointCloudChannel,
+    RawImageChannel,
+    SceneUpdateChannel,
+)
+from mcap.reader import NonSeekingReader, make_reader
+
+from edgegrasp.frames import R_to_quat_xyzw
+
+_CHANNEL_TYPES = {
+    "raw_image": RawImageChannel,
+    "camera_calibration": CameraCalibrationChannel,
+    "frame_transform": FrameTransformChannel,
+    "image_annotations": ImageAnnotationsChannel,
+    "point_cloud": PointCloudChannel,
+    "scene_update": SceneUpdateChannel,
+}
+
+
+def timestamp(t_ns: int) -> fm.Timestamp:
+    return fm.Timestamp(sec=int(t_ns // 1_000_000_000), nsec=int(t_ns % 1_000_000_000))
+
+
+def _vec_quat(X: np.ndarray) -> tuple[fm.Vector3, fm.Quaternion]:
+    q = R_to_quat_xyzw(X[:3, :3])
+    return (
+        fm.Vector3(x=float(X[0, 3]), y=float(X[1, 3]), z=float(X[2, 3])),
+        fm.Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+    )
+
+
+def pose_msg(X: np.ndarray) -> fm.Pose:
+    """foxglove Pose of a transform X (4, 4)."""
+    p, q = _vec_quat(X)
+    return fm.Pose(position=p, orientation=q)
+
+
+class Recorder:
+    """One MCAP file, written to ``<name>.tmp`` and renamed to its final name by :meth:`close`."""
+
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
+        self.path = Path(path)
+        self.tmp = self.path.with_name(self.path.name + ".tmp")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.tmp.exists():
+            self.tmp.unlink()
+        self.ctx = foxglove.Context()
+        self.writer = foxglove.open_mcap(str(self.tmp), context=self.ctx)
+        self.flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        self._channels: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self._closed = False
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:  # type: ignore[no-untyped-def]
+        if exc_type is None:
+            self.close()
+        else:  # leave the .tmp behind for recover(), never a final file
+            self.writer.close()
+            self._closed = True
+
+    def _channel(self, topic: str, kind: str, schema: dict | None = None):  # type: ignore[no-untyped-def]
+        ch = self._channels.get(topic)
+        if ch is None:
+            if kind == "json":
+                sch = dict(schema or {"type": "object"})
+                name = str(sch.pop("title", "edgegrasp" + topic.replace("/", ".")))
+                fs = foxglove.Schema(name=name, encoding="jsonschema", data=json.dumps(sch).encode())
+                ch = foxglove.Channel(topic, schema=fs, message_encoding="json", context=self.ctx)
+            else:
+                ch = _CHANNEL_TYPES[kind](topic, context=self.ctx)
+            self._channels[topic] = ch
+        return ch
+
+    def _log(self, topic: str, kind: str, msg: object, t_ns: int, schema: dict | None = None) -> None:
+        self._channel(topic, kind, schema).log(msg, log_time=int(t_ns))  # type: ignore[attr-defined]
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_interval_s:
+            self.writer.flush()
+            self._last_flush = now
+
+    # --- message helpers ------------------------------------------------------------------------
+    def image_rgb(self, topic: str, rgb: np.ndarray, frame_id: str, t_ns: int) -> None:
+        h, w = rgb.shape[:2]
+        data = np.ascontiguousarray(rgb, dtype=np.uint8).tobytes()
+        msg = fm.RawImage(
+            timestamp=timestamp(t_ns), frame_id=frame_id, width=w, height=h, encoding="rgb8", step=3 * w, data=data
+        )
+        self._log(topic, "raw_image", msg, t_ns)
+
+    def image_depth(self, topic: str, depth_m: np.ndarray, frame_id: str, t_ns: int) -> None:
+        h, w = depth_m.shape
+        data = np.ascontiguousarray(depth_m, dtype="<f4").tobytes()
+        msg = fm.RawImage(
+            timestamp=timestamp(t_ns), frame_id=frame_id, width=w, height=h, encoding="32FC1", step=4 * w, data=data
+        )
+        self._log(topic, "raw_image", msg, t_ns)
+
+    def camera_calibration(
+        self, topic: str, K: np.ndarray, dist: np.ndarray, size_px: tuple[int, int], frame_id: str, t_ns: int
+    ) -> None:
+        P = np.hstack([K, np.zeros((3, 1))])
+        msg = fm.CameraCalibration(
+            timestamp=timestamp(t_ns), frame_id=frame_id, width=int(size_px[0]), height=int(size_px[1]),
+            distortion_model="plumb_bob", D=[float(v) for v in dist], K=[float(v) for v in K.ravel()],
+            R=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], P=[float(v) for v in P.ravel()],
+        )  # fmt: skip
+        self._log(topic, "camera_calibration", msg, t_ns)
+
+    def transform(self, parent: str, child: str, X_parent_child: np.ndarray, t_ns: int, topic: str = "/tf") -> None:
+        p, q = _vec_quat(X_parent_child)
+        msg = fm.FrameTransform(timestamp=timestamp(t_ns), parent_frame_id=parent, child_frame_id=child,
+                                translation=p, rotation=q)  # fmt: skip
+        self._log(topic, "frame_transform", msg, t_ns)
+
+    def scene(self, topic: str, entities: list[fm.SceneEntity], t_ns: int) -> None:
+        self._log(topic, "scene_update", fm.SceneUpdate(entities=entities), t_ns)
+
+    def annotations(self, topic: str, msg: fm.ImageAnnotations, t_ns: int) -> None:
+        self._log(topic, "image_annotations", msg, t_ns)
+
+    def point_cloud(self, topic: str, xyz: np.ndarray, frame_id: str, t_ns: int) -> None:
+        f32 = fm.PackedElementFieldNumericType.Float32
+        fields = [fm.PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")]
+        msg = fm.PointCloud(timestamp=timestamp(t_ns), frame_id=frame_id, pose=pose_msg(np.eye(4)), point_stride=12,
+                            fields=fields, data=np.ascontiguousarray(xyz, dtype="<f4").tobytes())  # fmt: skip
+        self._log(topic, "point_cloud", msg, t_ns)
+
+    def record(self, topic: str, obj: dict, t_ns: int, schema: dict | None = None) -> None:
+        """One of our own records as JSON (with its JSON schema on the channel)."""
+        self._log(topic, "json", json.loads(json.dumps(obj)), t_ns, schema)
+
+    def close(self) -> Path:
+        """Finish the file (summary, indexes) and move it to its final name."""
+        if not self._closed:
+            self.writer.close()
+            self._closed = True
+            os.replace(self.tmp, self.path)
+        return self.path
+
+
+class JsonDecoderFactory:
+    """mcap decoder for our JSON channels."""
+
+    def decoder_for(self, message_encoding: str, schema):  # type: ignore[no-untyped-def]
+        if message_encoding == "json":
+            return lambda data: json.loads(data)
+        return None
+
+
+def read_messages(
+    path: str | Path, topics: list[str] | None = None, decode: bool = True
+) -> Iterator[tuple[str, str, int, object]]:
+    """(topic, schema name, log_time ns, decoded message or JSON dict) of a complete recording."""
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()] if decode else [])
+        if decode:
+            for schema, channel, message, obj in reader.iter_decoded_messages(topics=topics):
+                yield channel.topic, schema.name if schema else "", message.log_time, obj
+        else:
+            for schema, channel, message in reader.iter_messages(topics=topics):
+                yield channel.topic, schema.name if schema else "", message.log_time, message.data
+
+
+def summary_counts(path: str | Path) -> dict[str, tuple[str, int]]:
+    """{topic: (schema name, message count)} from a complete recording's summary."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    if summary is None or summary.statistics is None:
+        raise ValueError(f"{path} has no summary (an interrupted recording? use recover())")
+    out = {}
+    for cid, ch in summary.channels.items():
+        schema = summary.schemas.get(ch.schema_id)
+        out[ch.topic] = (schema.name if schema else "", summary.statistics.channel_message_counts.get(cid, 0))
+    return out
+
+
+def recover(path: str | Path) -> tuple[list[tuple[str, str, int, bytes]], bool]:
+    """Messages of an interrupted (or truncated) recording, in file order: ([(topic, schema, time,
+    data)], complete). ``complete`` is False when the file ended early."""
+    out: list[tuple[str, str, int, bytes]] = []
+    complete = True
+    with open(path, "rb") as f:
+        try:
+            for schema, channel, message in NonSeekingReader(f, validate_crcs=False).iter_messages(
+                log_time_order=False
+            ):
+                out.append((channel.topic, schema.name if schema else "", message.log_time, message.data))
+        except Exception:  # the end of a truncated file: whatever kind of record was cut
+            complete = False
+    return out, complete

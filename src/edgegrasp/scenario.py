@@ -1,0 +1,201 @@
+"""The one frozen Scenario that owns a run's configuration and seed (design/STYLE.md section 6).
+
+World W: z up, floor at z = 0; the torso T stands at X_WT (shoulders at 1.0 m). The table top is near
+z_B = -0.33 m in the right arm's base. A fixed RGB-D camera C (OpenCV axes) looks down at the grasp
+zone from X_WC (eye-to-hand). Randomness for a trial comes from ``np.random.default_rng([seed, ...])``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from edgegrasp.arm.spec import default_arm
+from edgegrasp.frames import inv_X, make_X
+
+SCENARIO_FORMAT = 1
+
+
+def look_at(eye_W: np.ndarray, target_W: np.ndarray, up_W: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+    """X_WC of an OpenCV camera at eye looking at target (z forward, x right, y down)."""
+    z = np.asarray(target_W, float) - np.asarray(eye_W, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up_W)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, np.array([1.0, 0.0, 0.0]))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return make_X(np.column_stack([x, y, z]), np.asarray(eye_W, float))
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Ground-truth camera: pinhole K, Brown-Conrady distortion, pose, sensor noise."""
+
+    width_px: int = 640
+    height_px: int = 480
+    fx_px: float = 600.0
+    fy_px: float = 600.0
+    cx_px: float = 322.5
+    cy_px: float = 236.0
+    dist: tuple[float, float, float, float, float] = (-0.12, 0.06, 0.0008, -0.0006, -0.01)  # k1 k2 p1 p2 k3
+    eye_W_m: tuple[float, float, float] = (0.78, -0.30, 1.40)
+    target_W_m: tuple[float, float, float] = (0.27, -0.30, 0.67)
+    near_m: float = 0.05
+    far_m: float = 4.0
+    supersample: int = 3  # render s x s samples per pixel (odd: depth at the exact pixel centre)
+    colour_noise_std: float = 1.5  # 8-bit levels
+    depth_noise_m: tuple[float, float] = (0.0005, 0.0015)  # std = a + b z^2
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]])
+
+    @property
+    def X_WC(self) -> np.ndarray:
+        return look_at(np.array(self.eye_W_m), np.array(self.target_W_m))
+
+    @property
+    def size_px(self) -> tuple[int, int]:
+        return (self.width_px, self.height_px)
+
+    def nominal_K(self) -> np.ndarray:
+        """What a datasheet would say: fx = fy = nominal focal, principal point at the image centre."""
+        f = round(0.5 * (self.fx_px + self.fy_px), -1)
+        return np.array([[f, 0.0, self.width_px / 2], [0.0, f, self.height_px / 2], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Lighting:
+    direction_W: tuple[float, float, float] = (0.4, 0.3, 1.0)  # towards the light
+    colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    ambient: float = 0.55
+    diffuse: float = 0.45
+    specular: float = 0.05
+    shadows: bool = True
+    intensity: float = 1.0  # scales the rendered colour (robustness sweeps: 0.3 .. 1.5)
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """Table top centred at centre_B (in the right arm's base frame) with its top face at top_z_B."""
+
+    centre_xy_B_m: tuple[float, float] = (0.32, -0.10)
+    size_xy_m: tuple[float, float] = (0.50, 0.80)
+    top_z_B_m: float = -0.33
+    thickness_m: float = 0.04
+    rgba: tuple[float, float, float, float] = (0.62, 0.52, 0.40, 1.0)
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A box (size = lx, ly, lz) or cylinder (size = diameter, diameter, height) resting on the table."""
+
+    name: str
+    kind: str
+    size_m: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
+    xy_B_m: tuple[float, float]
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    seed: int = 0
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    lighting: Lighting = field(default_factory=Lighting)
+    table: TableSpec = field(default_factory=TableSpec)
+    torso_W_m: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    board: str = "chessboard:9x6:0.03"
+    board_margin_m: float = 0.02
+    calibration_views: int = 20
+    objects: tuple[ObjectSpec, ...] = ()
+
+    @property
+    def X_WT(self) -> np.ndarray:
+        return make_X(np.eye(3), np.array(self.torso_W_m))
+
+    @property
+    def X_WB(self) -> np.ndarray:
+        """The right arm's base in W."""
+        return self.X_WT @ default_arm("right").X_TB
+
+    @property
+    def X_BC(self) -> np.ndarray:
+        """Ground truth: the camera in the right arm's base (what hand-eye calibration estimates)."""
+        return inv_X(self.X_WB) @ self.camera.X_WC
+
+    def to_json_dict(self) -> dict:
+        d = asdict(self)
+        d["format"] = SCENARIO_FORMAT
+        return d
+
+    @staticmethod
+    def from_json_dict(d: dict) -> Scenario:
+        if d.get("format") != SCENARIO_FORMAT:
+            raise ValueError(f"unknown scenario format {d.get('format')!r} (expected {SCENARIO_FORMAT})")
+        d = {k: v for k, v in d.items() if k != "format"}
+
+        def tup(x):  # type: ignore[no-untyped-def]
+            return tuple(tup(v) for v in x) if isinstance(x, list) else x
+
+        cam = CameraSpec(**{k: tup(v) for k, v in d.pop("camera").items()})
+        light = Lighting(**{k: tup(v) for k, v in d.pop("lighting").items()})
+        table = TableSpec(**{k: tup(v) for k, v in d.pop("table").items()})
+        objs = tuple(ObjectSpec(**{k: tup(v) for k, v in o.items()}) for o in d.pop("objects"))
+        return Scenario(camera=cam, lighting=light, table=table, objects=objs, **{k: tup(v) for k, v in d.items()})
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_json_dict(), sort_keys=True)
+
+
+PALETTE = {
+    "red": (0.85, 0.15, 0.12, 1.0),
+    "green": (0.15, 0.65, 0.25, 1.0),
+    "blue": (0.15, 0.30, 0.85, 1.0),
+    "yellow": (0.92, 0.80, 0.12, 1.0),
+    "wood": (0.58, 0.48, 0.36, 1.0),  # close to the table's colour: found by depth edges, not colour
+    "grey": (0.45, 0.45, 0.47, 1.0),
+}
+
+
+def place_objects(seed: int, trial: int, n: int, table: TableSpec, reachable=None) -> tuple[ObjectSpec, ...]:  # type: ignore[no-untyped-def]
+    """n objects (3 to 6 cm boxes and cylinders) on the table by rng([seed, trial]); each centre is
+    accepted only if ``reachable(x_B, y_B)`` says so (the grasp-reachable zone) and it keeps clear of
+    the others."""
+    rng = np.random.default_rng([seed, trial, 7])
+    names = list(PALETTE)
+    out: list[ObjectSpec] = []
+    tries = 0
+    while len(out) < n and tries < 2000:
+        tries += 1
+        x = rng.uniform(0.15, 0.35)
+        y = rng.uniform(-0.30, 0.10)
+        kind = "box" if rng.random() < 0.6 else "cylinder"
+        if kind == "box":
+            size = (rng.uniform(0.03, 0.06), rng.uniform(0.03, 0.06), rng.uniform(0.03, 0.06))
+        else:
+            d = rng.uniform(0.03, 0.06)
+            size = (d, d, rng.uniform(0.03, 0.06))
+        radius = 0.5 * math.hypot(size[0], size[1])
+        if any(
+            math.hypot(x - o.xy_B_m[0], y - o.xy_B_m[1]) < radius + 0.5 * math.hypot(*o.size_m[:2]) + 0.02 for o in out
+        ):
+            continue
+        if reachable is not None and not reachable(x, y):
+            continue
+        colour = names[int(rng.integers(len(names)))]
+        out.append(
+            ObjectSpec(
+                f"{colour}_{kind}_{len(out)}", kind, size, PALETTE[colour], (x, y), float(rng.uniform(0, math.pi))
+            )
+        )
+    return tuple(out)
+
+
+def default_scenario(seed: int = 0, n_objects: int = 3) -> Scenario:
+    s = Scenario(seed=seed)
+    return replace(s, objects=place_objects(seed, 0, n_objects, s.table))

@@ -1,0 +1,145 @@
+"""A real lens on PyBullet's pinhole renderer: exact K <-> OpenGL conversion, distortion by remapping.
+
+Conventions (converted here and nowhere else): OpenCV pixel (u, v) = (0, 0) is the centre of the top-left
+pixel; K maps camera-frame points (C: x right, y down, z forward) to those coordinates. OpenGL's camera
+frame Cgl looks down -z with y up: X_WCgl = X_WC @ diag(1, -1, -1, 1). Normalised device x = -1 is the
+left edge of pixel 0, so pixel centre u sits at x_ndc = 2 (u + 0.5) / W - 1 (and v at
+y_ndc = 1 - 2 (v + 0.5) / H, image rows top-down). PyBullet takes matrices column-major.
+
+Distortion: PyBullet renders an ideal pinhole image (with a margin, so every distorted pixel has a source);
+each output pixel p is mapped to its undistorted position K * undistort(p) and sampled there (bilinear for
+colour, nearest for depth and segmentation). Colour is rendered with s x s supersampling and box-filtered,
+so edges are antialiased like a real sensor's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from edgegrasp.frames import inv_X
+
+_GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def gl_view_matrix(X_WC: np.ndarray) -> list[float]:
+    """PyBullet/OpenGL view matrix (column-major 16) of an OpenCV camera pose X_WC."""
+    return [float(v) for v in inv_X(X_WC @ _GL_FROM_CV).T.ravel()]
+
+
+# Measured (tests/sim/test_camera.py): PyBullet's TinyRenderer samples pixel (u, v) on the ray that a
+# pixel-centre-exact projection sends to (u - 0.5, v + 0.5), i.e. at GL window corners. The projection
+# below shifts the principal point by this much, so the rendered pixel centres follow K exactly.
+TINY_RENDERER_SAMPLE_OFFSET_PX = (-0.5, 0.5)
+
+
+def gl_projection_matrix(
+    K: np.ndarray,
+    size_px: tuple[int, int],
+    near_m: float,
+    far_m: float,
+    sample_offset_px: tuple[float, float] = TINY_RENDERER_SAMPLE_OFFSET_PX,
+) -> list[float]:
+    """OpenGL projection (column-major 16) whose rendered pixel centres follow K exactly (module doc).
+
+    sample_offset_px: where the renderer samples a pixel, relative to its centre, under a
+    centre-exact projection; (0, 0) for a renderer that samples pixel centres.
+    """
+    W, H = size_px
+    fx, fy = K[0, 0], K[1, 1]
+    cx, cy = K[0, 2] + sample_offset_px[0], K[1, 2] + sample_offset_px[1]
+    n, f = near_m, far_m
+    P = np.array(
+        [
+            [2 * fx / W, 0.0, 1.0 - 2 * (cx + 0.5) / W, 0.0],
+            [0.0, 2 * fy / H, 2 * (cy + 0.5) / H - 1.0, 0.0],
+            [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
+    return [float(v) for v in P.T.ravel()]
+
+
+def depth_from_zbuffer(zbuf: np.ndarray, near_m: float, far_m: float) -> np.ndarray:
+    """OpenGL depth buffer in [0, 1] -> depth along the optical axis z_C in metres (float32)."""
+    z = np.asarray(zbuf, dtype=np.float64)
+    return (far_m * near_m / (far_m - (far_m - near_m) * z)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class LensModel:
+    """How to render one distorted camera: the pinhole canvas and the remap from it.
+
+    K_render / size_render: the supersampled pinhole canvas PyBullet draws (margin m px on every side
+    at 1x); map_x / map_y: for each output pixel, where to sample the 1x canvas.
+    """
+
+    K: np.ndarray
+    dist: np.ndarray
+    size_px: tuple[int, int]
+    supersample: int
+    margin_px: int
+    K_render: np.ndarray
+    size_render_px: tuple[int, int]
+    map_x: np.ndarray
+    map_y: np.ndarray
+
+
+def lens_model(K: np.ndarray, dist: np.ndarray, size_px: tuple[int, int], supersample: int = 3) -> LensModel:
+    """Precompute the canvas and maps for a camera with intrinsics K, distortion dist."""
+    W, H = size_px
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)  # converged, not OpenCV's 5 steps
+    ideal = cv2.undistortPoints(pts, K, np.asarray(dist, float), R=None, P=K, criteria=criteria).reshape(H, W, 2)
+    lo = min(ideal[..., 0].min(), ideal[..., 1].min(), 0.0)
+    hi_u, hi_v = max(ideal[..., 0].max() - (W - 1), 0.0), max(ideal[..., 1].max() - (H - 1), 0.0)
+    margin = int(math.ceil(max(-lo, hi_u, hi_v))) + 2
+    s = int(supersample)
+    Wc, Hc = W + 2 * margin, H + 2 * margin
+    K1 = K.copy()
+    K1[0, 2] += margin
+    K1[1, 2] += margin
+    Ks = K1.copy()
+    Ks[0, 0] *= s
+    Ks[1, 1] *= s
+    Ks[0, 2] = s * (K1[0, 2] + 0.5) - 0.5  # pixel i at 1x covers samples [s i, s i + s)
+    Ks[1, 2] = s * (K1[1, 2] + 0.5) - 0.5
+    return LensModel(
+        K=K.copy(),
+        dist=np.asarray(dist, float).copy(),
+        size_px=(W, H),
+        supersample=s,
+        margin_px=margin,
+        K_render=Ks,
+        size_render_px=(Wc * s, Hc * s),
+        map_x=(ideal[..., 0] + margin).astype(np.float32),
+        map_y=(ideal[..., 1] + margin).astype(np.float32),
+    )
+
+
+def distort(
+    lens: LensModel, rgb_render: np.ndarray, depth_render_m: np.ndarray, seg_render: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Supersampled pinhole renders -> the camera's distorted colour (uint8), depth (m), segmentation."""
+    s = lens.supersample
+    Wc, Hc = lens.size_render_px[0] // s, lens.size_render_px[1] // s
+    colour = cv2.resize(rgb_render, (Wc, Hc), interpolation=cv2.INTER_AREA) if s > 1 else rgb_render
+    c = s // 2
+    depth = depth_render_m[c::s, c::s] if s > 1 else depth_render_m  # the sample at each pixel centre (s odd)
+    seg = seg_render[c::s, c::s] if s > 1 else seg_render
+    rgb = cv2.remap(colour, lens.map_x, lens.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    d = cv2.remap(depth, lens.map_x, lens.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    sg = cv2.remap(seg.astype(np.float32), lens.map_x, lens.map_y, cv2.INTER_NEAREST).astype(np.int32)
+    return rgb, d, sg
+
+
+def project(K: np.ndarray, dist: np.ndarray, X_CW: np.ndarray, p_W: np.ndarray) -> np.ndarray:
+    """Pixels (n, 2) of world points (n, 3) through the camera (OpenCV projectPoints)."""
+    R, t = X_CW[:3, :3], X_CW[:3, 3]
+    rvec, _ = cv2.Rodrigues(R)
+    uv, _ = cv2.projectPoints(np.asarray(p_W, float).reshape(-1, 1, 3), rvec, t, K, np.asarray(dist, float))
+    return uv.reshape(-1, 2)

@@ -1,0 +1,1 @@
+"""Stages that read and write run directories (the online pipeline's steps, without Prefect)."""

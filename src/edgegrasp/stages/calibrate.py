@@ -1,0 +1,88 @@
+"""The calibrate stage on a run directory: board views from capture.mcap -> intrinsics, with the error
+against the simulator's ground truth when the run has one.
+
+Writes ``calibration/`` (intrinsics.json, intrinsics_opencv.yaml, camera_info.yaml, views.parquet,
+corners/*.png, reprojection_errors.png, truth_errors.json) and registers it in meta/info.json.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edgegrasp.atomic import atomic_write_text, commit_output_dir, new_output_dir
+from edgegrasp.camera.board import BoardSpec, detect
+from edgegrasp.camera.calibration import (
+    CalibrationConfig,
+    CameraIntrinsics,
+    View,
+    calibrate,
+    mean_distortion_difference_px,
+)
+from edgegrasp.camera.images import write_report
+from edgegrasp.recording.layout import RunDir
+from edgegrasp.recording.mcap_io import read_messages
+from edgegrasp.scenario import Scenario
+
+
+def calibration_images(run: RunDir) -> dict[str, np.ndarray]:
+    """{view name: grey image} of the calibration frames in the run's capture.mcap."""
+    kinds: dict[int, str] = {}
+    images: dict[int, np.ndarray] = {}
+    for topic, _, t_ns, msg in read_messages(run.path("capture.mcap"), ["/capture/frame", "/camera/image"]):
+        if topic == "/capture/frame":
+            kinds[t_ns] = msg["kind"]  # type: ignore[index]
+        else:
+            rgb = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)  # type: ignore[attr-defined]
+            images[t_ns] = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    return {f"frame_{i:04d}": images[t] for i, t in enumerate(sorted(images)) if kinds.get(t) == "calibration"}
+
+
+def truth_errors(intr: CameraIntrinsics, scenario: Scenario) -> dict[str, float]:
+    """The calibration's error against the simulated camera."""
+    cam = scenario.camera
+    truth = CameraIntrinsics(cam.K, np.array(cam.dist), cam.size_px)
+    return {
+        "fx_rel": float(intr.K[0, 0] / cam.fx_px - 1),
+        "fy_rel": float(intr.K[1, 1] / cam.fy_px - 1),
+        "cx_px": float(intr.K[0, 2] - cam.cx_px),
+        "cy_px": float(intr.K[1, 2] - cam.cy_px),
+        "distortion_mean_px": mean_distortion_difference_px(intr, truth),
+    }
+
+
+def calibrate_run(
+    run_dir: str | Path, config: CalibrationConfig | None = None, subpix_half_window_px: int = 5
+) -> tuple[CameraIntrinsics, dict]:
+    """Calibrate the camera of a run; returns the intrinsics and the truth errors (empty without truth)."""
+    run = RunDir.open(run_dir)
+    scenario = Scenario.from_json_dict(run.info["scenario"])
+    board = BoardSpec.parse(scenario.board)
+    greys = calibration_images(run)
+    if not greys:
+        raise ValueError(f"{run_dir}: capture.mcap holds no calibration frames")
+    views, rejected = [], []
+    for name, g in greys.items():
+        det = detect(g, board, subpix_half_window_px)
+        if det is None:
+            rejected.append((name, "board not found"))
+        else:
+            views.append(View(name, det))
+    size = (greys[next(iter(greys))].shape[1], greys[next(iter(greys))].shape[0])
+    intr = calibrate(views, board, size, config, rejected)
+    errors = truth_errors(intr, scenario)
+    out = run.path("calibration")
+    tmp = new_output_dir(out)
+    try:
+        write_report(intr, views, board, greys, tmp)
+        atomic_write_text(tmp / "truth_errors.json", json.dumps(errors, indent=2) + "\n")
+        commit_output_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    run.register("calibrate", sorted(p for p in out.rglob("*") if p.is_file()))
+    return intr, errors
