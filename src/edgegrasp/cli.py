@@ -287,6 +287,47 @@ def calibrate_camera(
 
 
 @app.command()
+def capture(
+    out: Annotated[Path, typer.Option("--out", help="Run directory to create (meta/info.json, capture.mcap).")],
+    seed: Annotated[int, typer.Option(help="Scenario seed (objects, board poses, noise).")] = 0,
+    views: Annotated[int, typer.Option(help="Calibration views of the board (>= 3).")] = 20,
+    objects: Annotated[int, typer.Option(help="Objects on the table.")] = 3,
+    scene_frames: Annotated[int, typer.Option(help="Frames of the scene without the board.")] = 1,
+) -> None:
+    """Simulate the cell and record calibration views and scene frames (Foxglove-viewable MCAP)."""
+    from dataclasses import replace
+
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.scenario import default_scenario
+    from edgegrasp.sim.capture import capture as run_capture
+
+    if views < 3 or objects < 0 or scene_frames < 0:
+        raise InputError("--views must be at least 3, --objects and --scene-frames non-negative")
+    scenario = replace(default_scenario(seed, objects), calibration_views=views)
+    try:
+        s = run_capture(scenario, RunDir.create(out, scenario.to_json_dict()), scene_frames)
+    except OSError as exc:
+        raise InputError(f"cannot write the run to {out}: {exc.strerror or exc}") from None
+    _print({"run": str(out), "capture": str(s.path), "calibration_frames": s.calibration_frames,
+            "scene_frames": s.scene_frames, "seconds": s.seconds, "render_s_per_frame": s.render_s_per_frame})  # fmt: skip
+
+
+@app.command()
+def calibrate(
+    run: Annotated[Path, typer.Option("--run", help="Run directory with a capture.mcap.")],
+) -> None:
+    """Calibrate the camera of a recorded run (Zhang); reports the error against simulation truth."""
+    from edgegrasp.stages.calibrate import calibrate_run
+
+    try:
+        intr, errors = calibrate_run(run)
+    except OSError as exc:
+        raise InputError(f"cannot calibrate {run}: {exc.strerror or exc}") from None
+    _print({"run": str(run), "rms_px": intr.rms_px, "camera_matrix": intr.K.tolist(), "dist_coeffs": intr.dist.tolist(),
+            "views_used": len(intr.views_used), "views_rejected": intr.views_rejected, "truth_errors": errors})  # fmt: skip
+
+
+@app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(
         "recordings/demo"

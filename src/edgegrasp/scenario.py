@@ -19,11 +19,11 @@ from edgegrasp.frames import inv_X, make_X
 SCENARIO_FORMAT = 1
 
 
-def look_at(eye_W: np.ndarray, target_W: np.ndarray, up_W: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+def look_at(eye_W: np.ndarray, target_W: np.ndarray, up_W: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
     """X_WC of an OpenCV camera at eye looking at target (z forward, x right, y down)."""
     z = np.asarray(target_W, float) - np.asarray(eye_W, float)
     z /= np.linalg.norm(z)
-    x = np.cross(z, up_W)
+    x = np.cross(z, np.asarray(up_W, float))
     if np.linalg.norm(x) < 1e-9:
         x = np.cross(z, np.array([1.0, 0.0, 0.0]))
     x /= np.linalg.norm(x)

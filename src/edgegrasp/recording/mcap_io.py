@@ -29,6 +29,7 @@ from foxglove.channels import (
     RawImageChannel,
     SceneUpdateChannel,
 )
+from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import NonSeekingReader, make_reader
 
 from edgegrasp.frames import R_to_quat_xyzw
@@ -169,7 +170,7 @@ class Recorder:
         return self.path
 
 
-class JsonDecoderFactory:
+class JsonDecoderFactory(McapDecoderFactory):
     """mcap decoder for our JSON channels."""
 
     def decoder_for(self, message_encoding: str, schema):  # type: ignore[no-untyped-def]
@@ -197,7 +198,10 @@ def read_messages(
 def summary_counts(path: str | Path) -> dict[str, tuple[str, int]]:
     """{topic: (schema name, message count)} from a complete recording's summary."""
     with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
+        try:
+            summary = make_reader(f).get_summary()
+        except Exception:  # a file cut short: the seeking reader misreads whatever sits at the end
+            summary = None
     if summary is None or summary.statistics is None:
         raise ValueError(f"{path} has no summary (an interrupted recording? use recover())")
     out = {}

@@ -97,7 +97,7 @@ def lens_model(K: np.ndarray, dist: np.ndarray, size_px: tuple[int, int], supers
     ideal = cv2.undistortPoints(pts, K, np.asarray(dist, float), R=None, P=K, criteria=criteria).reshape(H, W, 2)
     lo = min(ideal[..., 0].min(), ideal[..., 1].min(), 0.0)
     hi_u, hi_v = max(ideal[..., 0].max() - (W - 1), 0.0), max(ideal[..., 1].max() - (H - 1), 0.0)
-    margin = int(math.ceil(max(-lo, hi_u, hi_v))) + 2
+    margin = math.ceil(max(-lo, hi_u, hi_v)) + 2
     s = int(supersample)
     Wc, Hc = W + 2 * margin, H + 2 * margin
     K1 = K.copy()

@@ -119,7 +119,7 @@ def _scene_entities(cell: Cell, t_ns: int, X_WK: np.ndarray | None) -> list[fm.S
                     color=colour(t.rgba),
                 )
             ],
-        )  # fmt: skip
+        )
     ]
     for o in sc.objects:
         size = fm.Vector3(x=o.size_m[0], y=o.size_m[1], z=o.size_m[2])
