@@ -242,10 +242,96 @@ def bench_workspace(quick: bool) -> dict[str, object]:
     return res
 
 
+def bench_capture(quick: bool) -> dict[str, object]:
+    """Simulated camera and recording: PyBullet TinyRenderer's raw 640x480 frame (baseline) beside our
+    full frame (3x3 supersampling, lens distortion, noise); MCAP write and read (decode) frames/s of
+    RGB + depth; calibration time for 20 views (detection and Zhang's solve separately)."""
+    import tempfile
+    from dataclasses import replace
+
+    import pybullet as pb
+
+    from edgegrasp.camera.board import BoardSpec, detect
+    from edgegrasp.camera.calibration import View, calibrate
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.recording.mcap_io import Recorder, read_messages
+    from edgegrasp.scenario import default_scenario
+    from edgegrasp.sim.camera import gl_projection_matrix, gl_view_matrix
+    from edgegrasp.sim.capture import capture
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.stages.calibrate import calibration_images
+
+    n = 5 if quick else 15
+    sc = default_scenario(0, 3)
+    cam = sc.camera
+    with Cell(sc) as cell:
+        view, proj = gl_view_matrix(cam.X_WC), gl_projection_matrix(cam.K, cam.size_px, cam.near_m, cam.far_m)
+        raw, full = [], []
+        for i in range(n):
+            t0 = time.perf_counter()
+            pb.getCameraImage(
+                cam.width_px, cam.height_px, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=cell.client
+            )
+            raw.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            frame = add_noise(cell.render(), sc, np.random.default_rng(i))
+            full.append(time.perf_counter() - t0)
+    res: dict[str, object] = {
+        "frames": n,
+        "tiny_renderer_raw_640x480_ms": 1e3 * float(np.median(raw)),
+        "full_frame_ms": 1e3 * float(np.median(full)),
+        "full_frame_fps": 1 / float(np.median(full)),
+        "supersample": cam.supersample,
+    }
+    m = 20 if quick else 100
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.mcap"
+        t0 = time.perf_counter()
+        with Recorder(path) as rec:
+            for i in range(m):
+                rec.image_rgb("/camera/image", frame.rgb, "camera", i)
+                rec.image_depth("/camera/depth", frame.depth_m, "camera", i)
+        t_write = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        k = sum(1 for _ in read_messages(path, ["/camera/image", "/camera/depth"])) // 2
+        t_read = time.perf_counter() - t0
+        res.update(
+            mcap_write_fps=m / t_write, mcap_read_decode_fps=k / t_read, mcap_mb_per_frame=path.stat().st_size / m / 1e6
+        )
+        views_n = 20
+        run = RunDir.create(Path(tmp) / "run", sc.to_json_dict())
+        capture(replace(sc, calibration_views=views_n), run, scene_frames=0)
+        greys = calibration_images(run)
+        board = BoardSpec.parse(sc.board)
+        t0 = time.perf_counter()
+        views = [View(name, d) for name, g in greys.items() if (d := detect(g, board)) is not None]
+        t_detect = time.perf_counter() - t0
+        solves = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            calibrate(views, board, cam.size_px)
+            solves.append(time.perf_counter() - t0)
+    res.update(
+        calibration_views=len(views),
+        calibration_detect_s=t_detect,
+        calibration_solve_s=float(np.median(solves)),
+        calibration_total_s=t_detect + float(np.median(solves)),
+        targets={"calibration_20_views_s_max": 1.0},
+    )
+    print(
+        f"  capture: raw TinyRenderer {res['tiny_renderer_raw_640x480_ms']:.0f} ms, "
+        f"full frame {res['full_frame_ms']:.0f} ms; "
+        f"MCAP write {res['mcap_write_fps']:.0f} fps, read {res['mcap_read_decode_fps']:.0f} fps; "
+        f"calibration of {len(views)} views: detect {t_detect:.2f} s + solve {res['calibration_solve_s']:.2f} s"
+    )
+    return res
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "ik_tracik": bench_ik_tracik,
     "fk_vectorised": bench_fk_vectorised,
     "workspace": bench_workspace,
+    "capture": bench_capture,
 }
 
 

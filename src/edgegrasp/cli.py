@@ -308,8 +308,16 @@ def capture(
         s = run_capture(scenario, RunDir.create(out, scenario.to_json_dict()), scene_frames)
     except OSError as exc:
         raise InputError(f"cannot write the run to {out}: {exc.strerror or exc}") from None
-    _print({"run": str(out), "capture": str(s.path), "calibration_frames": s.calibration_frames,
-            "scene_frames": s.scene_frames, "seconds": s.seconds, "render_s_per_frame": s.render_s_per_frame})  # fmt: skip
+    _print(
+        {
+            "run": str(out),
+            "capture": str(s.path),
+            "calibration_frames": s.calibration_frames,
+            "scene_frames": s.scene_frames,
+            "seconds": s.seconds,
+            "render_s_per_frame": s.render_s_per_frame,
+        }
+    )
 
 
 @app.command()
@@ -323,8 +331,17 @@ def calibrate(
         intr, errors = calibrate_run(run)
     except OSError as exc:
         raise InputError(f"cannot calibrate {run}: {exc.strerror or exc}") from None
-    _print({"run": str(run), "rms_px": intr.rms_px, "camera_matrix": intr.K.tolist(), "dist_coeffs": intr.dist.tolist(),
-            "views_used": len(intr.views_used), "views_rejected": intr.views_rejected, "truth_errors": errors})  # fmt: skip
+    _print(
+        {
+            "run": str(run),
+            "rms_px": intr.rms_px,
+            "camera_matrix": intr.K.tolist(),
+            "dist_coeffs": intr.dist.tolist(),
+            "views_used": len(intr.views_used),
+            "views_rejected": intr.views_rejected,
+            "truth_errors": errors,
+        }
+    )
 
 
 @app.command()

@@ -69,7 +69,7 @@ def test_every_message_type_round_trips(tmp_path):
         "/camera/annotations": ("foxglove.ImageAnnotations", 3), "/capture/frame": ("edgegrasp.CaptureFrame", 3),
     }  # fmt: skip
     seen = {}
-    for topic, schema, t, msg in read_messages(path):
+    for topic, _schema, _t, msg in read_messages(path):
         seen.setdefault(topic, msg)
     img = seen["/camera/image"]
     assert (img.width, img.height, img.encoding, img.frame_id) == (64, 48, "rgb8", "camera")

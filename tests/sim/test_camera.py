@@ -32,7 +32,7 @@ def _rendered_ray_shift_px(K: np.ndarray, sample_offset_px=None) -> np.ndarray:
         pb.disconnect(c)
         d = depth_from_zbuffer(np.reshape(img[3], (H, W)), NEAR, FAR).astype(float)
 
-        def plane_depth(du: float, dv: float) -> np.ndarray:
+        def plane_depth(du: float, dv: float, n: np.ndarray = n) -> np.ndarray:
             rays = np.stack([(u + du - K[0, 2]) / K[0, 0], (v + dv - K[1, 2]) / K[1, 1], np.ones((H, W))], -1)
             return ((-o) @ n) / ((rays @ R_WC.T) @ n)  # z_C of the ray's hit (rays have z_C = 1)
 

@@ -34,7 +34,7 @@ def run(tmp_path_factory):
 
 
 def test_capture_recording_topics_schemas_counts(run):
-    r, sc, s = run
+    r, sc, _ = run
     counts = summary_counts(r.path("capture.mcap"))
     n = sc.calibration_views + 2
     expected = {t: (schema, 1 if t == "/meta/scenario" else 4 * n if t == "/tf" else n) for t, schema in TOPICS.items()}
@@ -48,7 +48,7 @@ def test_capture_recording_topics_schemas_counts(run):
 def test_frames_share_a_frame_id_and_depth_is_metric(run):
     r, sc, _ = run
     last = {}
-    for topic, _, t, msg in read_messages(
+    for topic, _, _t, msg in read_messages(
         r.path("capture.mcap"), ["/camera/image", "/camera/depth", "/camera/calibration", "/capture/frame"]
     ):
         last[topic] = msg
@@ -60,14 +60,18 @@ def test_frames_share_a_frame_id_and_depth_is_metric(run):
 
 
 def test_calibration_against_ground_truth(run):
-    r, sc, _ = run
+    r, _, _ = run
     intr, err = calibrate_run(r.root)
     assert abs(err["fx_rel"]) < 0.003 and abs(err["fy_rel"]) < 0.003
     assert abs(err["cx_px"]) < 1.0 and abs(err["cy_px"]) < 1.0
     assert err["distortion_mean_px"] < 0.3
     assert len(intr.views_used) >= 15 and intr.rms_px < 0.3
     files = {e["path"] for e in RunDir.open(r.root).info["stages"]["calibrate"]}
-    assert {"calibration/intrinsics.json", "calibration/truth_errors.json", "calibration/views.parquet"} <= files
+    assert {"calibration/intrinsics.json", "calibration/truth_errors.json", "calibration/views.parquet",
+            "calibration/overlays.mcap"} <= files  # fmt: skip
+    overlays = summary_counts(r.path("calibration/overlays.mcap"))
+    assert overlays == {"/camera/annotations": ("foxglove.ImageAnnotations", len(intr.views_used) + sum(
+        1 for _, why in intr.views_rejected if why != "board not found"))}  # fmt: skip
     assert json.loads(r.path("calibration/truth_errors.json").read_text()) == err
 
 

@@ -25,12 +25,12 @@ from edgegrasp.camera.calibration import (
 )
 from edgegrasp.camera.images import write_report
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import read_messages
+from edgegrasp.recording.mcap_io import Recorder, read_messages, timestamp
 from edgegrasp.scenario import Scenario
 
 
-def calibration_images(run: RunDir) -> dict[str, np.ndarray]:
-    """{view name: grey image} of the calibration frames in the run's capture.mcap."""
+def calibration_frames(run: RunDir) -> dict[str, tuple[int, np.ndarray]]:
+    """{view name: (log time ns, grey image)} of the calibration frames in the run's capture.mcap."""
     kinds: dict[int, str] = {}
     images: dict[int, np.ndarray] = {}
     for topic, _, t_ns, msg in read_messages(run.path("capture.mcap"), ["/capture/frame", "/camera/image"]):
@@ -39,7 +39,31 @@ def calibration_images(run: RunDir) -> dict[str, np.ndarray]:
         else:
             rgb = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)  # type: ignore[attr-defined]
             images[t_ns] = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    return {f"frame_{i:04d}": images[t] for i, t in enumerate(sorted(images)) if kinds.get(t) == "calibration"}
+    return {f"frame_{i:04d}": (t, images[t]) for i, t in enumerate(sorted(images)) if kinds.get(t) == "calibration"}
+
+
+def calibration_images(run: RunDir) -> dict[str, np.ndarray]:
+    """{view name: grey image} of the calibration frames."""
+    return {name: g for name, (_, g) in calibration_frames(run).items()}
+
+
+def write_overlays(path: Path, intr: CameraIntrinsics, views: list[View], times: dict[str, int]) -> Path:
+    """ImageAnnotations on /camera/annotations at each view's capture time: detected corners (green
+    used, red rejected); open beside capture.mcap in Foxglove to see them over /camera/image."""
+    from foxglove import messages as fm
+
+    used = set(intr.views_used)
+    with Recorder(path) as rec:
+        for v in views:
+            t = times[v.name]
+            c = fm.Color(r=0.1, g=0.9, b=0.1, a=1) if v.name in used else fm.Color(r=1, g=0.1, b=0.1, a=1)
+            pts = [
+                fm.Point2(x=float(x) + 0.5, y=float(y) + 0.5) for x, y in v.detection.corners_px
+            ]  # Foxglove: corner origin
+            ann = fm.PointsAnnotation(timestamp=timestamp(t), type=fm.PointsAnnotationType.Points, points=pts,
+                                      outline_color=c, thickness=4.0)  # fmt: skip
+            rec.annotations("/camera/annotations", fm.ImageAnnotations(points=[ann]), t)
+        return rec.close()
 
 
 def truth_errors(intr: CameraIntrinsics, scenario: Scenario) -> dict[str, float]:
@@ -62,7 +86,8 @@ def calibrate_run(
     run = RunDir.open(run_dir)
     scenario = Scenario.from_json_dict(run.info["scenario"])
     board = BoardSpec.parse(scenario.board)
-    greys = calibration_images(run)
+    frames = calibration_frames(run)
+    greys = {name: g for name, (_, g) in frames.items()}
     if not greys:
         raise ValueError(f"{run_dir}: capture.mcap holds no calibration frames")
     views, rejected = [], []
@@ -80,6 +105,7 @@ def calibrate_run(
     try:
         write_report(intr, views, board, greys, tmp)
         atomic_write_text(tmp / "truth_errors.json", json.dumps(errors, indent=2) + "\n")
+        write_overlays(tmp / "overlays.mcap", intr, views, {name: t for name, (t, _) in frames.items()})
         commit_output_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
