@@ -176,6 +176,8 @@ def bench_workspace(quick: bool) -> dict[str, object]:
     }
     for k in ("merge_s", "boundary_and_pseudo_s", "fits_and_areas_s", "checks_s"):
         med[k] = float(np.median([r[k] for r in runs]))
+    med["target_pipeline_min_s"] = float(min(r["target_pipeline_s"] for r in runs))
+    med["target_pipeline_max_s"] = float(max(r["target_pipeline_s"] for r in runs))
 
     import pinocchio as pin
 
@@ -234,7 +236,8 @@ def bench_workspace(quick: bool) -> dict[str, object]:
         and runs[0]["checks"]["outer_distance_to_sphere_mm"]["max"] <= 2.0
     )
     print(
-        f"  workspace {n:,}: pipeline {med['target_pipeline_s']:.2f} s (median of 3; FK+extraction "
+        f"  workspace {n:,}: pipeline {med['target_pipeline_s']:.2f} s (median of 5, range "
+        f"{med['target_pipeline_min_s']:.2f}-{med['target_pipeline_max_s']:.2f}; FK+extraction "
         f"{med['fk_and_extraction_s']:.2f} s), pinocchio FK loop {t_loop:.1f} s "
         f"(x{t_loop / med['target_pipeline_s']:.1f}), "
         f"peak {med['peak_rss_mb']:.0f} MB, prefect cold run {prefect_cold['process_wall_s']:.1f} s"
