@@ -344,6 +344,42 @@ def calibrate(
     )
 
 
+@app.command("calibrate-handeye")
+def calibrate_handeye_cmd(
+    images: Annotated[Path, typer.Option("--images", help="Folder of board images, one per robot pose.")],
+    poses: Annotated[Path, typer.Option("--poses", help="CSV image,x_m,y_m,z_m,qx,qy,qz,qw: X_BG per image.")],
+    intrinsics: Annotated[Path, typer.Option("--intrinsics", help="intrinsics.json (as calibrate-camera writes).")],
+    board: Annotated[str, typer.Option("--board", help="Board SPEC, e.g. chessboard:8x6:0.0285.")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (handeye.json, views.parquet, handeye.mcap).")],
+    setup: Annotated[
+        str, typer.Option(help="eye-to-hand (fixed camera) or eye-in-hand (camera on the gripper).")
+    ] = "eye-to-hand",
+) -> None:
+    """Hand-eye calibration from real images and robot poses: every OpenCV method, a refinement on
+    reprojection error, and the leave-one-out spread as the uncertainty."""
+    from edgegrasp.camera.board import BoardSpec
+    from edgegrasp.handeye.report import calibrate_handeye, report_dict
+
+    spec = BoardSpec.parse(board)
+    try:
+        rep = calibrate_handeye(images, poses, intrinsics, spec, setup, out)
+    except OSError as exc:
+        raise InputError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    d = report_dict(rep, [])
+    keep = (
+        "setup",
+        "chosen_method",
+        "reprojection_rms_px",
+        "loo_spread_deg",
+        "loo_spread_m",
+        "warnings",
+        "views_rejected",
+    )
+    _print(
+        {k: d[k] for k in keep} | {"X_GC" if setup == "eye-in-hand" else "X_BC": rep.X_hand.tolist(), "out": str(out)}
+    )
+
+
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(

@@ -1,0 +1,1 @@
+"""Hand-eye calibration: the camera's pose relative to the robot, with an honest error report."""

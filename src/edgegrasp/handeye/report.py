@@ -1,0 +1,110 @@
+"""The hand-eye stage's outputs: handeye.json, per-view Parquet, /tf in MCAP; and the CLI's stage."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from edgegrasp.atomic import atomic_write_text, commit_output_dir, new_output_dir
+from edgegrasp.camera.board import BoardSpec
+from edgegrasp.camera.calibration import CameraIntrinsics
+from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, HandEyeView, reprojection_residuals, solve
+from edgegrasp.handeye.views import read_poses, views_from_images
+from edgegrasp.recording import tables
+from edgegrasp.recording.mcap_io import Recorder
+
+HANDEYE_FORMAT = 1
+
+
+def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, object]:
+    eih = rep.setup == "eye-in-hand"
+    hand_key, world_key = ("X_GC", "X_BK") if eih else ("X_BC", "X_GK")
+    return {
+        "format": HANDEYE_FORMAT,
+        "setup": rep.setup,
+        hand_key: rep.X_hand.tolist(),
+        world_key: rep.X_world.tolist(),
+        "units": "metres; 4x4 homogeneous transforms, X_AB = pose of frame B in frame A",
+        "chosen_method": rep.chosen,
+        "reprojection_rms_px": rep.reprojection_rms_px,
+        "loo_spread_deg": rep.loo_spread_deg,
+        "loo_spread_m": rep.loo_spread_m,
+        "methods": [
+            {
+                "name": m.name,
+                hand_key: m.X_hand.tolist(),
+                world_key: m.X_world.tolist(),
+                "reprojection_rms_px": m.reprojection_rms_px,
+                "rotation_consistency_deg": m.rotation_consistency_deg,
+                "translation_consistency_m": m.translation_consistency_m,
+                "failed": m.failed,
+                "note": m.note,
+            }
+            for m in rep.methods
+        ],
+        "views_used": list(rep.views_used),
+        "views_rejected": [{"view": v, "reason": r} for v, r in rep.views_rejected],
+        "corner_order_fixed": [{"view": v, "note": r} for v, r in fixes],
+        "degeneracy": rep.degeneracy,
+        "warnings": list(rep.warnings),
+    }
+
+
+def write_outputs(
+    rep: HandEyeReport, views: list[HandEyeView], intr: CameraIntrinsics, fixes: list[tuple[str, str]], folder: Path
+) -> None:
+    """handeye.json, views.parquet (view, rms, used, reason), handeye.mcap (/tf of the result)."""
+    atomic_write_text(folder / "handeye.json", json.dumps(report_dict(rep, fixes), indent=2) + "\n")
+    used = set(rep.views_used)
+    kept = [v for v in views if v.name in used]
+    res = dict(
+        zip(
+            [v.name for v in kept],
+            reprojection_residuals(kept, rep.X_hand, rep.X_world, intr.K, intr.dist, rep.setup),
+            strict=True,
+        )
+    )
+    rejected = dict(rep.views_rejected)
+    names = sorted({v.name for v in views} | set(rejected))
+    rms = [float(np.sqrt(np.mean(np.sum(res[n] ** 2, axis=1)))) if n in res else float("nan") for n in names]
+    tables.write(
+        folder / "views.parquet",
+        tables.table(
+            {
+                "view": names,
+                "used": [n in used for n in names],
+                "reason": [rejected.get(n, "") for n in names],
+                "rms_px": rms,
+            },
+            units={"rms_px": "px"},
+        ),
+    )
+    with Recorder(folder / "handeye.mcap") as rec:
+        if rep.setup == "eye-to-hand":
+            rec.transform("right_base", "camera_estimated", rep.X_hand, 0)
+        else:
+            rec.transform("gripper", "camera_estimated", rep.X_hand, 0)
+
+
+def calibrate_handeye(
+    images: Path, poses_csv: Path, intrinsics: Path, board: BoardSpec, setup: str, out: Path | None
+) -> HandEyeReport:
+    """The CLI's whole stage over real data."""
+    if setup not in ("eye-in-hand", "eye-to-hand"):
+        raise ValueError(f"--setup must be eye-in-hand or eye-to-hand, got {setup!r}")
+    intr = CameraIntrinsics.read(intrinsics)
+    poses = read_poses(poses_csv)
+    views, rejected, fixes = views_from_images(Path(images), poses, intr, board, setup)  # type: ignore[arg-type]
+    rep = solve(views, intr.K, intr.dist, HandEyeConfig(setup=setup), rejected)  # type: ignore[arg-type]
+    if out is not None:
+        tmp = new_output_dir(Path(out))
+        try:
+            write_outputs(rep, views, intr, fixes, tmp)
+            commit_output_dir(tmp, Path(out))
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return rep

@@ -1,0 +1,358 @@
+"""Hand-eye calibration, eye-in-hand and eye-to-hand, with every OpenCV method side by side, a joint
+refinement on image reprojection error, and a leave-one-out uncertainty.
+
+Frames (design/arm.md): B robot base, G gripper/flange, C camera, K calibration board.
+- eye-in-hand (camera on the gripper): unknowns X_GC and X_BK, with X_BK = X_BG_i X_GC X_CK_i.
+- eye-to-hand (fixed camera, board on the gripper): unknowns X_BC and X_GK, X_BC X_CK_i = X_BG_i X_GK.
+The two are the same problem with the robot poses inverted (OpenCV's documented trick), so one code
+path serves both: the "hand" unknown H (X_GC, or X_BC) and the "world" unknown Wd (X_BK, or X_GK).
+
+OpenCV conventions are converted here: ``calibrateHandEye(R_gripper2base = R_BG, R_target2cam = R_CK)``
+returns cam2gripper = X_GC; ``calibrateRobotWorldHandEye(world2cam = X_CK, base2gripper = X_GB)`` returns
+base2world = X_KB and gripper2cam = X_CG (Shah 2013; Li, Wang & Wu 2010).
+
+Refinement: least squares over both unknowns (rotation vector + translation each) of the reprojection
+error of every board corner in every view, Huber loss (scale 1 px), started from the best linear method.
+Uncertainty: leave-one-out (delete-one jackknife) spread of the refined result; for many views a
+delete-group jackknife with at most ``loo_groups`` groups.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from edgegrasp.frames import inv_X, make_X, rotation_angle_rad
+
+Setup = Literal["eye-in-hand", "eye-to-hand"]
+HAND_EYE_METHODS = {
+    "tsai": cv2.CALIB_HAND_EYE_TSAI,
+    "park": cv2.CALIB_HAND_EYE_PARK,
+    "horaud": cv2.CALIB_HAND_EYE_HORAUD,
+    "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
+    "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
+}
+RWHE_METHODS = {"shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI}
+
+
+@dataclass(frozen=True)
+class HandEyeView:
+    """One robot pose and what the camera saw: X_BG (4, 4) m; X_CK (4, 4) m from PnP; corners (m, 2) px
+    with their board points (m, 3) m."""
+
+    name: str
+    X_BG: np.ndarray
+    X_CK: np.ndarray
+    corners_px: np.ndarray
+    board_pts_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class HandEyeConfig:
+    setup: Setup = "eye-to-hand"
+    loss_scale_px: float = 1.0
+    outlier_factor: float = 3.0  # a view whose reprojection RMS exceeds this x the median is dropped
+    loo_groups: int = 20
+    failure_reprojection_px: float = 20.0  # a method whose reprojection RMS exceeds this has failed
+
+
+@dataclass(frozen=True)
+class MethodResult:
+    name: str
+    X_hand: np.ndarray  # X_GC (eye-in-hand) or X_BC (eye-to-hand)
+    X_world: np.ndarray  # X_BK (eye-in-hand) or X_GK (eye-to-hand)
+    reprojection_rms_px: float
+    rotation_consistency_deg: float  # spread of the per-view implied world unknown: rotation
+    translation_consistency_m: float  # ... and translation
+    failed: bool = False
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class HandEyeReport:
+    setup: Setup
+    chosen: str
+    X_hand: np.ndarray
+    X_world: np.ndarray
+    reprojection_rms_px: float
+    loo_spread_deg: float
+    loo_spread_m: float
+    methods: tuple[MethodResult, ...]
+    views_used: tuple[str, ...]
+    views_rejected: tuple[tuple[str, str], ...]
+    degeneracy: dict[str, float]
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+
+# --- small SE(3) helpers --------------------------------------------------------------------------
+
+
+def _to_params(X: np.ndarray) -> np.ndarray:
+    rvec, _ = cv2.Rodrigues(X[:3, :3])
+    return np.concatenate([rvec.ravel(), X[:3, 3]])
+
+
+def _from_params(p: np.ndarray) -> np.ndarray:
+    R, _ = cv2.Rodrigues(np.asarray(p[:3], dtype=float))
+    return make_X(R, p[3:6])
+
+
+def average_pose(Xs: list[np.ndarray]) -> np.ndarray:
+    """Chordal L2 mean of rotations (SVD projection of the summed matrices) and mean translation."""
+    U, _, Vt = np.linalg.svd(sum(X[:3, :3] for X in Xs))
+    R = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
+    return make_X(R, np.mean([X[:3, 3] for X in Xs], axis=0))
+
+
+def pose_difference(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
+    """(rotation deg, translation m) between two poses."""
+    return math.degrees(rotation_angle_rad(A[:3, :3].T @ B[:3, :3])), float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
+
+
+# --- the model: which chain each setup uses -------------------------------------------------------
+
+
+def _robot(view: HandEyeView, setup: Setup) -> np.ndarray:
+    """The robot pose in the 'eye-in-hand' role: X_BG itself, or its inverse for eye-to-hand."""
+    return view.X_BG if setup == "eye-in-hand" else inv_X(view.X_BG)
+
+
+def predicted_X_CK(view: HandEyeView, X_hand: np.ndarray, X_world: np.ndarray, setup: Setup) -> np.ndarray:
+    """X_CK implied by the unknowns: inv(X_hand) inv(robot) X_world (both setups)."""
+    return inv_X(X_hand) @ inv_X(_robot(view, setup)) @ X_world
+
+
+def _world_from_hand(views: list[HandEyeView], X_hand: np.ndarray, setup: Setup) -> tuple[np.ndarray, list[np.ndarray]]:
+    each = [_robot(v, setup) @ X_hand @ v.X_CK for v in views]
+    return average_pose(each), each
+
+
+def project(K: np.ndarray, dist: np.ndarray, X_CK: np.ndarray, pts_K: np.ndarray) -> np.ndarray:
+    """Board points (m, 3) in K -> pixels (m, 2) through pose X_CK and the Brown-Conrady model."""
+    p = pts_K @ X_CK[:3, :3].T + X_CK[:3, 3]
+    x, y = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
+    k1, k2, p1, p2, k3 = dist
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=1)
+
+
+def reprojection_residuals(
+    views: list[HandEyeView], X_hand: np.ndarray, X_world: np.ndarray, K: np.ndarray, dist: np.ndarray, setup: Setup
+) -> list[np.ndarray]:
+    """Per view (m, 2) residuals in px of the corners predicted through the calibrated chain."""
+    return [project(K, dist, predicted_X_CK(v, X_hand, X_world, setup), v.board_pts_m) - v.corners_px for v in views]
+
+
+def _rms(res: list[np.ndarray]) -> float:
+    r = np.concatenate(res)
+    return float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+
+
+# --- the linear methods ---------------------------------------------------------------------------
+
+
+def opencv_methods(views: list[HandEyeView], setup: Setup) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Every OpenCV solution as (X_hand, X_world)."""
+    robot = [_robot(v, setup) for v in views]
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    Rg = [X[:3, :3] for X in robot]
+    tg = [X[:3, 3].reshape(3, 1) for X in robot]
+    Rt = [v.X_CK[:3, :3] for v in views]
+    tt = [v.X_CK[:3, 3].reshape(3, 1) for v in views]
+    for name, flag in HAND_EYE_METHODS.items():
+        try:
+            R, t = cv2.calibrateHandEye(Rg, tg, Rt, tt, method=flag)
+            X_hand = make_X(R, t.ravel())
+            out[name] = (X_hand, _world_from_hand(views, X_hand, setup)[0])
+        except cv2.error:
+            continue
+    inv_robot = [inv_X(X) for X in robot]
+    for name, flag in RWHE_METHODS.items():
+        try:
+            R_kb, t_kb, R_cg, t_cg = cv2.calibrateRobotWorldHandEye(
+                Rt, tt, [X[:3, :3] for X in inv_robot], [X[:3, 3].reshape(3, 1) for X in inv_robot], method=flag
+            )
+            out[name] = (inv_X(make_X(R_cg, t_cg.ravel())), inv_X(make_X(R_kb, t_kb.ravel())))
+        except cv2.error:
+            continue
+    return out
+
+
+def refine(
+    views: list[HandEyeView],
+    X_hand: np.ndarray,
+    X_world: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    setup: Setup,
+    loss_scale_px: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimise the corners' reprojection error over both unknowns (Huber loss)."""
+    from scipy.optimize import least_squares
+
+    def fun(p: np.ndarray) -> np.ndarray:
+        return np.concatenate(
+            reprojection_residuals(views, _from_params(p[:6]), _from_params(p[6:]), K, dist, setup)
+        ).ravel()
+
+    p0 = np.concatenate([_to_params(X_hand), _to_params(X_world)])
+    sol = least_squares(fun, p0, loss="huber", f_scale=loss_scale_px, x_scale="jac", method="trf")
+    return _from_params(sol.x[:6]), _from_params(sol.x[6:])
+
+
+# --- diagnostics ----------------------------------------------------------------------------------
+
+
+def degeneracy(views: list[HandEyeView], setup: Setup) -> dict[str, float]:
+    """How well the relative robot motions constrain the problem: the spread of their rotation axes
+    (ratio of the smallest to the largest singular value of the axis matrix, 0 = all parallel, 1 =
+    isotropic), the median relative rotation angle, and the condition number of the Tsai-Lenz system."""
+    robot = [_robot(v, setup) for v in views]
+    axes, angles = [], []
+    for i in range(len(robot)):
+        for j in range(i + 1, len(robot)):
+            R = robot[i][:3, :3].T @ robot[j][:3, :3]
+            rvec, _ = cv2.Rodrigues(R)
+            a = float(np.linalg.norm(rvec))
+            if a > math.radians(1.0):
+                axes.append(rvec.ravel() / a)
+                angles.append(a)
+    if len(axes) < 2:
+        return {"axis_spread": 0.0, "median_angle_deg": 0.0, "condition": math.inf}
+    A = np.array(axes)
+    s = np.linalg.svd(A.T @ A, compute_uv=False)
+    return {
+        "axis_spread": float(math.sqrt(s[-1] / s[0])),
+        "median_angle_deg": math.degrees(float(np.median(angles))),
+        "condition": float(math.sqrt(s[0] / max(s[-1], 1e-300))),
+    }
+
+
+def _consistency(views: list[HandEyeView], X_hand: np.ndarray, setup: Setup) -> tuple[float, float]:
+    mean, each = _world_from_hand(views, X_hand, setup)
+    d = [pose_difference(mean, X) for X in each]
+    return float(np.sqrt(np.mean([a * a for a, _ in d]))), float(np.sqrt(np.mean([t * t for _, t in d])))
+
+
+def _loo_spread(
+    views: list[HandEyeView],
+    X_hand: np.ndarray,
+    X_world: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    cfg: HandEyeConfig,
+) -> tuple[float, float]:
+    """Jackknife standard error of the refined hand unknown (degrees, metres): refit without each view
+    (or, for more than loo_groups views, without each of loo_groups interleaved groups), then
+    sqrt((k - 1) / k * sum d_i^2), d_i the change from the full-data estimate."""
+    n = len(views)
+    k = min(n, cfg.loo_groups)
+    rots, trans = [], []
+    for g in range(k):
+        keep = [v for i, v in enumerate(views) if i % k != g]
+        H, _ = refine(keep, X_hand, X_world, K, dist, cfg.setup, cfg.loss_scale_px)
+        dr, dt = pose_difference(X_hand, H)
+        rots.append(dr)
+        trans.append(dt)
+    scale = (k - 1) / k
+    return math.sqrt(scale * float(np.sum(np.square(rots)))), math.sqrt(scale * float(np.sum(np.square(trans))))
+
+
+def _best_other_setup_rms(views: list[HandEyeView], K: np.ndarray, dist: np.ndarray, setup: Setup) -> float:
+    """Best linear method's reprojection RMS with the robot poses inverted (the other setup)."""
+    other: Setup = "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
+    rms = [_rms(reprojection_residuals(views, H, W, K, dist, other)) for H, W in opencv_methods(views, other).values()]
+    return min((r for r in rms if math.isfinite(r)), default=math.inf)
+
+
+def solve(
+    views: list[HandEyeView],
+    K: np.ndarray,
+    dist: np.ndarray,
+    cfg: HandEyeConfig | None = None,
+    rejected: list[tuple[str, str]] | None = None,
+) -> HandEyeReport:
+    """Every method, the refinement, outlier views, the LOO spread; chooses by reprojection error."""
+    cfg = cfg or HandEyeConfig()
+    rejected = list(rejected or [])
+    warnings: list[str] = []
+    views = sorted(views, key=lambda v: v.name)  # the result must not depend on input order
+    if len(views) < 3:
+        raise ValueError(f"only {len(views)} usable views; hand-eye calibration needs at least 3")
+    deg = degeneracy(views, cfg.setup)
+    if deg["axis_spread"] < 0.02:
+        raise ValueError(
+            f"degenerate motion: the robot's relative rotations are about parallel axes only (axis spread {deg['axis_spread']:.3f}); "
+            "rotate the gripper about at least two different axes"
+        )
+    median_t = float(np.median([np.linalg.norm(v.X_BG[:3, 3]) for v in views]))
+    if median_t > 10.0:
+        warnings.append(
+            f"robot translations look like millimetres (median |t| = {median_t:.0f}); poses must be in metres"
+        )
+    for _ in range(3):
+        sols = opencv_methods(views, cfg.setup)
+        methods = []
+        for name, (H, Wd) in sols.items():
+            rms = _rms(reprojection_residuals(views, H, Wd, K, dist, cfg.setup))
+            rc, tc = _consistency(views, H, cfg.setup)
+            failed = not math.isfinite(rms) or rms > cfg.failure_reprojection_px
+            note = f"failed: reprojection RMS {rms:.1f} px; result not usable" if failed else ""
+            methods.append(MethodResult(name, H, Wd, rms, rc, tc, failed, note))
+        ok = [m for m in methods if not m.failed]
+        if not ok:
+            alt = _best_other_setup_rms(views, K, dist, cfg.setup)
+            hint = (
+                f"; inverted, the poses fit ({alt:.2f} px): are they X_GB instead of X_BG, or is the setup the other one?"
+                if alt < cfg.failure_reprojection_px
+                else ": wrong units, intrinsics or board?"
+            )
+            raise ValueError(
+                f"every hand-eye method failed (reprojection RMS over {cfg.failure_reprojection_px:g} px){hint}"
+            )
+        start = min(ok, key=lambda m: m.reprojection_rms_px)
+        H, Wd = refine(views, start.X_hand, start.X_world, K, dist, cfg.setup, cfg.loss_scale_px)
+        per_view = [
+            float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+            for r in reprojection_residuals(views, H, Wd, K, dist, cfg.setup)
+        ]
+        med = float(np.median(per_view))
+        bad = [i for i, e in enumerate(per_view) if e > cfg.outlier_factor * med and e > med + 1.0]
+        if not bad or len(views) - len(bad) < 3:
+            break
+        for i in sorted(bad, reverse=True):
+            rejected.append((views[i].name, f"outlier: reprojection RMS {per_view[i]:.2f} px vs median {med:.2f} px"))
+            del views[i]
+    alt = _best_other_setup_rms(views, K, dist, cfg.setup)
+    if alt < 0.5 * start.reprojection_rms_px:
+        warnings.append(
+            f"the robot poses fit far better inverted ({alt:.2f} px vs {start.reprojection_rms_px:.2f} px): "
+            "are they X_GB instead of X_BG, or is the setup the other one?"
+        )
+    rms = _rms(reprojection_residuals(views, H, Wd, K, dist, cfg.setup))
+    rc, tc = _consistency(views, H, cfg.setup)
+    refined = MethodResult(f"refined (from {start.name})", H, Wd, rms, rc, tc)
+    all_methods = (*methods, refined)
+    best = min((m for m in all_methods if not m.failed), key=lambda m: m.reprojection_rms_px)
+    loo_deg, loo_m = _loo_spread(views, best.X_hand, best.X_world, K, dist, cfg)
+    return HandEyeReport(
+        setup=cfg.setup,
+        chosen=best.name,
+        X_hand=best.X_hand,
+        X_world=best.X_world,
+        reprojection_rms_px=best.reprojection_rms_px,
+        loo_spread_deg=loo_deg,
+        loo_spread_m=loo_m,
+        methods=all_methods,
+        views_used=tuple(v.name for v in views),
+        views_rejected=tuple(rejected),
+        degeneracy=deg,
+        warnings=tuple(warnings),
+    )
