@@ -62,3 +62,21 @@ def prefect_harness(tmp_path_factory):
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
+
+
+@pytest.fixture(scope="session")
+def sim_run(tmp_path_factory):
+    """One simulated run shared by the sim and hand-eye tests: capture (20 board views, 2 scene
+    frames), the calibrate stage, and the eye-to-hand capture (15 robot poses with the board)."""
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.scenario import default_scenario
+    from edgegrasp.sim.capture import capture
+    from edgegrasp.sim.handeye_capture import capture_handeye
+    from edgegrasp.stages.calibrate import calibrate_run
+
+    sc = default_scenario(seed=0, n_objects=3)
+    run = RunDir.create(tmp_path_factory.mktemp("simrun") / "run", sc.to_json_dict())
+    capture(sc, run, scene_frames=2)
+    intr, errors = calibrate_run(run.root)
+    capture_handeye(sc, run)
+    return {"run": run, "scenario": sc, "intrinsics": intr, "calibration_errors": errors}

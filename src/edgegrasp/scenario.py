@@ -112,6 +112,8 @@ class Scenario:
     board: str = "chessboard:9x6:0.03"
     board_margin_m: float = 0.02
     calibration_views: int = 20
+    handeye_views: int = 15
+    board_mount_offset_m: float = 0.06  # eye-to-hand: board plate on the gripper, facing +x_G, clear of the fingers
     objects: tuple[ObjectSpec, ...] = ()
 
     @property
@@ -127,6 +129,16 @@ class Scenario:
     def X_BC(self) -> np.ndarray:
         """Ground truth: the camera in the right arm's base (what hand-eye calibration estimates)."""
         return inv_X(self.X_WB) @ self.camera.X_WC
+
+    @property
+    def X_GK(self) -> np.ndarray:
+        """Ground truth of the board on the gripper (eye-to-hand): its face looks along +x_G, its centre
+        board_mount_offset_m out from the TCP."""
+        from edgegrasp.camera.board import BoardSpec
+        from edgegrasp.frames import rot_y
+
+        centre = BoardSpec.parse(self.board).object_points().astype(float).mean(axis=0)
+        return make_X(rot_y(-math.pi / 2), np.array([self.board_mount_offset_m, 0.0, 0.0])) @ make_X(np.eye(3), -centre)
 
     def to_json_dict(self) -> dict:
         d = asdict(self)

@@ -40,7 +40,7 @@ def tabb(shared_data, tmp_path_factory):
     Z = np.array([float(v) for v in ref[19:35]]).reshape(4, 4)  # hand -> camera: X_CG, mm
     X[:3, 3] /= 1000
     Z[:3, 3] /= 1000
-    views, rejected, fixes = views_from_images(d, read_poses(tmp / "poses.csv"), intr, BOARD, "eye-in-hand")
+    views, rejected, _ = views_from_images(d, read_poses(tmp / "poses.csv"), intr, BOARD, "eye-in-hand")
     rep = solve(views, K, DIST, HandEyeConfig(setup="eye-in-hand"), rejected)
     return {"dir": d, "tmp": tmp, "views": views, "rep": rep, "X_GC": inv_X(Z), "X_BK": inv_X(X)}
 
@@ -159,5 +159,5 @@ def test_cli_and_bad_input(tabb, tmp_path):
     bad("\n".join(keep[:-1]) + "\n", "count mismatch")
     bad("\n".join([*keep, "nosuch.png,0,0,0,0,0,0,1"]) + "\n", "not in")
     bad(header + "\n" + keep[1].rsplit(",", 1)[0] + ",nan\n", "NaN")
-    bad(header + "\n" + ",".join(keep[1].split(",")[:4] + ["0.5", "0.5", "0.5", "0.9"]) + "\n", "not a rigid pose")
+    bad(header + "\n" + ",".join([*keep[1].split(",")[:4], "0.5", "0.5", "0.5", "0.9"]) + "\n", "not a rigid pose")
     bad("a,b\n1,2\n", "header")

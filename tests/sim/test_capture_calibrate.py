@@ -9,9 +9,7 @@ import pytest
 
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.recording.mcap_io import read_messages, summary_counts
-from edgegrasp.scenario import Scenario, default_scenario
-from edgegrasp.sim.capture import capture
-from edgegrasp.stages.calibrate import calibrate_run
+from edgegrasp.scenario import Scenario
 
 TOPICS = {
     "/meta/scenario": "edgegrasp.Scenario",
@@ -26,11 +24,8 @@ TOPICS = {
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    sc = default_scenario(seed=0, n_objects=3)
-    r = RunDir.create(tmp_path_factory.mktemp("run") / "r", sc.to_json_dict())
-    summary = capture(sc, r, scene_frames=2)
-    return r, sc, summary
+def run(sim_run):
+    return sim_run["run"], sim_run["scenario"], None
 
 
 def test_capture_recording_topics_schemas_counts(run):
@@ -41,6 +36,7 @@ def test_capture_recording_topics_schemas_counts(run):
     assert counts == expected
     assert RunDir.open(r.root).verify() == []
     assert RunDir.open(r.root).info["stages"]["capture"][0]["path"] == "capture.mcap"
+    assert set(RunDir.open(r.root).info["stages"]) >= {"capture", "calibrate", "handeye_capture"}
     back = Scenario.from_json_dict(RunDir.open(r.root).info["scenario"])
     assert back == sc
 
@@ -59,9 +55,9 @@ def test_frames_share_a_frame_id_and_depth_is_metric(run):
     assert last["/capture/frame"]["kind"] == "scene" and len(last["/capture/frame"]["objects"]) == 3
 
 
-def test_calibration_against_ground_truth(run):
+def test_calibration_against_ground_truth(run, sim_run):
     r, _, _ = run
-    intr, err = calibrate_run(r.root)
+    intr, err = sim_run["intrinsics"], sim_run["calibration_errors"]
     assert abs(err["fx_rel"]) < 0.003 and abs(err["fy_rel"]) < 0.003
     assert abs(err["cx_px"]) < 1.0 and abs(err["cy_px"]) < 1.0
     assert err["distortion_mean_px"] < 0.3

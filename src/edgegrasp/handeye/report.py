@@ -98,7 +98,8 @@ def calibrate_handeye(
     intr = CameraIntrinsics.read(intrinsics)
     poses = read_poses(poses_csv)
     views, rejected, fixes = views_from_images(Path(images), poses, intr, board, setup)  # type: ignore[arg-type]
-    rep = solve(views, intr.K, intr.dist, HandEyeConfig(setup=setup), rejected)  # type: ignore[arg-type]
+    std = tuple((k, float(intr.std_intrinsics[k])) for k in ("fx", "fy", "cx", "cy") if k in intr.std_intrinsics)
+    rep = solve(views, intr.K, intr.dist, HandEyeConfig(setup=setup, intrinsics_std=std), rejected)  # type: ignore[arg-type]
     if out is not None:
         tmp = new_output_dir(Path(out))
         try:

@@ -58,6 +58,9 @@ class HandEyeConfig:
     outlier_factor: float = 3.0  # a view whose reprojection RMS exceeds this x the median is dropped
     loo_groups: int = 20
     failure_reprojection_px: float = 20.0  # a method whose reprojection RMS exceeds this has failed
+    # 1-sigma uncertainty of the intrinsics (calibrate-camera's std_intrinsics: fx, fy, cx, cy in px),
+    # propagated into the reported spread; the views alone cannot see a biased camera model.
+    intrinsics_std: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -265,6 +268,30 @@ def _loo_spread(
     return math.sqrt(scale * float(np.sum(np.square(rots)))), math.sqrt(scale * float(np.sum(np.square(trans))))
 
 
+def _intrinsics_spread(
+    views: list[HandEyeView],
+    X_hand: np.ndarray,
+    X_world: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    cfg: HandEyeConfig,
+) -> tuple[float, float]:
+    """Linear propagation of the intrinsics' 1-sigma errors: refit with each of fx, fy, cx, cy moved
+    by its sigma and add the changes in quadrature (degrees, metres)."""
+    where = {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}
+    rot2 = trans2 = 0.0
+    for name, sigma in cfg.intrinsics_std:
+        if name not in where or not (sigma > 0 and math.isfinite(sigma)):
+            continue
+        Kp = K.copy()
+        Kp[where[name]] += sigma
+        H, _ = refine(views, X_hand, X_world, Kp, dist, cfg.setup, cfg.loss_scale_px)
+        dr, dt = pose_difference(X_hand, H)
+        rot2 += dr * dr
+        trans2 += dt * dt
+    return math.sqrt(rot2), math.sqrt(trans2)
+
+
 def _best_other_setup_rms(views: list[HandEyeView], K: np.ndarray, dist: np.ndarray, setup: Setup) -> float:
     """Best linear method's reprojection RMS with the robot poses inverted (the other setup)."""
     other: Setup = "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
@@ -289,7 +316,8 @@ def solve(
     deg = degeneracy(views, cfg.setup)
     if deg["axis_spread"] < 0.02:
         raise ValueError(
-            f"degenerate motion: the robot's relative rotations are about parallel axes only (axis spread {deg['axis_spread']:.3f}); "
+            "degenerate motion: the robot's relative rotations are about parallel axes only "
+            f"(axis spread {deg['axis_spread']:.3f}); "
             "rotate the gripper about at least two different axes"
         )
     median_t = float(np.median([np.linalg.norm(v.X_BG[:3, 3]) for v in views]))
@@ -310,7 +338,8 @@ def solve(
         if not ok:
             alt = _best_other_setup_rms(views, K, dist, cfg.setup)
             hint = (
-                f"; inverted, the poses fit ({alt:.2f} px): are they X_GB instead of X_BG, or is the setup the other one?"
+                f"; inverted, the poses fit ({alt:.2f} px): "
+                "are they X_GB instead of X_BG, or is the setup the other one?"
                 if alt < cfg.failure_reprojection_px
                 else ": wrong units, intrinsics or board?"
             )
@@ -342,6 +371,8 @@ def solve(
     all_methods = (*methods, refined)
     best = min((m for m in all_methods if not m.failed), key=lambda m: m.reprojection_rms_px)
     loo_deg, loo_m = _loo_spread(views, best.X_hand, best.X_world, K, dist, cfg)
+    k_deg, k_m = _intrinsics_spread(views, best.X_hand, best.X_world, K, dist, cfg)
+    loo_deg, loo_m = math.hypot(loo_deg, k_deg), math.hypot(loo_m, k_m)
     return HandEyeReport(
         setup=cfg.setup,
         chosen=best.name,

@@ -116,7 +116,8 @@ def views_from_images(
     extra = sorted(present - set(poses))
     if extra:
         raise ValueError(
-            f"image/pose count mismatch: {len(present)} images in {images} but {len(poses)} poses (no pose for {extra[0]!r})"
+            f"image/pose count mismatch: {len(present)} images in {images} but {len(poses)} poses "
+            f"(no pose for {extra[0]!r})"
         )
     views, rejected = [], []
     for name in sorted(poses):

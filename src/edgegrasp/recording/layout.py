@@ -73,7 +73,9 @@ class RunDir:
         return self.root / name
 
     def register(self, stage: str, files: list[Path | str]) -> None:
-        """Record a stage's files (relative to the run) with size and sha256."""
+        """Record a stage's files (relative to the run) with size and sha256. Re-reads info.json first,
+        so stages that hold their own RunDir do not erase each other's entries."""
+        self.info = RunDir.open(self.root).info
         entries = []
         for f in files:
             p = self.root / f if not Path(f).is_absolute() else Path(f)

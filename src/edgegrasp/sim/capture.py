@@ -89,13 +89,25 @@ def candidate_board_poses(
             yield X_WK
 
 
-def corners_visible(cell: Cell, X_WK: np.ndarray, seg: np.ndarray) -> bool:
-    """Every board corner's pixel shows the board (nothing in front of it: arm, torso, objects)."""
+def corners_visible(cell: Cell, X_WK: np.ndarray, seg: np.ndarray | None = None, min_fraction: float = 0.995) -> bool:
+    """Nothing in front of the board (arm, fingers, torso, objects): every corner's pixel, and nearly
+    every pixel inside the corners' outline, shows the board. ``seg``: a distorted frame's segmentation;
+    None renders the fast pinhole segmentation (and projects without the lens)."""
+    import cv2
+
     cam = cell.scenario.camera
     obj = cell.board_spec.object_points().astype(float)
-    uv = project(cam.K, np.array(cam.dist), cell.X_CW, (X_WK[:3, :3] @ obj.T).T + X_WK[:3, 3])
+    dist = np.array(cam.dist) if seg is not None else np.zeros(5)
+    if seg is None:
+        seg = cell.pinhole_segmentation()
+    uv = project(cam.K, dist, cell.X_CW, (X_WK[:3, :3] @ obj.T).T + X_WK[:3, 3])
     iu, iv = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-    return bool(np.all(seg[iv, iu] == cell.board))
+    if not np.all(seg[iv, iu] == cell.board):
+        return False
+    mask = np.zeros(seg.shape, np.uint8)
+    cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
+    inside = mask.astype(bool)
+    return bool((seg[inside] == cell.board).mean() >= min_fraction)
 
 
 def _scene_entities(cell: Cell, t_ns: int, X_WK: np.ndarray | None) -> list[fm.SceneEntity]:
@@ -181,13 +193,13 @@ def capture(scenario: Scenario, run: RunDir, scene_frames: int = 1) -> CaptureSu
                 if kind == "calibration":
                     X_WK = next(candidates)
                 cell.set_board(X_WK)
-                t1 = time.perf_counter()
-                clean = cell.render()
-                render_s += time.perf_counter() - t1
-                renders += 1
-                if X_WK is None or corners_visible(cell, X_WK, clean.seg):
+                if X_WK is None or corners_visible(cell, X_WK):  # fast pinhole check first
                     break
                 occluded += 1  # the robot or an object hides part of the board: draw another pose
+            t1 = time.perf_counter()
+            clean = cell.render()
+            render_s += time.perf_counter() - t1
+            renders += 1
             frame = add_noise(clean, scenario, np.random.default_rng([scenario.seed, 2, i]))
             rec.transform("world", "torso", scenario.X_WT, t_ns)
             rec.transform("torso", "right_base", right.X_TB, t_ns)

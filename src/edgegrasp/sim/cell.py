@@ -136,6 +136,16 @@ class Cell:
         self.lens: LensModel = lens_model(cam.K, np.array(cam.dist), cam.size_px, cam.supersample)
         self._view = gl_view_matrix(cam.X_WC)
         self._proj = gl_projection_matrix(self.lens.K_render, self.lens.size_render_px, cam.near_m, cam.far_m)
+        self._proj_pinhole = gl_projection_matrix(cam.K, cam.size_px, cam.near_m, cam.far_m)
+
+    def pinhole_segmentation(self) -> np.ndarray:
+        """Fast (H, W) body-id image through the ideal pinhole K (no lens, no supersampling): for
+        visibility checks before the full render."""
+        w, h = self.scenario.camera.size_px
+        *_, seg = pb.getCameraImage(
+            w, h, self._view, self._proj_pinhole, renderer=pb.ER_TINY_RENDERER, physicsClientId=self.client
+        )
+        return np.reshape(np.asarray(seg), (h, w))
 
     def __enter__(self) -> Cell:
         return self

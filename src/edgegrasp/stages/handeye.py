@@ -1,0 +1,85 @@
+"""The hand-eye stage on a run: board views on the gripper -> X_BC, with the error against the truth.
+
+Reads handeye_capture.mcap and the calibrate stage's intrinsics; X_BG comes from the recorded joint
+angles through the arm's forward kinematics. Writes ``handeye/`` (handeye.json, views.parquet,
+handeye.mcap, truth_errors.json) and registers it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+
+from edgegrasp.arm.kinematics import fk_X_BG
+from edgegrasp.arm.spec import default_arm
+from edgegrasp.atomic import atomic_write_text, commit_output_dir, new_output_dir
+from edgegrasp.camera.board import BoardSpec, detect
+from edgegrasp.camera.calibration import CameraIntrinsics
+from edgegrasp.handeye.report import write_outputs
+from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, HandEyeView, pose_difference, solve
+from edgegrasp.handeye.views import _pnp, fix_corner_order
+from edgegrasp.recording.layout import RunDir
+from edgegrasp.recording.mcap_io import read_messages
+from edgegrasp.scenario import Scenario
+
+
+def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[HandEyeReport, dict[str, float]]:
+    run = RunDir.open(run_dir)
+    scenario = Scenario.from_json_dict(run.info["scenario"])
+    intr_path = run.path("calibration/intrinsics.json")
+    if not intr_path.is_file():
+        raise ValueError(f"{run_dir}: no calibration/intrinsics.json; run the calibrate stage first")
+    intr = CameraIntrinsics.read(intr_path)
+    board = BoardSpec.parse(scenario.board)
+    spec = default_arm("right")
+    imgs: dict[int, np.ndarray] = {}
+    qs: dict[int, np.ndarray] = {}
+    for topic, _, t, msg in read_messages(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"]):
+        if topic == "/camera/image":
+            rgb = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)  # type: ignore[attr-defined]
+            imgs[t] = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        else:
+            qs[t] = np.array(msg["q_rad"])  # type: ignore[index]
+    views, rejected = [], []
+    for i, t in enumerate(sorted(imgs)):
+        name = f"view_{i:03d}"
+        det = detect(imgs[t], board)
+        if det is None:
+            rejected.append((name, "board not found"))
+            continue
+        obj = det.object_points(board).astype(np.float64)
+        X_CK = _pnp(obj, det.corners_px, intr)
+        if X_CK is None:
+            rejected.append((name, "PnP failed"))
+            continue
+        views.append(HandEyeView(name, fk_X_BG(spec, qs[t]), X_CK, det.corners_px.astype(np.float64), obj))
+    std = tuple((k, float(intr.std_intrinsics[k])) for k in ("fx", "fy", "cx", "cy") if k in intr.std_intrinsics)
+    cfg = config or HandEyeConfig(setup="eye-to-hand", intrinsics_std=std)
+    views, fixes = fix_corner_order(views, intr, board, cfg.setup)
+    rep = solve(views, intr.K, intr.dist, cfg, rejected)
+    rot, trans = pose_difference(rep.X_hand, scenario.X_BC)
+    w_rot, w_trans = pose_difference(rep.X_world, scenario.X_GK)
+    errors = {
+        "X_BC_rotation_deg": rot,
+        "X_BC_translation_m": trans,
+        "X_GK_rotation_deg": w_rot,
+        "X_GK_translation_m": w_trans,
+    }
+    per_method = {
+        m.name: dict(zip(("rotation_deg", "translation_m"), pose_difference(m.X_hand, scenario.X_BC), strict=True))
+        for m in rep.methods
+    }
+    out = run.path("handeye")
+    tmp = new_output_dir(out)
+    try:
+        write_outputs(rep, views, intr, fixes, tmp)
+        atomic_write_text(tmp / "truth_errors.json", json.dumps({**errors, "methods": per_method}, indent=2) + "\n")
+        commit_output_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    run.register("handeye", sorted(p for p in out.rglob("*") if p.is_file()))
+    return rep, errors
