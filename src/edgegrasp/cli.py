@@ -344,6 +344,42 @@ def calibrate(
     )
 
 
+@app.command("capture-handeye")
+def capture_handeye_cmd(
+    run: Annotated[Path, typer.Option("--run", help="Run directory (from `edgegrasp capture`).")],
+) -> None:
+    """Simulate the eye-to-hand views: the board on the gripper at reachable robot poses."""
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.scenario import Scenario
+    from edgegrasp.sim.handeye_capture import capture_handeye
+
+    r = RunDir.open(run)
+    occluded = capture_handeye(Scenario.from_json_dict(r.info["scenario"]), r)
+    _print({"run": str(run), "capture": str(r.path("handeye_capture.mcap")), "occluded_poses_redrawn": occluded})
+
+
+@app.command()
+def handeye(
+    run: Annotated[Path, typer.Option("--run", help="Run directory with handeye_capture.mcap and calibration/.")],
+) -> None:
+    """Hand-eye calibration of a simulated run (eye-to-hand), with the error against the truth."""
+    from edgegrasp.stages.handeye import handeye_run
+
+    rep, errors = handeye_run(str(run))
+    _print(
+        {
+            "run": str(run),
+            "chosen_method": rep.chosen,
+            "X_BC": rep.X_hand.tolist(),
+            "reprojection_rms_px": rep.reprojection_rms_px,
+            "loo_spread_deg": rep.loo_spread_deg,
+            "loo_spread_m": rep.loo_spread_m,
+            "truth_errors": errors,
+            "views_rejected": rep.views_rejected,
+        }
+    )
+
+
 @app.command("calibrate-handeye")
 def calibrate_handeye_cmd(
     images: Annotated[Path, typer.Option("--images", help="Folder of board images, one per robot pose.")],
