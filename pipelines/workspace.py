@@ -14,7 +14,6 @@ store folder (and result storage) that every worker and the flow can reach, e.g.
 from __future__ import annotations
 
 import hashlib
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +24,7 @@ from prefect.cache_policies import NO_CACHE
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
-from edgegrasp.atomic import commit_output_dir, new_output_dir
+from edgegrasp.atomic import output_dir
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import write_dual, write_summary
@@ -167,10 +166,9 @@ def workspace_flow(
     futures = {
         s.side: [chunk.submit(s.side, cfg, i, chunk_key(s, cfg, i), store) for i in range(cfg.n_chunks)] for s in specs
     }
-    tmp = new_output_dir(Path(out))
     report: dict = {"out": out, "arm": arm, "samples": samples, "seed": seed}
     analyses: dict[str, WorkspaceAnalysis] = {}
-    try:
+    with output_dir(out) as tmp:
         for spec in specs:
             records = [f.result() for f in futures[spec.side]]
             reused = sum(1 for f in futures[spec.side] if f.state.name == "Cached")
@@ -190,9 +188,5 @@ def workspace_flow(
             }
         if arm == "dual":
             report["cooperative_volume_m3"] = dual_task(analyses["right"], analyses["left"], str(tmp / "dual"), plots)
-        commit_output_dir(tmp, Path(out))
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     _artifact(report, analyses)
     return report

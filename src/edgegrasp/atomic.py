@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -57,3 +59,16 @@ def commit_output_dir(tmp: Path, final: Path) -> Path:
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+@contextmanager
+def output_dir(final: str | Path) -> Iterator[Path]:
+    """Write a result folder atomically: yields a temporary sibling folder that replaces ``final``
+    when the block succeeds and is removed when it fails."""
+    tmp = new_output_dir(Path(final))
+    try:
+        yield tmp
+        commit_output_dir(tmp, Path(final))
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -147,6 +147,10 @@ class CameraIntrinsics:
         )
         return atomic_write_text(path, text)
 
+    def pinhole_std(self) -> tuple[tuple[str, float], ...]:
+        """(name, 1-sigma) of fx, fy, cx, cy where the calibration estimated them."""
+        return tuple((k, float(self.std_intrinsics[k])) for k in ("fx", "fy", "cx", "cy") if k in self.std_intrinsics)
+
     def undistort_maps(self) -> tuple[np.ndarray, np.ndarray]:
         """cv2.remap maps from this camera's distorted image to the ideal pinhole image with the same K."""
         return cv2.initUndistortRectifyMap(self.K, self.dist, np.eye(3), self.K, self.image_size_px, cv2.CV_32FC1)

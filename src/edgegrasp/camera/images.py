@@ -8,7 +8,6 @@ the residual scatter) and ``views.parquet`` (one row per image: used, reason, co
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import cv2
@@ -16,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from edgegrasp.atomic import atomic_write_bytes, commit_output_dir, new_output_dir
+from edgegrasp.atomic import atomic_write_bytes, output_dir
 from edgegrasp.camera.board import BoardSpec, detect
 from edgegrasp.camera.calibration import CalibrationConfig, CameraIntrinsics, View, calibrate
 
@@ -155,11 +154,6 @@ def calibrate_images(
     views, rejected, size, greys = detect_folder(files, board, subpix_half_window_px)
     intr = calibrate(views, board, size, config, rejected)
     if out is not None:
-        tmp = new_output_dir(Path(out))
-        try:
+        with output_dir(out) as tmp:
             write_report(intr, views, board, greys, tmp)
-            commit_output_dir(tmp, Path(out))
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
     return intr

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 
-from edgegrasp.atomic import atomic_write_text, commit_output_dir, new_output_dir
+from edgegrasp.atomic import atomic_write_text, output_dir
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, HandEyeView, reprojection_residuals, solve
@@ -98,14 +97,8 @@ def calibrate_handeye(
     intr = CameraIntrinsics.read(intrinsics)
     poses = read_poses(poses_csv)
     views, rejected, fixes = views_from_images(Path(images), poses, intr, board, setup)  # type: ignore[arg-type]
-    std = tuple((k, float(intr.std_intrinsics[k])) for k in ("fx", "fy", "cx", "cy") if k in intr.std_intrinsics)
-    rep = solve(views, intr.K, intr.dist, HandEyeConfig(setup=setup, intrinsics_std=std), rejected)  # type: ignore[arg-type]
+    rep = solve(views, intr.K, intr.dist, HandEyeConfig(setup=setup, intrinsics_std=intr.pinhole_std()), rejected)  # type: ignore[arg-type]
     if out is not None:
-        tmp = new_output_dir(Path(out))
-        try:
+        with output_dir(out) as tmp:
             write_outputs(rep, views, intr, fixes, tmp)
-            commit_output_dir(tmp, Path(out))
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
     return rep

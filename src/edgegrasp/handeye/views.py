@@ -100,6 +100,20 @@ def fix_corner_order(
     return out, notes
 
 
+def make_view(
+    name: str, grey: np.ndarray, X_BG: np.ndarray, intr: CameraIntrinsics, board: BoardSpec
+) -> HandEyeView | str:
+    """The view of one image (board detected, PnP with the intrinsics), or the reason it has none."""
+    det = detect(grey, board)
+    if det is None:
+        return "board not found"
+    obj = det.object_points(board).astype(np.float64)
+    X_CK = _pnp(obj, det.corners_px, intr)
+    if X_CK is None:
+        return "PnP failed"
+    return HandEyeView(name, X_BG, X_CK, det.corners_px.astype(np.float64), obj)
+
+
 def views_from_images(
     images: Path, poses: dict[str, np.ndarray], intr: CameraIntrinsics, board: BoardSpec, setup: Setup
 ) -> tuple[list[HandEyeView], list[tuple[str, str]], list[tuple[str, str]]]:
@@ -133,15 +147,10 @@ def views_from_images(
                 )
             )
             continue
-        det = detect(g, board)
-        if det is None:
-            rejected.append((name, "board not found"))
-            continue
-        obj = det.object_points(board).astype(np.float64)
-        X_CK = _pnp(obj, det.corners_px, intr)
-        if X_CK is None:
-            rejected.append((name, "PnP failed"))
-            continue
-        views.append(HandEyeView(name, poses[name], X_CK, det.corners_px.astype(np.float64), obj))
+        view = make_view(name, g, poses[name], intr, board)
+        if isinstance(view, str):
+            rejected.append((name, view))
+        else:
+            views.append(view)
     views, fixes = fix_corner_order(views, intr, board, setup)
     return views, rejected, fixes

@@ -8,13 +8,12 @@ corners/*.png, reprojection_errors.png, truth_errors.json) and registers it in m
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from edgegrasp.atomic import atomic_write_text, commit_output_dir, new_output_dir
+from edgegrasp.atomic import atomic_write_text, output_dir
 from edgegrasp.camera.board import BoardSpec, detect
 from edgegrasp.camera.calibration import (
     CalibrationConfig,
@@ -101,14 +100,9 @@ def calibrate_run(
     intr = calibrate(views, board, size, config, rejected)
     errors = truth_errors(intr, scenario)
     out = run.path("calibration")
-    tmp = new_output_dir(out)
-    try:
+    with output_dir(out) as tmp:
         write_report(intr, views, board, greys, tmp)
         atomic_write_text(tmp / "truth_errors.json", json.dumps(errors, indent=2) + "\n")
         write_overlays(tmp / "overlays.mcap", intr, views, {name: t for name, (t, _) in frames.items()})
-        commit_output_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     run.register("calibrate", sorted(p for p in out.rglob("*") if p.is_file()))
     return intr, errors

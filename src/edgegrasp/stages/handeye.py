@@ -8,19 +8,18 @@ handeye.mcap, truth_errors.json) and registers it.
 from __future__ import annotations
 
 import json
-import shutil
 
 import cv2
 import numpy as np
 
 from edgegrasp.arm.kinematics import fk_X_BG
 from edgegrasp.arm.spec import default_arm
-from edgegrasp.atomic import atomic_write_text, commit_output_dir, new_output_dir
-from edgegrasp.camera.board import BoardSpec, detect
+from edgegrasp.atomic import atomic_write_text, output_dir
+from edgegrasp.camera.board import BoardSpec
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.handeye.report import write_outputs
-from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, HandEyeView, pose_difference, solve
-from edgegrasp.handeye.views import _pnp, fix_corner_order
+from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, pose_difference, solve
+from edgegrasp.handeye.views import fix_corner_order, make_view
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.recording.mcap_io import read_messages
 from edgegrasp.scenario import Scenario
@@ -46,18 +45,12 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
     views, rejected = [], []
     for i, t in enumerate(sorted(imgs)):
         name = f"view_{i:03d}"
-        det = detect(imgs[t], board)
-        if det is None:
-            rejected.append((name, "board not found"))
-            continue
-        obj = det.object_points(board).astype(np.float64)
-        X_CK = _pnp(obj, det.corners_px, intr)
-        if X_CK is None:
-            rejected.append((name, "PnP failed"))
-            continue
-        views.append(HandEyeView(name, fk_X_BG(spec, qs[t]), X_CK, det.corners_px.astype(np.float64), obj))
-    std = tuple((k, float(intr.std_intrinsics[k])) for k in ("fx", "fy", "cx", "cy") if k in intr.std_intrinsics)
-    cfg = config or HandEyeConfig(setup="eye-to-hand", intrinsics_std=std)
+        view = make_view(name, imgs[t], fk_X_BG(spec, qs[t]), intr, board)
+        if isinstance(view, str):
+            rejected.append((name, view))
+        else:
+            views.append(view)
+    cfg = config or HandEyeConfig(setup="eye-to-hand", intrinsics_std=intr.pinhole_std())
     views, fixes = fix_corner_order(views, intr, board, cfg.setup)
     rep = solve(views, intr.K, intr.dist, cfg, rejected)
     rot, trans = pose_difference(rep.X_hand, scenario.X_BC)
@@ -73,13 +66,8 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
         for m in rep.methods
     }
     out = run.path("handeye")
-    tmp = new_output_dir(out)
-    try:
+    with output_dir(out) as tmp:
         write_outputs(rep, views, intr, fixes, tmp)
         atomic_write_text(tmp / "truth_errors.json", json.dumps({**errors, "methods": per_method}, indent=2) + "\n")
-        commit_output_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     run.register("handeye", sorted(p for p in out.rglob("*") if p.is_file()))
     return rep, errors

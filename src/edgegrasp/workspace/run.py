@@ -7,7 +7,6 @@ cooperative workspace and the grasp-reachability map, and writes everything atom
 from __future__ import annotations
 
 import math
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
-from edgegrasp.atomic import commit_output_dir, new_output_dir
+from edgegrasp.atomic import output_dir
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, run_chunks
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import (
@@ -121,9 +120,8 @@ def run_workspace(
 ) -> dict[str, object]:
     """Analyse ``arm`` (right, left or dual) and write the results to ``out``; returns a short report."""
     specs = arm_specs(arm)
-    tmp = new_output_dir(Path(out))
     report: dict[str, object] = {"out": str(out), "arm": arm, "samples": cfg.samples, "seed": cfg.seed}
-    try:
+    with output_dir(out) as tmp:
         analyses = []
         for spec in specs:
             t0 = time.perf_counter()
@@ -153,8 +151,4 @@ def run_workspace(
             dual = cooperative(analyses[0], analyses[1], specs[0], specs[1])
             write_dual(dual, tmp / "dual", (torso[0], torso[1]), plots)
             report["cooperative_volume_m3"] = dual.volume_m3
-        commit_output_dir(tmp, Path(out))
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return report
