@@ -83,7 +83,7 @@ class Lighting:
 class TableSpec:
     """Table top centred at centre_B (in the right arm's base frame) with its top face at top_z_B."""
 
-    centre_xy_B_m: tuple[float, float] = (0.32, -0.10)
+    centre_xy_B_m: tuple[float, float] = (0.37, -0.10)  # near edge at x_B = 0.12, clear of the torso
     size_xy_m: tuple[float, float] = (0.50, 0.80)
     top_z_B_m: float = -0.33
     thickness_m: float = 0.04
@@ -112,7 +112,7 @@ class Scenario:
     board: str = "chessboard:9x6:0.03"
     board_margin_m: float = 0.02
     calibration_views: int = 20
-    handeye_views: int = 15
+    handeye_views: int = 18
     board_mount_offset_m: float = 0.06  # eye-to-hand: board plate on the gripper, facing +x_G, clear of the fingers
     objects: tuple[ObjectSpec, ...] = ()
 

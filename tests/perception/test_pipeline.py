@@ -1,0 +1,70 @@
+"""The contour pipeline on simulated scene frames, through the estimated intrinsics and hand-eye."""
+
+import math
+
+import numpy as np
+import pytest
+
+from edgegrasp.frames import inv_X
+from edgegrasp.perception.pose import locate
+from edgegrasp.perception.segment import segment
+from edgegrasp.recording.mcap_io import read_messages
+from edgegrasp.stages.handeye import handeye_run
+
+
+@pytest.fixture(scope="module")
+def scene(sim_run):
+    run, sc = sim_run["run"], sim_run["scenario"]
+    rep, _ = handeye_run(str(run.root))  # the estimated X_BC, not the truth
+    frames: dict[int, dict] = {}
+    for topic, _, t, msg in read_messages(
+        run.path("capture.mcap"), ["/camera/image", "/camera/depth", "/capture/frame"]
+    ):
+        frames.setdefault(t, {})[topic] = msg
+    scenes = [f for f in frames.values() if f["/capture/frame"]["kind"] == "scene"]
+    W, H = sc.camera.size_px
+    out = []
+    for f in scenes:
+        rgb = np.frombuffer(f["/camera/image"].data, np.uint8).reshape(H, W, 3)
+        depth = np.frombuffer(f["/camera/depth"].data, "<f4").reshape(H, W)
+        truth = [(o, (inv_X(sc.X_WB) @ np.array(o["X_WO"]))[:3, 3]) for o in f["/capture/frame"]["objects"]]
+        out.append((rgb, depth, truth))
+    return out, sim_run["intrinsics"], rep.X_hand
+
+
+def test_every_object_found_within_millimetres(scene):
+    frames, intr, X_BC = scene
+    for rgb, depth, truth in frames:
+        dets = locate(segment(rgb, depth, intr), intr, X_BC)
+        assert len(dets) == len(truth), [d.p_BO_m for d in dets]
+        for obj, p_B in truth:
+            err = min(np.linalg.norm(d.p_BO_m - p_B) for d in dets)
+            assert err < 0.004, (obj["name"], err)  # measured ~1 mm, through estimated calibration
+            best = min(dets, key=lambda d, p=p_B: np.linalg.norm(d.p_BO_m - p))
+            assert best.round == (obj["kind"] == "cylinder")
+            assert abs(best.size_m[2] - obj["size_m"][2]) < 0.004
+            if obj["kind"] == "box":
+                yaw_true = math.atan2(np.array(obj["X_WO"])[1][0], np.array(obj["X_WO"])[0][0])
+                d = (best.yaw_rad - yaw_true) % (math.pi / 2)
+                assert min(d, math.pi / 2 - d) < math.radians(3)
+
+
+def test_empty_table_reports_nothing(sim_run):
+    from dataclasses import replace
+
+    from edgegrasp.sim.cell import Cell, add_noise
+
+    sc = replace(sim_run["scenario"], objects=())
+    with Cell(sc) as cell:
+        f = add_noise(cell.render(), sc, np.random.default_rng(0))
+    assert locate(segment(f.rgb, f.depth_m, sim_run["intrinsics"]), sim_run["intrinsics"], sc.X_BC) == []
+
+
+def test_bad_frames_are_clear_errors(sim_run):
+    intr = sim_run["intrinsics"]
+    with pytest.raises(ValueError, match="colour image"):
+        segment(np.zeros((10, 10, 3), np.uint8), np.ones((480, 640), np.float32), intr)
+    with pytest.raises(ValueError, match="depth image"):
+        segment(np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.int32), intr)
+    with pytest.raises(ValueError, match="mostly missing"):
+        segment(np.zeros((480, 640, 3), np.uint8), np.full((480, 640), np.nan, np.float32), intr)
