@@ -17,7 +17,7 @@ import numpy as np
 
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
-from edgegrasp.perception.segment import Segmentation, points_C
+from edgegrasp.perception.segment import Segmentation
 
 TOP_BAND_M = 0.004
 
@@ -43,7 +43,7 @@ class Detection:
 def locate(
     seg: Segmentation, intr: CameraIntrinsics, X_BC: np.ndarray, gripper_stroke_m: float = 0.085
 ) -> list[Detection]:
-    P = points_C(seg.depth_undistorted_m, intr.K)
+    P = seg.points_C_m
     n_C = seg.plane_C[:3]
     out = []
     for r in seg.regions:

@@ -53,6 +53,7 @@ class Region:
 class Segmentation:
     regions: tuple[Region, ...]
     plane_C: np.ndarray  # (4,) table plane n . p + d = 0 in C, n towards the camera
+    points_C_m: np.ndarray  # (H, W, 3) points of the undistorted depth in C
     height_m: np.ndarray  # (H, W) height above the table plane
     rgb_undistorted: np.ndarray
     depth_undistorted_m: np.ndarray
@@ -70,9 +71,21 @@ def check_frame(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) ->
         raise ValueError("depth image is mostly missing (NaN/inf)")
 
 
+_MAPS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _maps(intr: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Undistortion maps, computed once per camera model (a fixed camera: every frame reuses them)."""
+    key = intr.K.tobytes() + intr.dist.tobytes() + bytes(str(intr.image_size_px), "ascii")
+    if key not in _MAPS:
+        _MAPS.clear()
+        _MAPS[key] = intr.undistort_maps()
+    return _MAPS[key]
+
+
 def undistort(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
     """Step 1a: both images to the ideal pinhole with the same K (bilinear colour, nearest depth)."""
-    m1, m2 = intr.undistort_maps()
+    m1, m2 = _maps(intr)
     return cv2.remap(rgb, m1, m2, cv2.INTER_LINEAR), cv2.remap(depth_m.astype(np.float32), m1, m2, cv2.INTER_NEAREST)
 
 
@@ -86,25 +99,21 @@ def points_C(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 def fit_table_plane(P: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     """RANSAC plane (n, d) with n . p + d = 0, n towards the camera, from the dominant plane of the
-    points (the table), refined by least squares on its inliers."""
-    pts = P.reshape(-1, 3)
+    points (the table), refined by least squares on its inliers. Hypotheses are scored together
+    (one matrix product) on a subsample; the refinement uses every 4th pixel."""
+    pts = P[::4, ::4].reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)]
     rng = np.random.default_rng(cfg.seed)
-    sample = pts[rng.choice(len(pts), size=min(len(pts), 20000), replace=False)]
-    best, best_n = None, -1
-    for _ in range(cfg.ransac_iterations):
-        a, b, c = sample[rng.choice(len(sample), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        if np.linalg.norm(n) < 1e-9:
-            continue
-        n /= np.linalg.norm(n)
-        d = -n @ a
-        count = int((np.abs(sample @ n + d) < cfg.plane_inlier_m).sum())
-        if count > best_n:
-            best, best_n = (n, d), count
-    assert best is not None
-    n, d = best
-    inl = sample[np.abs(sample @ n + d) < cfg.plane_inlier_m]
+    sample = pts[rng.choice(len(pts), size=min(len(pts), 3000), replace=False)]
+    tri = sample[rng.integers(0, len(sample), size=(cfg.ransac_iterations, 3))]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norms = np.linalg.norm(normals, axis=1)
+    ok = norms > 1e-12
+    normals = normals[ok] / norms[ok, None]
+    d = -np.einsum("ij,ij->i", normals, tri[ok, 0])
+    counts = (np.abs(sample @ normals.T + d) < cfg.plane_inlier_m).sum(axis=0)
+    n, d0 = normals[int(np.argmax(counts))], d[int(np.argmax(counts))]
+    inl = pts[np.abs(pts @ n + d0) < cfg.plane_inlier_m]
     centre = inl.mean(axis=0)
     _, vecs = np.linalg.eigh(np.cov((inl - centre).T))
     n = vecs[:, 0]  # the direction of least spread
@@ -197,7 +206,7 @@ def segment(
         regions.append(Region(region_mask, c.reshape(-1, 2), int(region_mask.sum()), float(rect), hsv_mean, border))  # type: ignore[arg-type]
     if debug:
         dbg |= {"3_fine": fine, "4_mask_a": mask_a, "5_mask_b": mask_b, "6_mask_c": cv2.bitwise_and(mask_a, mask_b)}
-    return Segmentation(tuple(regions), plane, height, rgb_u, depth_u, dbg)
+    return Segmentation(tuple(regions), plane, P, height, rgb_u, depth_u, dbg)
 
 
 def _unlike_table(hsv: np.ndarray, table_px: np.ndarray, k_sigma: float = 5.0) -> np.ndarray:
@@ -205,7 +214,8 @@ def _unlike_table(hsv: np.ndarray, table_px: np.ndarray, k_sigma: float = 5.0) -
     h = hsv[..., 0].astype(np.float32)
     s = hsv[..., 1].astype(np.float32)
     v = hsv[..., 2].astype(np.float32)
-    th, ts, tv = h[table_px], s[table_px], v[table_px]
+    sub = table_px[::3, ::3]  # the table's statistics from every 3rd pixel: plenty, and 9x cheaper
+    th, ts, tv = h[::3, ::3][sub], s[::3, ::3][sub], v[::3, ::3][sub]
     dh = np.abs(h - np.median(th))
     dh = np.minimum(dh, 180 - dh)  # OpenCV hue is 0..179, circular
     unlike = (dh > max(k_sigma * th.std(), 8)) & (s > 40)  # hue only means something when saturated
