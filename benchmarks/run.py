@@ -330,11 +330,59 @@ def bench_capture(quick: bool) -> dict[str, object]:
     return res
 
 
+def bench_perception(quick: bool) -> dict[str, object]:
+    """Per-frame perception (segment + locate, 2D + 3D, single thread) on a rendered 640x480 scene with 3
+    objects, beside the issue's baseline in the same run: a minimal OpenCV chain (HSV, inRange, opening,
+    findContours) on the same frame. Medians of repeats (true intrinsics and X_BC: speed, not accuracy)."""
+    import cv2
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.pose import locate
+    from edgegrasp.perception.segment import segment
+    from edgegrasp.scenario import default_scenario
+    from edgegrasp.sim.cell import Cell, add_noise
+
+    cv2.setNumThreads(1)
+    sc = default_scenario(0, 3)
+    with Cell(sc) as cell:
+        frame = add_noise(cell.render(), sc, np.random.default_rng(0))
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    n = 5 if quick else 30
+    ours, base, found = [], [], 0
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    for _ in range(n):
+        t0 = time.perf_counter()
+        dets = locate(segment(frame.rgb, frame.depth_m, intr), intr, sc.X_BC)
+        ours.append(time.perf_counter() - t0)
+        found = len(dets)
+        t0 = time.perf_counter()
+        hsv = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2HSV)
+        mask = cv2.inRange(hsv, (0, 120, 40), (179, 255, 255))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+        cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        base.append(time.perf_counter() - t0)
+    res = {
+        "frames": n,
+        "objects": len(sc.objects),
+        "detections": found,
+        "pipeline_median_ms": 1e3 * float(np.median(ours)),
+        "opencv_minimal_chain_median_ms": 1e3 * float(np.median(base)),
+        "ratio": float(np.median(ours) / np.median(base)),
+        "targets": {"pipeline_median_ms_max": 3.0},
+    }
+    print(
+        f"  perception: pipeline {res['pipeline_median_ms']:.1f} ms, minimal OpenCV chain "
+        f"{res['opencv_minimal_chain_median_ms']:.2f} ms (x{res['ratio']:.0f}); {found} of {len(sc.objects)} found"
+    )
+    return res
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "ik_tracik": bench_ik_tracik,
     "fk_vectorised": bench_fk_vectorised,
     "workspace": bench_workspace,
     "capture": bench_capture,
+    "perception": bench_perception,
 }
 
 
