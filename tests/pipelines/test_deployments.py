@@ -33,6 +33,15 @@ def _wait_http(url: str, timeout_s: float) -> None:
     raise TimeoutError(f"{url} did not answer within {timeout_s} s")
 
 
+def _stop(proc: subprocess.Popen) -> None:
+    """Terminate a process we started; kill it if it does not exit within 30 s."""
+    proc.terminate()
+    try:
+        proc.wait(30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 @pytest.fixture(scope="module")
 def prefect_server(tmp_path_factory):
     home = tmp_path_factory.mktemp("server_home")
@@ -49,11 +58,7 @@ def prefect_server(tmp_path_factory):
         _wait_http(f"{api}/health", 120)
         yield dict(env, PREFECT_API_URL=api)
     finally:
-        server.terminate()
-        try:
-            server.wait(30)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        _stop(server)
         log.close()
 
 
@@ -81,9 +86,5 @@ def test_workspace_deployment_runs(prefect_server, tmp_path):
         summary = json.loads((out / "summary.json").read_text())
         assert summary["samples"] == 100_000 and summary["run"]["chunks_computed"] == 4
     finally:
-        serving.terminate()
-        try:
-            serving.wait(30)
-        except subprocess.TimeoutExpired:
-            serving.kill()
+        _stop(serving)
         serve_log.close()

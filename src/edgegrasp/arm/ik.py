@@ -110,7 +110,8 @@ def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None
     spec = arm.spec
     shoulder = spec.q_points_m[0]
     if mode == "pose":
-        p_GF = inv_X(spec.M_G)[:3, :3] @ spec.p_BF_home_m + inv_X(spec.M_G)[:3, 3]  # F in G, constant
+        M_inv = inv_X(spec.M_G)
+        p_GF = M_inv[:3, :3] @ spec.p_BF_home_m + M_inv[:3, 3]  # F in G, constant
         p_BF = X_target[:3, :3] @ p_GF + X_target[:3, 3]
         r = float(np.linalg.norm(p_BF - shoulder))
         if r > spec.reach_m + 1e-9:
