@@ -61,11 +61,40 @@ def test_refined_result_is_closer_to_tabb_than_plain_opencv(tabb):
 def test_every_reported_method_within_opencv_tolerance_or_flagged(tabb):
     """OpenCV's regression tolerance (1 deg, 50 mm) for the methods that are accurate here; the two
     whose linear formulations land further away with our detections are reported with their distance
-    (Andreff ~52 mm, Li ~68 mm): we assert what we measured, not the tolerance."""
+    (Andreff ~52 mm, Li ~68 mm): we assert what we measured, not the tolerance. Every method carries its
+    own leave-one-out spread, and the linear methods' distance to Tabb is several times that spread: a
+    bias of the formulation, not noise, which is why the refined result is the one to use."""
     for m in tabb["rep"].methods:
         rot, trans = pose_difference(m.X_hand, tabb["X_GC"])
         limit = 0.075 if m.name in ("andreff", "li") else 0.050
         assert m.failed or (rot < 1.0 and trans < limit), (m.name, rot, trans)
+        assert np.isfinite(m.loo_spread_deg) and 0 < m.loo_spread_m < 0.05, (m.name, m.loo_spread_m)
+        if not m.name.startswith("refined"):
+            assert trans > 2 * m.loo_spread_m, (m.name, trans, m.loo_spread_m)
+
+
+def test_linear_methods_on_tabbs_own_camera_poses(tabb):
+    """The same OpenCV methods fed Tabb's per-image camera poses (cali.txt) instead of our detections:
+    the spread of answers is a property of the linear formulations (measured with OpenCV 5.1: Andreff
+    ~50 mm, Daniilidis ~51 mm, Li ~55 mm from Tabb's solution), not of our corner detection."""
+    cali = {}
+    for line in (tabb["dir"] / "reference_opencv_extra" / "cali.txt").read_text().splitlines()[1:]:
+        f = line.split()
+        if len(f) < 22:
+            continue
+        v = np.array([float(x) for x in f[1:]])
+        X = np.eye(4)
+        X[:3, :3] = v[9:18].reshape(3, 3)
+        X[:3, 3] = v[18:21] / 1000.0
+        cali[f"image{int(f[0][5:-4]):02d}.png"] = X
+    views = [HandEyeView(v.name, v.X_BG, cali[v.name], v.corners_px, v.board_pts_m) for v in tabb["views"]]
+    ours = {v.name: v.X_CK for v in tabb["views"]}
+    d = np.array([pose_difference(ours[v.name], v.X_CK) for v in views])
+    assert np.median(d[:, 0]) < 0.1 and np.median(d[:, 1]) < 0.001  # our PnP agrees with Tabb's per-image poses
+    sols = opencv_methods(views, "eye-in-hand")
+    dist_mm = {n: pose_difference(H, tabb["X_GC"])[1] * 1000 for n, (H, _) in sols.items()}
+    assert all(30 < t < 60 for t in dist_mm.values()), dist_mm
+    assert max(dist_mm.values()) > 50  # OpenCV's tolerance does not hold for every method even on Tabb's poses
 
 
 def test_daniilidis_failure_in_millimetres_is_detected(tabb):

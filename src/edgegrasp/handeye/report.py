@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,8 @@ def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, o
                 "reprojection_rms_px": m.reprojection_rms_px,
                 "rotation_consistency_deg": m.rotation_consistency_deg,
                 "translation_consistency_m": m.translation_consistency_m,
+                "loo_spread_deg": _finite_or_none(m.loo_spread_deg),
+                "loo_spread_m": _finite_or_none(m.loo_spread_m),
                 "failed": m.failed,
                 "note": m.note,
             }
@@ -50,6 +53,11 @@ def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, o
         "degeneracy": rep.degeneracy,
         "warnings": list(rep.warnings),
     }
+
+
+def _finite_or_none(x: float) -> float | None:
+    """JSON has no NaN: an unknown spread is null."""
+    return x if math.isfinite(x) else None
 
 
 def write_outputs(

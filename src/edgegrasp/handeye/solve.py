@@ -19,6 +19,7 @@ delete-group jackknife with at most ``loo_groups`` groups.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -73,6 +74,8 @@ class MethodResult:
     translation_consistency_m: float  # ... and translation
     failed: bool = False
     note: str = ""
+    loo_spread_deg: float = math.nan  # jackknife standard error of X_hand: rotation (deg) ...
+    loo_spread_m: float = math.nan  # ... and translation (m)
 
 
 @dataclass(frozen=True)
@@ -268,6 +271,33 @@ def _loo_spread(
     return math.sqrt(scale * float(np.sum(np.square(rots)))), math.sqrt(scale * float(np.sum(np.square(trans))))
 
 
+def _linear_loo_spread(views: list[HandEyeView], setup: Setup, groups: int) -> dict[str, tuple[float, float]]:
+    """Jackknife standard error of every linear method's hand unknown (degrees, metres), the same
+    grouping as _loo_spread: how far each method's answer moves when a few views are left out."""
+    n = len(views)
+    k = min(n, groups)
+    full = opencv_methods(views, setup)
+    d: dict[str, list[tuple[float, float]]] = {name: [] for name in full}
+    for g in range(k):
+        keep = [v for i, v in enumerate(views) if i % k != g]
+        if len(keep) < 3:
+            continue
+        for name, (H, _) in opencv_methods(keep, setup).items():
+            if name in d:
+                d[name].append(pose_difference(full[name][0], H))
+    out = {}
+    for name, diffs in d.items():
+        if len(diffs) != k:
+            out[name] = (math.nan, math.nan)
+            continue
+        a = np.array(diffs)
+        out[name] = (
+            math.sqrt((k - 1) / k * float(np.sum(a[:, 0] ** 2))),
+            math.sqrt((k - 1) / k * float(np.sum(a[:, 1] ** 2))),
+        )
+    return out
+
+
 def _intrinsics_spread(
     views: list[HandEyeView],
     X_hand: np.ndarray,
@@ -367,12 +397,21 @@ def solve(
         )
     rms = _rms(reprojection_residuals(views, H, Wd, K, dist, cfg.setup))
     rc, tc = _consistency(views, H, cfg.setup)
+    lin_spread = _linear_loo_spread(views, cfg.setup, cfg.loo_groups)
+    methods = [
+        dataclasses.replace(m, loo_spread_deg=lin_spread.get(m.name, (math.nan,) * 2)[0],
+                            loo_spread_m=lin_spread.get(m.name, (math.nan,) * 2)[1])
+        for m in methods
+    ]  # fmt: skip
     refined = MethodResult(f"refined (from {start.name})", H, Wd, rms, rc, tc)
-    all_methods = (*methods, refined)
-    best = min((m for m in all_methods if not m.failed), key=lambda m: m.reprojection_rms_px)
+    best = min((m for m in (*methods, refined) if not m.failed), key=lambda m: m.reprojection_rms_px)
     loo_deg, loo_m = _loo_spread(views, best.X_hand, best.X_world, K, dist, cfg)
     k_deg, k_m = _intrinsics_spread(views, best.X_hand, best.X_world, K, dist, cfg)
     loo_deg, loo_m = math.hypot(loo_deg, k_deg), math.hypot(loo_m, k_m)
+    if best is refined:
+        refined = dataclasses.replace(refined, loo_spread_deg=loo_deg, loo_spread_m=loo_m)
+        best = refined
+    all_methods = (*methods, refined)
     return HandEyeReport(
         setup=cfg.setup,
         chosen=best.name,
