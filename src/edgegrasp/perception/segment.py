@@ -1,13 +1,24 @@
 """The paper's contour-extraction pipeline (it used Halcon), one OpenCV function per step.
 
-1. undistort colour and depth with the calibrated intrinsics; grey -> RGB -> HSV;
-2. coarse positioning: Otsu on saturation over the whole image, plus "above the table" from depth
-   (a RANSAC plane fit of the table), so objects coloured like the table are found too;
-3. fine positioning: an ROI around each rough region, Otsu again inside it;
-4. connected regions, a structuring element, opening and dilation -> mask A;
-5. region features (area, rectangularity, colour statistics) decide which regions are objects -> mask B;
-6. C = A and B, small specks removed, holes filled;
-7. the contours of C (cv2.findContours).
+The camera is fixed, so what it knows about the empty scene is estimated once (``table_model``): the
+table plane in C (RANSAC), the table's image region, the table's colour range in HSV and, per pixel,
+the undistorted ray. Per frame (``segment``), with H x W the distorted image as the camera delivers it:
+
+1. grey -> RGB -> HSV (the paper's route), per ROI. Undistortion is applied to geometry, not to pixels: every
+   pixel's ray comes from the calibrated intrinsics (cv2.undistortPoints, once), so depth becomes
+   points in C without resampling the images (the undistorted image is produced for --debug-images);
+2. coarse positioning, over the whole image: height above the table plane from depth (so objects
+   coloured like the table are found too, and light does not matter), inside the table's region;
+3. fine positioning: an ROI around each rough region, a threshold just above the table's local
+   level there (its median height around the region), united with the
+   pixels whose chroma (hue, saturation: inRange on the table's range) is unlike the table's within
+   grow_px of the rough region (the side faces' lowest millimetres; shadows keep the table's chroma);
+4. connected regions (the external contours of the rough mask), a structuring element, opening and
+   dilation -> mask A;
+5. region features (area, rectangularity, width, height, colour statistics) decide which regions
+   are objects -> mask B;
+6. C = A and B; 3D edges (height jumps) cut touching objects apart, specks are dropped;
+7. the contours of C, refined to sub-pixel edges along their normals on the colour-distance image.
 
 Every intermediate image is kept in ``Segmentation.debug`` when asked for.
 """
@@ -32,15 +43,41 @@ class SegmentConfig:
     min_rectangularity: float = 0.55  # region area / min-area-rectangle area
     min_width_px: float = 8.0  # thinner regions are edges and slivers, not 3 cm objects
     max_height_m: float = 0.12  # taller than this above the table: the robot or clutter, not an object
+    depth_edge_m: float = 0.006  # a height step this large between neighbours separates two objects
     roi_margin_px: int = 8
+    grow_px: int = 3
+    fine_height_m: float = 0.005  # fine positioning: this far above the table's local level
     kernel_px: int = 3
+    colour_k_sigma: float = 5.0  # the table's colour range: median +- k sigma (with floors below)
+    subpixel: bool = True
     seed: int = 0
 
 
 @dataclass(frozen=True)
-class Region:
-    """One object candidate: its mask (H, W) bool, contour (n, 2) px, and features."""
+class TableModel:
+    """What the fixed camera knows about its empty scene. plane_C (4,): n . p + d = 0 in C, n towards the
+    camera (m); region (H, W) uint8, 255 inside the table's image region; hsv_ranges: inclusive HSV boxes
+    of table-like colour; rays (H, W, 2) float32: undistorted normalised coordinates (x/z, y/z) of each
+    distorted pixel; gain (H, W) float32 = n . (x/z, y/z, 1), so height above the table = z * gain + d."""
 
+    plane_C: np.ndarray
+    region: np.ndarray
+    hsv_ranges: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...]
+    table_rgb: tuple[float, float, float]
+    rays: np.ndarray
+    gain: np.ndarray
+
+    def height_m(self, depth_m: np.ndarray) -> np.ndarray:
+        """(H, W) float32 height above the table plane (NaN where depth is missing)."""
+        return cv2.add(cv2.multiply(depth_m.astype(np.float32, copy=False), self.gain), float(self.plane_C[3]))
+
+
+@dataclass(frozen=True)
+class Region:
+    """One object candidate, in distorted pixels. roi (x0, y0, x1, y1); mask (y1-y0, x1-x0) bool;
+    contour_px (n, 2) float, sub-pixel, full-image coordinates; features."""
+
+    roi: tuple[int, int, int, int]
     mask: np.ndarray
     contour_px: np.ndarray
     area_px: int
@@ -48,53 +85,69 @@ class Region:
     mean_hsv: tuple[float, float, float]
     touches_border: bool
 
+    def full_mask(self, shape: tuple[int, int]) -> np.ndarray:
+        """(H, W) bool mask of the region in the full image."""
+        out = np.zeros(shape, bool)
+        x0, y0, x1, y1 = self.roi
+        out[y0:y1, x0:x1] = self.mask
+        return out
+
 
 @dataclass(frozen=True)
 class Segmentation:
     regions: tuple[Region, ...]
-    plane_C: np.ndarray  # (4,) table plane n . p + d = 0 in C, n towards the camera
-    points_C_m: np.ndarray  # (H, W, 3) points of the undistorted depth in C
-    height_m: np.ndarray  # (H, W) height above the table plane
-    rgb_undistorted: np.ndarray
-    depth_undistorted_m: np.ndarray
+    table: TableModel
+    depth_m: np.ndarray  # (H, W) float32 as delivered (distorted), z along the optical axis
+    height_m: np.ndarray  # (H, W) float32 height above the table plane
     debug: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def plane_C(self) -> np.ndarray:
+        return self.table.plane_C
+
+    def points_C_m(self, region: Region) -> np.ndarray:
+        """(m, 3) points in C of the region's pixels (NaN rows where depth is missing)."""
+        x0, y0, x1, y1 = region.roi
+        z = self.depth_m[y0:y1, x0:x1][region.mask].astype(np.float64)
+        r = self.table.rays[y0:y1, x0:x1][region.mask].astype(np.float64)
+        return np.column_stack([r[:, 0] * z, r[:, 1] * z, z])
 
 
 def check_frame(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) -> None:
     """ValueError naming what is wrong with a frame."""
     w, h = intr.image_size_px
-    if rgb.shape != (h, w, 3) or rgb.dtype != np.uint8:
-        raise ValueError(f"colour image must be ({h}, {w}, 3) uint8, got {rgb.shape} {rgb.dtype}")
-    if depth_m.shape != (h, w) or depth_m.dtype not in (np.float32, np.float64):
-        raise ValueError(f"depth image must be ({h}, {w}) float metres, got {depth_m.shape} {depth_m.dtype}")
+    if not isinstance(rgb, np.ndarray) or rgb.shape != (h, w, 3) or rgb.dtype != np.uint8:
+        raise ValueError(f"colour image must be ({h}, {w}, 3) uint8, got {np.shape(rgb)} {getattr(rgb, 'dtype', '?')}")
+    if not isinstance(depth_m, np.ndarray) or depth_m.shape != (h, w) or depth_m.dtype not in (np.float32, np.float64):
+        raise ValueError(
+            f"depth image must be ({h}, {w}) float metres, got {np.shape(depth_m)} {getattr(depth_m, 'dtype', '?')}"
+        )
     if not np.isfinite(depth_m).mean() > 0.5:
         raise ValueError("depth image is mostly missing (NaN/inf)")
 
 
-_MAPS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+_RAYS: dict[bytes, np.ndarray] = {}
 
 
-def _maps(intr: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Undistortion maps, computed once per camera model (a fixed camera: every frame reuses them)."""
+def pixel_rays(intr: CameraIntrinsics) -> np.ndarray:
+    """(H, W, 2) float32 undistorted normalised coordinates of every distorted pixel centre, computed
+    once per camera model (cv2.undistortPoints, iterative inverse of Brown-Conrady)."""
     key = intr.K.tobytes() + intr.dist.tobytes() + bytes(str(intr.image_size_px), "ascii")
-    if key not in _MAPS:
-        _MAPS.clear()
-        _MAPS[key] = intr.undistort_maps()
-    return _MAPS[key]
+    if key not in _RAYS:
+        w, h = intr.image_size_px
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
+        n = cv2.undistortPoints(pts, intr.K, intr.dist, R=None, P=None, criteria=crit).reshape(h, w, 2)
+        _RAYS.clear()
+        _RAYS[key] = n.astype(np.float32)
+    return _RAYS[key]
 
 
-def undistort(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Step 1a: both images to the ideal pinhole with the same K (bilinear colour, nearest depth)."""
-    m1, m2 = _maps(intr)
-    return cv2.remap(rgb, m1, m2, cv2.INTER_LINEAR), cv2.remap(depth_m.astype(np.float32), m1, m2, cv2.INTER_NEAREST)
-
-
-def points_C(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(H, W, 3) points in C from an undistorted depth image (z along the optical axis)."""
-    h, w = depth_m.shape
-    u, v = np.meshgrid(np.arange(w), np.arange(h))
+def points_C(depth_m: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """(H, W, 3) points in C from a distorted depth image (z along the optical axis) and its rays."""
     z = depth_m.astype(np.float64)
-    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
+    return np.stack([rays[..., 0] * z, rays[..., 1] * z, z], axis=-1)
 
 
 def fit_table_plane(P: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
@@ -122,106 +175,221 @@ def fit_table_plane(P: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     return np.concatenate([n, [-n @ centre]])
 
 
-def segment(
-    rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics, cfg: SegmentConfig | None = None, debug: bool = False
-) -> Segmentation:
-    """Steps 1-7 on one RGB-D frame (distorted, as the camera delivers it)."""
+def table_model(
+    rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics, cfg: SegmentConfig | None = None
+) -> TableModel:
+    """Estimate the table once from one frame (objects may stand on it: RANSAC ignores them)."""
     cfg = cfg or SegmentConfig()
     check_frame(rgb, depth_m, intr)
-    dbg: dict[str, np.ndarray] = {}
-    rgb_u, depth_u = undistort(rgb, depth_m, intr)
-    hsv = cv2.cvtColor(rgb_u, cv2.COLOR_RGB2HSV)
-    P = points_C(depth_u, intr.K)
-    plane = fit_table_plane(P, cfg)
-    height = P @ plane[:3] + plane[3]  # metres above the table (the normal points towards the camera)
-    height = np.where(np.isfinite(height), height, 0.0)
-    # 2. coarse: colour unlike the table's (its HSV histogram from the plane's pixels), and height
+    rays = pixel_rays(intr)
+    plane = fit_table_plane(points_C(depth_m, rays), cfg)
+    gain = (rays[..., 0] * plane[0] + rays[..., 1] * plane[1] + plane[2]).astype(np.float32)
+    height = depth_m.astype(np.float32) * gain + np.float32(plane[3])
     table_px = np.abs(height) < cfg.plane_inlier_m * 2
-    on_table = _table_region(table_px)
-    sat_mask = _unlike_table(hsv, table_px & (on_table > 0))
-    above = (height > cfg.min_height_m).astype(np.uint8) * 255
-    rough = cv2.bitwise_and(cv2.bitwise_or(sat_mask, above), on_table)
-    if debug:
-        dbg |= {
-            "1_undistorted": rgb_u,
-            "2_saturation": hsv[..., 1],
-            "2_coarse_saturation": sat_mask,
-            "2_above_table": above,
-            "2_rough": rough,
-        }
-    # 3. fine: Otsu inside each rough region's ROI, on saturation or on height
-    fine = np.zeros_like(rough)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(rough, connectivity=8)
-    m = cfg.roi_margin_px
-    for i in range(1, n):
-        x, y, w, h, area = stats[i]
-        if area < cfg.min_area_px // 4:
-            continue
-        x0, y0, x1, y1 = max(x - m, 0), max(y - m, 0), min(x + w + m, rough.shape[1]), min(y + h + m, rough.shape[0])
-        roi_h = np.clip(height[y0:y1, x0:x1] * 255 / 0.08, 0, 255).astype(np.uint8)
-        roi_s = hsv[y0:y1, x0:x1, 1]
-        _, t_h = cv2.threshold(roi_h, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        _, t_s = cv2.threshold(roi_s, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        local = cv2.bitwise_or(cv2.bitwise_and(t_h, above[y0:y1, x0:x1]), cv2.bitwise_and(t_s, sat_mask[y0:y1, x0:x1]))
-        fine[y0:y1, x0:x1] = np.maximum(fine[y0:y1, x0:x1], local)
-    fine = cv2.bitwise_and(fine, on_table)
-    # 4. morphology -> mask A
+    region = _table_region(table_px)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    sub = (table_px & (region > 0))[::3, ::3]
+    tpx = hsv[::3, ::3][sub].astype(np.float32)
+    med, sd = np.median(tpx, axis=0), tpx.std(axis=0)
+    k = cfg.colour_k_sigma
+    s_lo, s_hi = max(0, med[1] - max(k * sd[1], 50)), min(255, med[1] + max(k * sd[1], 50))
+    # chroma only (hue, saturation): a shadow on the table changes V, not the colour, and stays table-like
+    v_lo, v_hi = 0, 255
+    # below saturation 40 the hue means nothing: any hue is table-like there; above it, the table's hue
+    ranges = [((0, int(s_lo), int(v_lo)), (179, int(min(s_hi, 40)), int(v_hi)))]
+    dh = max(k * float(sd[0]), 8.0)
+    h_lo, h_hi = round(float(med[0]) - dh), round(float(med[0]) + dh)
+    for lo, hi in ((max(h_lo, 0), min(h_hi, 179)), (h_lo + 180, 179), (0, h_hi - 180)):
+        if lo <= hi and s_hi > 40:
+            ranges.append(((lo, int(max(s_lo, 41)), int(v_lo)), (hi, int(s_hi), int(v_hi))))
+    table_rgb = tuple(float(c) for c in np.median(rgb[::3, ::3][sub].astype(np.float32), axis=0))
+    return TableModel(plane, region, tuple(ranges), table_rgb, rays, gain)  # type: ignore[arg-type]
+
+
+def unlike_table(hsv: np.ndarray, table: TableModel) -> np.ndarray:
+    """(H, W) uint8, 255 where the colour lies outside every table-like HSV range."""
+    like = cv2.inRange(hsv, table.hsv_ranges[0][0], table.hsv_ranges[0][1])
+    for lo, hi in table.hsv_ranges[1:]:
+        like = cv2.bitwise_or(like, cv2.inRange(hsv, lo, hi))
+    return cv2.bitwise_not(like)
+
+
+def segment(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    intr: CameraIntrinsics,
+    table: TableModel | None = None,
+    cfg: SegmentConfig | None = None,
+    debug: bool = False,
+) -> Segmentation:
+    """Steps 1-7 on one RGB-D frame (distorted, as the camera delivers it). Without a table model one
+    is estimated from this frame (slower: a fixed camera estimates it once, see table_model)."""
+    cfg = cfg or SegmentConfig()
+    check_frame(rgb, depth_m, intr)
+    if table is None:
+        table = table_model(rgb, depth_m, intr, cfg)
+    depth = depth_m.astype(np.float32, copy=False)
+    dbg: dict[str, np.ndarray] = {}
+    # 2. coarse, over the whole image: clearly above the table plane, inside the table's region
+    height = table.height_m(depth)
+    above = cv2.threshold(height, cfg.min_height_m, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
-    mask_a = cv2.dilate(cv2.morphologyEx(fine, cv2.MORPH_OPEN, k), k)
-    # 5. region features -> mask B; 6. C = A and B, specks removed, holes filled; 7. contours
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask_a, connectivity=8)
-    mask_b = np.zeros_like(mask_a)
-    # what rises above the table and continues beyond the table's image region (the robot, the torso)
-    # is not an object standing on the table
-    _, above_labels = cv2.connectedComponents(above, connectivity=8)
-    outside = np.bincount(above_labels[on_table == 0].ravel(), minlength=above_labels.max() + 1)
-    total = np.bincount(above_labels.ravel(), minlength=above_labels.max() + 1)
-    off_table = (outside > 0.2 * np.maximum(total, 1)) & (np.arange(len(total)) > 0)
-    regions = []
-    H, W = mask_a.shape
-    for i in range(1, n):
-        area = int(stats[i, cv2.CC_STAT_AREA])
-        if not (cfg.min_area_px <= area <= cfg.max_area_px):
-            continue
-        reg = (labels == i).astype(np.uint8) * 255
-        contours, _ = cv2.findContours(reg, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        c = max(contours, key=cv2.contourArea)
-        (_, (rw, rh), _) = cv2.minAreaRect(c)
-        rect = area / max(rw * rh, 1.0)
-        if rect < cfg.min_rectangularity or min(rw, rh) < cfg.min_width_px:
-            continue
-        in_region = labels == i
-        if float(np.percentile(height[in_region], 90)) > cfg.max_height_m:
-            continue
-        touching = np.unique(above_labels[in_region])
-        if np.any(off_table[touching]):
-            continue
-        mask_b = cv2.bitwise_or(mask_b, reg)
-        filled = np.zeros_like(reg)
-        cv2.drawContours(filled, [c], -1, 255, thickness=cv2.FILLED)
-        region_mask = cv2.bitwise_and(filled, mask_a) > 0
-        x, y, w, h = cv2.boundingRect(c)
-        hsv_mean = tuple(float(v) for v in hsv[region_mask].mean(axis=0))
-        border = x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1
-        regions.append(Region(region_mask, c.reshape(-1, 2), int(region_mask.sum()), float(rect), hsv_mean, border))  # type: ignore[arg-type]
+    rough = cv2.morphologyEx(cv2.bitwise_and(above, table.region), cv2.MORPH_OPEN, k)
+    # what rises above the table outside its image region (the robot, the torso) is not on the table
+    above_out = cv2.bitwise_and(above, cv2.bitwise_not(table.region))
     if debug:
-        dbg |= {"3_fine": fine, "4_mask_a": mask_a, "5_mask_b": mask_b, "6_mask_c": cv2.bitwise_and(mask_a, mask_b)}
-    return Segmentation(tuple(regions), plane, P, height, rgb_u, depth_u, dbg)
+        hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+        dbg |= {"1_undistorted": intr.undistort(rgb), "1_hsv_saturation": hsv_full[..., 1]}
+        dbg |= {"2_colour_unlike_table": unlike_table(hsv_full, table), "2_above_table": above, "2_rough": rough}
+        fine_dbg = np.zeros_like(rough)
+        a_dbg = np.zeros_like(rough)
+        b_dbg = np.zeros_like(rough)
+    H, W = rough.shape
+    m = cfg.roi_margin_px
+    blobs, _ = cv2.findContours(rough, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    regions: list[Region] = []
+    for blob in blobs:
+        if cv2.contourArea(blob) < cfg.min_area_px // 2:
+            continue
+        x, y, w, h = cv2.boundingRect(blob)
+        x0, y0, x1, y1 = max(x - m, 0), max(y - m, 0), min(x + w + m, W), min(y + h + m, H)
+        # 1. grey -> RGB -> HSV, in the ROI; chroma unlike the table's
+        hsv = cv2.cvtColor(rgb[y0:y1, x0:x1], cv2.COLOR_RGB2HSV)
+        coloured = unlike_table(hsv, table)
+        # 3. fine: Otsu on height inside the ROI, kept where the rough mask (dilated) was
+        roi_rough = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.drawContours(roi_rough, [blob], -1, 255, thickness=cv2.FILLED, offset=(-x0, -y0))
+        roi_rough = cv2.bitwise_and(roi_rough, rough[y0:y1, x0:x1])
+        hroi = height[y0:y1, x0:x1]
+        # the table's local level around the region (the plane model is global; tables sag, sensors
+        # drift) and a threshold just above it: the side faces' low parts are kept
+        around = hroi[(roi_rough == 0) & np.isfinite(hroi)]
+        level = float(np.median(around)) if len(around) > 20 else 0.0
+        fine_h = cv2.threshold(hroi, level + cfg.fine_height_m, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
+        # colour may extend the region by up to grow_px beyond the depth mask (the side faces' lowest
+        # millimetres, too low for depth to tell from the table)
+        near = cv2.dilate(roi_rough, np.ones((2 * cfg.grow_px + 1,) * 2, np.uint8))
+        fine = cv2.bitwise_and(near, cv2.bitwise_or(fine_h, coloured))
+        # 4. morphology -> mask A
+        mask_a = cv2.dilate(cv2.morphologyEx(fine, cv2.MORPH_OPEN, k), k)
+        mask_a = cv2.bitwise_and(mask_a, near)
+        # 6 (first half). 3D edges: a height step between neighbours cuts touching objects apart
+        cut = _depth_edges(hroi, cfg.depth_edge_m)
+        mask_c = cv2.bitwise_and(mask_a, cv2.bitwise_not(cut))
+        if debug:
+            fine_dbg[y0:y1, x0:x1] |= fine
+            a_dbg[y0:y1, x0:x1] |= mask_a
+        parts, _ = cv2.findContours(mask_c, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        for c in parts:
+            if len(c) < 16:  # a speck: its area is below min_area_px anyway
+                continue
+            reg = _region(c, (x0, y0, x1, y1), mask_a, cut, hroi, hsv, rgb, above_out, table, cfg, (H, W))
+            if reg is not None:
+                regions.append(reg)
+                if debug:
+                    b_dbg[y0:y1, x0:x1] |= reg.mask.astype(np.uint8) * 255
+    if debug:
+        dbg |= {"3_fine": fine_dbg, "4_mask_a": a_dbg, "5_mask_b": b_dbg, "6_mask_c": cv2.bitwise_and(a_dbg, b_dbg)}
+    return Segmentation(tuple(regions), table, depth, height, dbg)
 
 
-def _unlike_table(hsv: np.ndarray, table_px: np.ndarray, k_sigma: float = 5.0) -> np.ndarray:
-    """Pixels whose hue, saturation or value lies outside the table's own spread (255 where unlike)."""
-    h = hsv[..., 0].astype(np.float32)
-    s = hsv[..., 1].astype(np.float32)
-    v = hsv[..., 2].astype(np.float32)
-    sub = table_px[::3, ::3]  # the table's statistics from every 3rd pixel: plenty, and 9x cheaper
-    th, ts, tv = h[::3, ::3][sub], s[::3, ::3][sub], v[::3, ::3][sub]
-    dh = np.abs(h - np.median(th))
-    dh = np.minimum(dh, 180 - dh)  # OpenCV hue is 0..179, circular
-    unlike = (dh > max(k_sigma * th.std(), 8)) & (s > 40)  # hue only means something when saturated
-    unlike |= np.abs(s - np.median(ts)) > max(k_sigma * ts.std(), 50)
-    unlike |= np.abs(v - np.median(tv)) > max(k_sigma * tv.std(), 60)
-    return unlike.astype(np.uint8) * 255
+def _region(
+    c: np.ndarray,
+    roi: tuple[int, int, int, int],
+    mask_a: np.ndarray,
+    cut: np.ndarray,
+    hroi: np.ndarray,
+    hsv: np.ndarray,  # the ROI's
+    rgb: np.ndarray,
+    above_out: np.ndarray,
+    table: TableModel,
+    cfg: SegmentConfig,
+    shape: tuple[int, int],
+) -> Region | None:
+    """5. region features -> is it an object? 6. its mask (holes filled, the cut edge given back)."""
+    x0, y0, x1, y1 = roi
+    area = cv2.contourArea(c) + 0.5 * len(c)  # contourArea runs through pixel centres: add the half border
+    if not (cfg.min_area_px <= area <= cfg.max_area_px):
+        return None
+    (_, (rw, rh), _) = cv2.minAreaRect(c)
+    rect = area / max((rw + 1) * (rh + 1), 1.0)
+    if rect < cfg.min_rectangularity or min(rw, rh) + 1 < cfg.min_width_px:
+        return None
+    filled = np.zeros_like(mask_a)
+    cv2.drawContours(filled, [c], -1, 255, thickness=cv2.FILLED)
+    # the cut edge pixels next to this part belong to it when they are as high as it is
+    grown = cv2.bitwise_and(cv2.dilate(filled, np.ones((3, 3), np.uint8)), cv2.bitwise_and(mask_a, cut))
+    mask = (filled > 0) | (grown > 0)
+    h = hroi[mask]
+    h = h[np.isfinite(h)]
+    if len(h) == 0 or float(np.percentile(h, 90)) > cfg.max_height_m:
+        return None
+    near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    if np.any(above_out[y0:y1, x0:x1][near]):
+        return None
+    H, W = shape
+    bx, by, bw, bh = cv2.boundingRect(c)
+    border = bx + x0 <= 1 or by + y0 <= 1 or bx + x0 + bw >= W - 1 or by + y0 + bh >= H - 1
+    hsv_mean = tuple(float(v) for v in cv2.mean(hsv, mask=mask.astype(np.uint8))[:3])
+    contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
+    if cfg.subpixel:
+        contour = subpixel_contour(rgb, contour, table.table_rgb)
+    return Region(roi, mask, contour, int(mask.sum()), float(rect), hsv_mean, bool(border))  # type: ignore[arg-type]
+
+
+def _depth_edges(hroi: np.ndarray, step_m: float) -> np.ndarray:
+    """uint8 255 where the height jumps by more than step_m between two 4-neighbours that both stand
+    above the table, marked on both pixels of the pair (a 2 px cut; _region gives it back)."""
+    h = np.nan_to_num(hroi, nan=0.0)
+    out = np.zeros(h.shape, bool)
+    dx = np.abs(np.diff(h, axis=1)) > step_m
+    dy = np.abs(np.diff(h, axis=0)) > step_m
+    # only jumps between two raised surfaces separate objects; object-to-table is the outline itself
+    hi = h > step_m
+    dx &= hi[:, 1:] & hi[:, :-1]
+    dy &= hi[1:, :] & hi[:-1, :]
+    out[:, 1:] |= dx
+    out[:, :-1] |= dx
+    out[1:, :] |= dy
+    out[:-1, :] |= dy
+    return out.astype(np.uint8) * 255
+
+
+def subpixel_contour(rgb: np.ndarray, contour_px: np.ndarray, table_rgb: tuple[float, float, float]) -> np.ndarray:
+    """(n, 2) contour points moved along their normals to the sub-pixel edge: the point where the colour
+    distance to the table crosses halfway between its values 2 px inside and 2 px outside (linear
+    interpolation on 9 bilinear samples from -2 to +2 px). Points with no clear step stay put."""
+    n = len(contour_px)
+    if n < 5:
+        return contour_px
+    tangent = np.roll(contour_px, -2, axis=0) - np.roll(contour_px, 2, axis=0)
+    norm = np.linalg.norm(tangent, axis=1, keepdims=True)
+    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.maximum(norm, 1e-9)
+    x0, y0 = np.floor(contour_px.min(axis=0)).astype(int) - 4
+    x1, y1 = np.ceil(contour_px.max(axis=0)).astype(int) + 5
+    H, W = rgb.shape[:2]
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+    patch = rgb[y0:y1, x0:x1].astype(np.float32)
+    dist = np.abs(patch - np.array(table_rgb, np.float32)).sum(axis=2)
+    s = np.linspace(-2.0, 2.0, 9, dtype=np.float32)
+    pts = contour_px[:, None, :] + s[None, :, None] * normal[:, None, :]
+    mx = (pts[..., 0] - x0).astype(np.float32)
+    my = (pts[..., 1] - y0).astype(np.float32)
+    prof = cv2.remap(dist, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (n, 9)
+    # orient each profile so it goes from inside (high) to outside (low) along +s
+    flip = prof[:, 0] < prof[:, -1]
+    prof = np.where(flip[:, None], prof[:, ::-1], prof)
+    sgn = np.where(flip, -1.0, 1.0)
+    inside, outside = prof[:, :2].mean(axis=1), prof[:, -2:].mean(axis=1)
+    level = 0.5 * (inside + outside)
+    below = prof < level[:, None]
+    first = np.argmax(below, axis=1)
+    ok = (inside - outside > 20.0) & below.any(axis=1) & (first > 0)
+    i = np.clip(first, 1, 8)
+    a, b = prof[np.arange(n), i - 1], prof[np.arange(n), i]
+    frac = np.where(np.abs(a - b) > 1e-6, (a - level) / (a - b + 1e-12), 0.5)
+    offset = sgn * (s[i - 1] + frac * (s[1] - s[0]))
+    return contour_px + np.where(ok, offset, 0.0)[:, None] * normal
 
 
 def _table_region(table_px: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ from foxglove.channels import (
     FrameTransformChannel,
     ImageAnnotationsChannel,
     PointCloudChannel,
+    PoseInFrameChannel,
     RawImageChannel,
     SceneUpdateChannel,
 )
@@ -40,6 +41,7 @@ _CHANNEL_TYPES = {
     "frame_transform": FrameTransformChannel,
     "image_annotations": ImageAnnotationsChannel,
     "point_cloud": PointCloudChannel,
+    "pose_in_frame": PoseInFrameChannel,
     "scene_update": SceneUpdateChannel,
 }
 
@@ -149,6 +151,10 @@ class Recorder:
 
     def annotations(self, topic: str, msg: fm.ImageAnnotations, t_ns: int) -> None:
         self._log(topic, "image_annotations", msg, t_ns)
+
+    def pose_in_frame(self, topic: str, X_frame_obj: np.ndarray, frame_id: str, t_ns: int) -> None:
+        msg = fm.PoseInFrame(timestamp=timestamp(t_ns), frame_id=frame_id, pose=pose_msg(X_frame_obj))
+        self._log(topic, "pose_in_frame", msg, t_ns)
 
     def point_cloud(self, topic: str, xyz: np.ndarray, frame_id: str, t_ns: int) -> None:
         f32 = fm.PackedElementFieldNumericType.Float32

@@ -8,7 +8,7 @@ stay in frames.py and sim/camera.py.
 from __future__ import annotations
 
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -184,6 +184,19 @@ class Cell:
             body = pb.createMultiBody(0.1, col, vis, pos, quat, physicsClientId=c)
         self.objects[o.name] = body
         return body
+
+    def set_objects(self, objects) -> None:  # type: ignore[no-untyped-def]
+        """Replace every object on the table by these ObjectSpecs (one world, many scenes)."""
+        for body in self.objects.values():
+            pb.removeBody(body, physicsClientId=self.client)
+        self.objects = {}
+        self.scenario = replace(self.scenario, objects=tuple(objects))
+        for o in objects:
+            self.add_object(o)
+
+    def set_lighting(self, lighting) -> None:  # type: ignore[no-untyped-def]
+        """Change the lights (robustness sweeps); the camera and the world stay."""
+        self.scenario = replace(self.scenario, lighting=lighting)
 
     def set_arm(self, side: str, q_rad: np.ndarray) -> None:
         spec = default_arm(side)

@@ -1,0 +1,210 @@
+"""Perception against simulation ground truth: many seeded scenes, and a robustness sweep.
+
+Each scene: 0 to 5 objects placed by ``place_objects(seed)`` where the arm can grasp them, rendered in
+one PyBullet cell (distortion, supersampling, sensor noise), segmented and located through the
+*estimated* intrinsics and X_BC. A true object is found when a detection lies within ``MATCH_M`` of
+its centre; errors are the distance of p_BO (m) and the yaw difference modulo the object's symmetry
+(a box with distinct sides: pi; a near-square box: pi/2; cylinders: none). Detections matching no
+object are false positives.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from edgegrasp.camera.calibration import CameraIntrinsics
+from edgegrasp.perception.pose import locate
+from edgegrasp.perception.segment import SegmentConfig, segment, table_model
+from edgegrasp.scenario import ObjectSpec, Scenario, grasp_reachable, place_objects
+
+MATCH_M = 0.02
+SQUARE_TOL_M = 0.005  # a box whose sides differ by less than this is treated as square (yaw mod pi/2)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One rendering condition of the sweep: light intensity factor, specular coefficient (None: the
+    scenario's), sensor-noise factor (colour and depth)."""
+
+    name: str
+    intensity: float = 1.0
+    specular: float | None = None
+    noise_scale: float = 1.0
+
+
+NOMINAL = Condition("nominal")
+SWEEP = (
+    NOMINAL,
+    Condition("light x0.3", intensity=0.3),
+    Condition("light x0.5", intensity=0.5),
+    Condition("light x0.75", intensity=0.75),
+    Condition("light x1.5", intensity=1.5),
+    Condition("specular", specular=1.0),
+    Condition("noise x3", noise_scale=3.0),
+)
+
+
+def scene_objects(scenario: Scenario, seed: int, reachable=None) -> tuple[ObjectSpec, ...]:  # type: ignore[no-untyped-def]
+    """The objects of evaluation scene `seed`: 1 to 5 of them (every 10th scene: an empty table)."""
+    n = 0 if seed % 10 == 9 else 1 + seed % 5
+    return place_objects(scenario.seed, 1000 + seed, n, scenario.table, reachable)
+
+
+def yaw_error_rad(obj: ObjectSpec, yaw_rad: float) -> float | None:
+    """|yaw - truth| modulo the object's symmetry; None for a cylinder. Truth is the yaw of the longer
+    side (x_O along size[0], or y_O when size[1] is longer)."""
+    if obj.kind != "box":
+        return None
+    lx, ly = obj.size_m[:2]
+    truth = obj.yaw_rad + (math.pi / 2 if ly > lx else 0.0)
+    period = math.pi / 2 if abs(lx - ly) < SQUARE_TOL_M else math.pi
+    d = (yaw_rad - truth) % period
+    return min(d, period - d)
+
+
+def _scenario_for(base: Scenario, c: Condition) -> Scenario:
+    light = replace(base.lighting, intensity=c.intensity)
+    if c.specular is not None:
+        light = replace(light, specular=c.specular)
+    a, b = base.camera.depth_noise_m
+    cam = replace(
+        base.camera,
+        colour_noise_std=base.camera.colour_noise_std * c.noise_scale,
+        depth_noise_m=(a * c.noise_scale, b * c.noise_scale),
+    )
+    return replace(base, lighting=light, camera=cam)
+
+
+def evaluate(
+    scenario: Scenario,
+    intr: CameraIntrinsics,
+    X_BC: np.ndarray,
+    seeds: Sequence[int],
+    conditions: Sequence[Condition] = (NOMINAL,),
+    cfg: SegmentConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[list[dict], list[dict]]:
+    """(object rows, scene rows) over every condition x seed. Object rows: condition, seed, object,
+    kind, found, flagged, err_m, yaw_err_deg. Scene rows: condition, seed, n_objects, n_detections,
+    false_positives, pipeline_ms (segment + locate, the table model estimated once per condition)."""
+    from edgegrasp.sim.cell import Cell, add_noise
+
+    reach = grasp_reachable()
+    layouts = {s: scene_objects(scenario, s, reach) for s in seeds}
+    obj_rows: list[dict] = []
+    scene_rows: list[dict] = []
+    done, total = 0, len(seeds) * len(conditions)
+    with Cell(replace(scenario, objects=())) as cell:
+        for c in conditions:
+            sc = _scenario_for(scenario, c)
+            cell.set_lighting(sc.lighting)
+            table = None
+            for s in seeds:
+                objs = layouts[s]
+                cell.set_objects(objs)
+                frame = add_noise(cell.render(), sc, np.random.default_rng([scenario.seed, s, 11]))
+                if table is None:  # the fixed camera learns its table once per condition
+                    table = table_model(frame.rgb, frame.depth_m, intr, cfg)
+                t0 = time.perf_counter()
+                dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC)
+                ms = (time.perf_counter() - t0) * 1e3
+                used: set[int] = set()
+                for o in objs:
+                    p_true = np.array([o.xy_B_m[0], o.xy_B_m[1], scenario.table.top_z_B_m + o.size_m[2] / 2])
+                    errs = [float(np.linalg.norm(d.p_BO_m - p_true)) for d in dets]
+                    j = int(np.argmin(errs)) if errs else -1
+                    found = j >= 0 and errs[j] < MATCH_M and j not in used
+                    if found:
+                        used.add(j)
+                    yaw = yaw_error_rad(o, dets[j].yaw_rad) if found else None
+                    obj_rows.append(
+                        {
+                            "condition": c.name,
+                            "seed": s,
+                            "object": o.name,
+                            "kind": o.kind,
+                            "found": bool(found),
+                            "flagged": bool(found and dets[j].flags),
+                            "err_m": errs[j] if found else math.nan,
+                            "yaw_err_deg": math.degrees(yaw) if yaw is not None else math.nan,
+                            "height_err_m": dets[j].size_m[2] - o.size_m[2] if found else math.nan,
+                        }
+                    )
+                scene_rows.append(
+                    {
+                        "condition": c.name,
+                        "seed": s,
+                        "n_objects": len(objs),
+                        "n_detections": len(dets),
+                        "false_positives": len(dets) - len(used),
+                        "pipeline_ms": ms,
+                    }
+                )
+                done += 1
+                if progress:
+                    progress(done, total)
+    return obj_rows, scene_rows
+
+
+def summarise(obj_rows: list[dict], scene_rows: list[dict]) -> list[dict]:
+    """Per condition: recall, position error median / p95 (mm), yaw error median / p95 (deg), false
+    positives, false positives on empty tables, median pipeline ms."""
+    out = []
+    for name in dict.fromkeys(r["condition"] for r in scene_rows):
+        objs = [r for r in obj_rows if r["condition"] == name]
+        scenes = [r for r in scene_rows if r["condition"] == name]
+        err = np.array([r["err_m"] for r in objs if r["found"]]) * 1000
+        yaw = np.array([r["yaw_err_deg"] for r in objs if r["found"] and not math.isnan(r["yaw_err_deg"])])
+        out.append(
+            {
+                "condition": name,
+                "scenes": len(scenes),
+                "objects": len(objs),
+                "recall": float(np.mean([r["found"] for r in objs])) if objs else math.nan,
+                "flagged": int(sum(r["flagged"] for r in objs)),
+                "pos_err_median_mm": float(np.median(err)) if len(err) else math.nan,
+                "pos_err_p95_mm": float(np.percentile(err, 95)) if len(err) else math.nan,
+                "pos_err_max_mm": float(err.max()) if len(err) else math.nan,
+                "yaw_err_median_deg": float(np.median(yaw)) if len(yaw) else math.nan,
+                "yaw_err_p95_deg": float(np.percentile(yaw, 95)) if len(yaw) else math.nan,
+                "false_positives": int(sum(r["false_positives"] for r in scenes)),
+                "false_positives_empty_table": int(
+                    sum(r["false_positives"] for r in scenes if r["n_objects"] == 0)
+                ),
+                "empty_scenes": int(sum(r["n_objects"] == 0 for r in scenes)),
+                "pipeline_median_ms": float(np.median([r["pipeline_ms"] for r in scenes])),
+            }
+        )
+    return out
+
+
+def plot_sweep(summary: list[dict], path) -> None:  # type: ignore[no-untyped-def]
+    """Recall and position error (median, p95) per condition: a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [s["condition"] for s in summary]
+    x = np.arange(len(names))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    a1.bar(x, [100 * s["recall"] for s in summary], color="tab:blue")
+    a1.axhline(95, color="k", ls="--", lw=0.8)
+    a1.set_ylim(0, 101)
+    a1.set_ylabel("recall (%)")
+    a2.plot(x, [s["pos_err_median_mm"] for s in summary], "o-", label="median")
+    a2.plot(x, [s["pos_err_p95_mm"] for s in summary], "s--", label="95th percentile")
+    a2.set_ylabel("position error in B (mm)")
+    a2.legend()
+    for a in (a1, a2):
+        a.set_xticks(x, names, rotation=30, ha="right")
+        a.grid(alpha=0.3)
+    fig.suptitle("perception robustness (simulation, estimated calibration)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
