@@ -380,6 +380,49 @@ def handeye(
     )
 
 
+@app.command()
+def perceive(
+    run: Annotated[Path, typer.Option("--run", help="Run directory with capture.mcap, calibration/ and handeye/.")],
+    debug_images: Annotated[bool, typer.Option("--debug-images", help="Save every intermediate mask.")] = False,
+) -> None:
+    """Contours, position and attitude of every object in the run's scene frames (perception/)."""
+    from edgegrasp.stages.perceive import perceive_run
+
+    summary = perceive_run(str(run), debug_images=debug_images)
+    _print({"run": str(run), "out": str(Path(run) / "perception"), **summary})
+
+
+@app.command("eval-perception")
+def eval_perception(
+    run: Annotated[Path, typer.Option("--run", help="A calibrated run (calibration/ and handeye/).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (report.json, objects/scenes Parquet, PNG).")],
+    scenes: Annotated[int, typer.Option(help="Seeded scenes per condition.")] = 100,
+    sweep: Annotated[bool, typer.Option("--sweep", help="Also the robustness conditions (light, specular, noise).")] = (
+        False
+    ),
+) -> None:
+    """Perception against simulation ground truth over seeded scenes, through the run's calibration."""
+    from edgegrasp.perception.evaluate import run_evaluation
+
+    if scenes < 1:
+        raise InputError(f"--scenes must be at least 1, got {scenes}")
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    cols = (TextColumn("rendering + perceiving"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+            TimeElapsedColumn())  # fmt: skip
+    with Progress(*cols, transient=True) as bar:
+        task = bar.add_task("scenes", total=None)
+
+        def tick(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        try:
+            report = run_evaluation(str(run), out, scenes, sweep, progress=tick)
+        except OSError as exc:
+            raise InputError(f"cannot write the evaluation to {out}: {exc.strerror or exc}") from None
+    _print({"out": str(out), "summary": report["summary"]})
+
+
 @app.command("calibrate-handeye")
 def calibrate_handeye_cmd(
     images: Annotated[Path, typer.Option("--images", help="Folder of board images, one per robot pose.")],

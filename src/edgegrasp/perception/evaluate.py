@@ -183,6 +183,59 @@ def summarise(obj_rows: list[dict], scene_rows: list[dict]) -> list[dict]:
     return out
 
 
+def run_evaluation(
+    run_dir: str,
+    out,  # type: ignore[no-untyped-def]
+    scenes: int,
+    sweep: bool,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """evaluate() through a calibrated run's intrinsics and X_BC; writes out/: report.json (summary per
+    condition and the targets), objects.parquet, scenes.parquet, sweep.png. Returns the report."""
+    import json
+    from pathlib import Path
+
+    from edgegrasp.atomic import atomic_write_text, output_dir
+    from edgegrasp.recording import tables
+    from edgegrasp.recording.layout import RunDir
+
+    run = RunDir.open(run_dir)
+    intr_path, he_path = run.path("calibration/intrinsics.json"), run.path("handeye/handeye.json")
+    if not intr_path.is_file() or not he_path.is_file():
+        raise ValueError(f"{run_dir}: needs calibration/intrinsics.json and handeye/handeye.json (a calibrated run)")
+    scenario = Scenario.from_json_dict(run.info["scenario"])
+    intr = CameraIntrinsics.read(intr_path)
+    X_BC = np.array(json.loads(he_path.read_text())["X_BC"])
+    conditions = SWEEP if sweep else (NOMINAL,)
+    t0 = time.perf_counter()
+    objs, scene_rows = evaluate(scenario, intr, X_BC, range(scenes), conditions, progress=progress)
+    summary = summarise(objs, scene_rows)
+    report = {
+        "scenes_per_condition": scenes,
+        "calibrated_run": str(run_dir),
+        "match_radius_m": MATCH_M,
+        "targets": {
+            "pos_err_median_mm": 2.0,
+            "pos_err_p95_mm": 5.0,
+            "yaw_err_median_deg": 1.0,
+            "recall": 0.99,
+            "recall_light_x0.3": 0.95,
+        },
+        "summary": summary,
+        "wall_s": time.perf_counter() - t0,
+    }
+    units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m"}
+    with output_dir(Path(out)) as tmp:
+        tables.write(tmp / "objects.parquet", tables.table({k: [r[k] for r in objs] for k in objs[0]}, units))
+        tables.write(
+            tmp / "scenes.parquet",
+            tables.table({k: [r[k] for r in scene_rows] for k in scene_rows[0]}, {"pipeline_ms": "ms"}),
+        )
+        plot_sweep(summary, tmp / "sweep.png")
+        atomic_write_text(tmp / "report.json", json.dumps(report, indent=2) + "\n")
+    return report
+
+
 def plot_sweep(summary: list[dict], path) -> None:  # type: ignore[no-untyped-def]
     """Recall and position error (median, p95) per condition: a PNG."""
     import matplotlib

@@ -1,9 +1,11 @@
 """Position, attitude and size of each segmented object, in the camera and then in the base frame.
 
-The object's pixels give points in C (depth along each pixel's undistorted ray); the top face is the
-set of points within ``TOP_BAND_M`` of the highest; a plane fitted to it gives the tilt (angle between
-its normal and the table's). p_CO = top centre - h/2 n: O is the object's centre (n the table normal,
-h the top's height above the table). Yaw comes from the minimum-area rectangle of the top face in the
+The top face is the set of the object's pixels whose (filtered) height above the table lies within a
+band of the highest (``TOP_BAND_M``, wider with noisy depth); h is their median height. Each top pixel's
+undistorted ray is intersected with the plane parallel to the table at height h, so the face's shape
+and centre come from pixels and calibration and depth noise enters only through h. The slope of the raw
+heights across the face gives the tilt. p_CO = top centre - h/2 n: O is the object's centre (n the
+table normal). Yaw comes from the minimum-area rectangle of the top face in the
 table plane (x_B, y_B): a box's yaw is known modulo pi/2, a cylinder's not at all (``round``).
 X_BO = X_BC @ X_CO.
 """
@@ -18,7 +20,7 @@ import numpy as np
 
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
-from edgegrasp.perception.segment import Segmentation
+from edgegrasp.perception.segment import Segmentation, quantile
 
 TOP_BAND_M = 0.004
 MAX_TILT_DEG = 10.0  # a top face tilted more than this is not resting flat: flagged
@@ -66,26 +68,41 @@ def locate(
     n_C = seg.plane_C[:3]
     R_BC, p_BC = X_BC[:3, :3], X_BC[:3, 3]
     out = []
+    band = max(TOP_BAND_M, 3.0 * seg.table.noise_m / seg.smooth_px)
+    d_plane = float(seg.plane_C[3])
     for r in seg.regions:
         x0, y0, _, _ = r.roi
-        pts = seg.points_C_m(r)
-        h = seg.height_m[y0 : y0 + r.mask.shape[0], x0 : x0 + r.mask.shape[1]][r.mask].astype(np.float64)
-        ok = np.isfinite(pts).all(axis=1) & np.isfinite(h)
+        sl = (slice(y0, y0 + r.mask.shape[0]), slice(x0, x0 + r.mask.shape[1]))
+        rays = seg.table.rays[sl][r.mask].astype(np.float64)
+        gain = seg.table.gain[sl][r.mask].astype(np.float64)
+        z = seg.depth_m[sl][r.mask].astype(np.float64)
+        h = seg.height_m[sl][r.mask].astype(np.float64)
+        ok = np.isfinite(z) & np.isfinite(h)
         missing = 1.0 - float(ok.mean())
-        pts, h = pts[ok], h[ok]
-        if len(pts) < 10:
+        rays, gain, z, h = rays[ok], gain[ok], z[ok], h[ok]
+        if len(z) < 10:
             continue
-        top_h = float(np.percentile(h, 95))
-        sel = h > top_h - TOP_BAND_M
-        top = pts[sel]
+        # the top face: the highest band of (filtered) heights; its height is their median
+        top_h = quantile(h, 0.95)
+        sel = h > top_h - band
+        height = quantile(h[sel], 0.5)
+        # each top pixel's ray meets the plane parallel to the table at that height: the face's geometry
+        # comes from pixels and the calibration, depth noise enters only through one median height
+        t = (height - d_plane) / gain[sel]
+        top = np.column_stack([rays[sel] * t[:, None], t])
         centre_top_C = top.mean(axis=0)
-        height = float(np.median(h[sel]))
-        _, vecs = np.linalg.eigh(np.cov((top - centre_top_C).T)) if len(top) >= 3 else (None, np.eye(3))
-        tilt = math.acos(min(1.0, abs(float(vecs[:, 0] @ n_C))))
         p_CO = centre_top_C - 0.5 * height * n_C
         p_BO = R_BC @ p_CO + p_BC
         top_B = top @ R_BC.T + p_BC
         xy_mm = (top_B[:, :2] * 1000).astype(np.float32)
+        # tilt: least-squares slope of the raw heights across the face
+        h_raw = z[sel] * gain[sel] + d_plane
+        A = np.column_stack([np.ones(len(h_raw)), top_B[:, 0] - top_B[:, 0].mean(), top_B[:, 1] - top_B[:, 1].mean()])
+        try:
+            coef = np.linalg.solve(A.T @ A, A.T @ h_raw)
+        except np.linalg.LinAlgError:  # a degenerate (line-like) face: no slope to speak of
+            coef = np.zeros(3)
+        tilt = math.atan(math.hypot(coef[1], coef[2]))
         yaw, length_mm, width_mm = long_side_yaw(xy_mm)
         roundness = float(cv2.contourArea(cv2.convexHull(xy_mm)) / max(length_mm * width_mm, 1e-9))  # disc pi/4
         is_round = roundness < 0.85
@@ -104,7 +121,5 @@ def locate(
             flags.append(f"low confidence ({conf:.2f})")
         mom = cv2.moments(r.mask.astype(np.uint8), binaryImage=True)
         centroid = (x0 + mom["m10"] / mom["m00"], y0 + mom["m01"] / mom["m00"])
-        out.append(
-            Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, tuple(flags), r.contour_px)
-        )
+        out.append(Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, tuple(flags), r.contour_px))
     return out

@@ -17,7 +17,9 @@ the undistorted ray. Per frame (``segment``), with H x W the distorted image as 
    dilation -> mask A;
 5. region features (area, rectangularity, width, height, colour statistics) decide which regions
    are objects -> mask B;
-6. C = A and B; 3D edges (height jumps) cut touching objects apart, specks are dropped;
+6. C = A and B; 3D edges (height jumps) and hue edges cut touching objects apart; a region that
+   still holds two top faces (flush side faces of one colour) is split by a watershed on the height
+   map grown from the tops; specks are dropped;
 7. the contours of C, refined to sub-pixel edges along their normals on the colour-distance image.
 
 Every intermediate image is kept in ``Segmentation.debug`` when asked for.
@@ -25,6 +27,7 @@ Every intermediate image is kept in ``Segmentation.debug`` when asked for.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -44,6 +47,8 @@ class SegmentConfig:
     min_width_px: float = 8.0  # thinner regions are edges and slivers, not 3 cm objects
     max_height_m: float = 0.12  # taller than this above the table: the robot or clutter, not an object
     depth_edge_m: float = 0.006  # a height step this large between neighbours separates two objects
+    flat_tol_m: float = 0.003  # a top face: the filtered height varies less than this over 5 x 5 px
+    hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     roi_margin_px: int = 8
     grow_px: int = 3
     fine_height_m: float = 0.005  # fine positioning: this far above the table's local level
@@ -66,10 +71,20 @@ class TableModel:
     table_rgb: tuple[float, float, float]
     rays: np.ndarray
     gain: np.ndarray
+    noise_m: float = 0.0  # robust std of the table's heights about its plane (MAD x 1.4826), raw depth
 
-    def height_m(self, depth_m: np.ndarray) -> np.ndarray:
-        """(H, W) float32 height above the table plane (NaN where depth is missing)."""
-        return cv2.add(cv2.multiply(depth_m.astype(np.float32, copy=False), self.gain), float(self.plane_C[3]))
+    def height_m(self, depth_m: np.ndarray, smooth_px: int = 1) -> np.ndarray:
+        """(H, W) float32 height above the table plane (0 where depth is missing), box-filtered over
+        smooth_px x smooth_px when smooth_px > 1 (noise std / smooth_px)."""
+        h = cv2.multiply(depth_m.astype(np.float32, copy=False), self.gain)
+        np.add(h, np.float32(self.plane_C[3]), out=h)
+        cv2.patchNaNs(h, 0.0)  # missing depth reads as the table: never an object by itself
+        return cv2.blur(h, (smooth_px, smooth_px)) if smooth_px > 1 else h
+
+    def smooth_px(self, cfg: SegmentConfig) -> int:
+        """The height filter's size: large enough that noise stays below a quarter of min_height_m."""
+        need = 4.0 * self.noise_m / cfg.min_height_m
+        return 1 if need <= 1.0 else min(9, 2 * math.ceil((need - 1) / 2) + 1)
 
 
 @dataclass(frozen=True)
@@ -98,7 +113,8 @@ class Segmentation:
     regions: tuple[Region, ...]
     table: TableModel
     depth_m: np.ndarray  # (H, W) float32 as delivered (distorted), z along the optical axis
-    height_m: np.ndarray  # (H, W) float32 height above the table plane
+    height_m: np.ndarray  # (H, W) float32 height above the table plane, box-filtered over smooth_px
+    smooth_px: int = 1
     debug: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -122,11 +138,25 @@ def check_frame(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) ->
         raise ValueError(
             f"depth image must be ({h}, {w}) float metres, got {np.shape(depth_m)} {getattr(depth_m, 'dtype', '?')}"
         )
-    if not np.isfinite(depth_m).mean() > 0.5:
+    if cv2.countNonZero(cv2.compare(depth_m, depth_m, cv2.CMP_EQ)) < 0.5 * depth_m.size:  # NaN != NaN
         raise ValueError("depth image is mostly missing (NaN/inf)")
 
 
 _RAYS: dict[bytes, np.ndarray] = {}
+_K3 = np.ones((3, 3), np.uint8)
+_K5 = np.ones((5, 5), np.uint8)
+_K7 = np.ones((7, 7), np.uint8)
+
+
+def _gt(img: np.ndarray, threshold: float) -> np.ndarray:
+    """uint8 255 where img > threshold (NaN: 0)."""
+    return cv2.compare(img, float(threshold), cv2.CMP_GT)  # type: ignore[call-overload,no-any-return]
+
+
+def quantile(x: np.ndarray, q: float) -> float:
+    """The q-quantile of a 1-D array by partition (the lower order statistic; np.percentile costs ~10x)."""
+    k = min(len(x) - 1, max(0, int(q * (len(x) - 1))))
+    return float(np.partition(x, k)[k])
 
 
 def pixel_rays(intr: CameraIntrinsics) -> np.ndarray:
@@ -166,7 +196,9 @@ def fit_table_plane(P: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     d = -np.einsum("ij,ij->i", normals, tri[ok, 0])
     counts = (np.abs(sample @ normals.T + d) < cfg.plane_inlier_m).sum(axis=0)
     n, d0 = normals[int(np.argmax(counts))], d[int(np.argmax(counts))]
-    inl = pts[np.abs(pts @ n + d0) < cfg.plane_inlier_m]
+    r = np.abs(pts @ n + d0)
+    sigma = 1.4826 * float(np.median(r[r < 3 * cfg.plane_inlier_m]))  # noisy depth: a wider inlier band
+    inl = pts[r < max(cfg.plane_inlier_m, 2.5 * sigma)]
     centre = inl.mean(axis=0)
     _, vecs = np.linalg.eigh(np.cov((inl - centre).T))
     n = vecs[:, 0]  # the direction of least spread
@@ -185,7 +217,9 @@ def table_model(
     plane = fit_table_plane(points_C(depth_m, rays), cfg)
     gain = (rays[..., 0] * plane[0] + rays[..., 1] * plane[1] + plane[2]).astype(np.float32)
     height = depth_m.astype(np.float32) * gain + np.float32(plane[3])
-    table_px = np.abs(height) < cfg.plane_inlier_m * 2
+    inl = np.abs(height) < cfg.plane_inlier_m * 2
+    noise = float(1.4826 * np.nanmedian(np.abs(height[::2, ::2][inl[::2, ::2]])))
+    table_px = np.abs(height) < max(cfg.plane_inlier_m * 2, 3 * noise)
     region = _table_region(table_px)
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     sub = (table_px & (region > 0))[::3, ::3]
@@ -203,7 +237,7 @@ def table_model(
         if lo <= hi and s_hi > 40:
             ranges.append(((lo, int(max(s_lo, 41)), int(v_lo)), (hi, int(s_hi), int(v_hi))))
     table_rgb = tuple(float(c) for c in np.median(rgb[::3, ::3][sub].astype(np.float32), axis=0))
-    return TableModel(plane, region, tuple(ranges), table_rgb, rays, gain)  # type: ignore[arg-type]
+    return TableModel(plane, region, tuple(ranges), table_rgb, rays, gain, noise)  # type: ignore[arg-type]
 
 
 def unlike_table(hsv: np.ndarray, table: TableModel) -> np.ndarray:
@@ -231,10 +265,14 @@ def segment(
     depth = depth_m.astype(np.float32, copy=False)
     dbg: dict[str, np.ndarray] = {}
     # 2. coarse, over the whole image: clearly above the table plane, inside the table's region
-    height = table.height_m(depth)
-    above = cv2.threshold(height, cfg.min_height_m, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
+    smooth = table.smooth_px(cfg)
+    height = table.height_m(depth, smooth)
+    above = _gt(height, cfg.min_height_m)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
-    rough = cv2.morphologyEx(cv2.bitwise_and(above, table.region), cv2.MORPH_OPEN, k)
+    # missing depth is unknown, not table: it joins the rough mask (an object whose depth is lost is
+    # then reported with the loss measured and flagged; a patch with no top face of its own is dropped)
+    candidates = above if cv2.checkRange(depth)[0] else cv2.bitwise_or(above, cv2.compare(depth, depth, cv2.CMP_NE))
+    rough = cv2.morphologyEx(cv2.bitwise_and(candidates, table.region), cv2.MORPH_OPEN, k)
     # what rises above the table outside its image region (the robot, the torso) is not on the table
     above_out = cv2.bitwise_and(above, cv2.bitwise_not(table.region))
     if debug:
@@ -253,19 +291,21 @@ def segment(
             continue
         x, y, w, h = cv2.boundingRect(blob)
         x0, y0, x1, y1 = max(x - m, 0), max(y - m, 0), min(x + w + m, W), min(y + h + m, H)
-        # 1. grey -> RGB -> HSV, in the ROI; chroma unlike the table's
-        hsv = cv2.cvtColor(rgb[y0:y1, x0:x1], cv2.COLOR_RGB2HSV)
-        coloured = unlike_table(hsv, table)
-        # 3. fine: Otsu on height inside the ROI, kept where the rough mask (dilated) was
         roi_rough = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.drawContours(roi_rough, [blob], -1, 255, thickness=cv2.FILLED, offset=(-x0, -y0))
         roi_rough = cv2.bitwise_and(roi_rough, rough[y0:y1, x0:x1])
+        if cv2.countNonZero(cv2.bitwise_and(cv2.dilate(roi_rough, _K7), above_out[y0:y1, x0:x1])):
+            continue  # it continues beyond the table's region: the robot or the torso
+        # 1. grey -> RGB -> HSV, in the ROI; chroma unlike the table's
+        hsv = cv2.cvtColor(rgb[y0:y1, x0:x1], cv2.COLOR_RGB2HSV)
+        coloured = unlike_table(hsv, table)
+        # 3. fine
         hroi = height[y0:y1, x0:x1]
         # the table's local level around the region (the plane model is global; tables sag, sensors
         # drift) and a threshold just above it: the side faces' low parts are kept
-        around = hroi[(roi_rough == 0) & np.isfinite(hroi)]
-        level = float(np.median(around)) if len(around) > 20 else 0.0
-        fine_h = cv2.threshold(hroi, level + cfg.fine_height_m, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
+        around = hroi[roi_rough == 0]
+        level = quantile(around, 0.5) if len(around) > 20 else 0.0
+        fine_h = _gt(hroi, level + cfg.fine_height_m)
         # colour may extend the region by up to grow_px beyond the depth mask (the side faces' lowest
         # millimetres, too low for depth to tell from the table)
         near = cv2.dilate(roi_rough, np.ones((2 * cfg.grow_px + 1,) * 2, np.uint8))
@@ -273,24 +313,32 @@ def segment(
         # 4. morphology -> mask A
         mask_a = cv2.dilate(cv2.morphologyEx(fine, cv2.MORPH_OPEN, k), k)
         mask_a = cv2.bitwise_and(mask_a, near)
-        # 6 (first half). 3D edges: a height step between neighbours cuts touching objects apart
-        cut = _depth_edges(hroi, cfg.depth_edge_m)
+        # 6 (first half). 3D edges (a height step) and hue edges between saturated neighbours (shading
+        # changes brightness, not hue) cut touching objects apart
+        cut = cv2.bitwise_or(_depth_edges(hroi, cfg.depth_edge_m), _hue_edges(hsv, cfg.hue_edge))
         mask_c = cv2.bitwise_and(mask_a, cv2.bitwise_not(cut))
+        # ... and where one region still holds two top faces (flush side faces), a watershed on the
+        # height map grown from the tops draws the line between them
+        tops = _top_faces(hroi, mask_c, level, cfg)
+        split = _split_by_tops(hroi, mask_c, tops, cfg)
+        if split is not None:
+            cut = cv2.bitwise_or(cut, split)
+            mask_c = cv2.bitwise_and(mask_c, cv2.bitwise_not(split))
         if debug:
-            fine_dbg[y0:y1, x0:x1] |= fine
-            a_dbg[y0:y1, x0:x1] |= mask_a
+            np.bitwise_or(fine_dbg[y0:y1, x0:x1], fine, out=fine_dbg[y0:y1, x0:x1])
+            np.bitwise_or(a_dbg[y0:y1, x0:x1], mask_a, out=a_dbg[y0:y1, x0:x1])
         parts, _ = cv2.findContours(mask_c, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         for c in parts:
             if len(c) < 16:  # a speck: its area is below min_area_px anyway
                 continue
-            reg = _region(c, (x0, y0, x1, y1), mask_a, cut, hroi, hsv, rgb, above_out, table, cfg, (H, W))
+            reg = _region(c, (x0, y0, x1, y1), mask_a, cut, tops, hroi, hsv, rgb, above_out, table, cfg, (H, W))
             if reg is not None:
                 regions.append(reg)
                 if debug:
-                    b_dbg[y0:y1, x0:x1] |= reg.mask.astype(np.uint8) * 255
+                    b_dbg[y0:y1, x0:x1][reg.mask] = 255
     if debug:
         dbg |= {"3_fine": fine_dbg, "4_mask_a": a_dbg, "5_mask_b": b_dbg, "6_mask_c": cv2.bitwise_and(a_dbg, b_dbg)}
-    return Segmentation(tuple(regions), table, depth, height, dbg)
+    return Segmentation(tuple(regions), table, depth, height, smooth, dbg)
 
 
 def _region(
@@ -298,6 +346,7 @@ def _region(
     roi: tuple[int, int, int, int],
     mask_a: np.ndarray,
     cut: np.ndarray,
+    tops: np.ndarray,
     hroi: np.ndarray,
     hsv: np.ndarray,  # the ROI's
     rgb: np.ndarray,
@@ -320,12 +369,13 @@ def _region(
     # the cut edge pixels next to this part belong to it when they are as high as it is
     grown = cv2.bitwise_and(cv2.dilate(filled, np.ones((3, 3), np.uint8)), cv2.bitwise_and(mask_a, cut))
     mask = (filled > 0) | (grown > 0)
+    if cv2.countNonZero(cv2.bitwise_and(tops, filled)) < cfg.min_area_px // 4:
+        return None  # no top face of its own: a piece of side face cut off by an edge, not an object
     h = hroi[mask]
     h = h[np.isfinite(h)]
-    if len(h) == 0 or float(np.percentile(h, 90)) > cfg.max_height_m:
+    if len(h) == 0 or quantile(h, 0.9) > cfg.max_height_m:
         return None
-    near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
-    if np.any(above_out[y0:y1, x0:x1][near]):
+    if cv2.countNonZero(cv2.bitwise_and(cv2.dilate(mask.astype(np.uint8), _K7), above_out[y0:y1, x0:x1])):
         return None
     H, W = shape
     bx, by, bw, bh = cv2.boundingRect(c)
@@ -338,21 +388,50 @@ def _region(
 
 
 def _depth_edges(hroi: np.ndarray, step_m: float) -> np.ndarray:
-    """uint8 255 where the height jumps by more than step_m between two 4-neighbours that both stand
-    above the table, marked on both pixels of the pair (a 2 px cut; _region gives it back)."""
-    h = np.nan_to_num(hroi, nan=0.0)
-    out = np.zeros(h.shape, bool)
-    dx = np.abs(np.diff(h, axis=1)) > step_m
-    dy = np.abs(np.diff(h, axis=0)) > step_m
-    # only jumps between two raised surfaces separate objects; object-to-table is the outline itself
-    hi = h > step_m
-    dx &= hi[:, 1:] & hi[:, :-1]
-    dy &= hi[1:, :] & hi[:-1, :]
-    out[:, 1:] |= dx
-    out[:, :-1] |= dx
-    out[1:, :] |= dy
-    out[:-1, :] |= dy
-    return out.astype(np.uint8) * 255
+    """uint8 255 where the height changes by more than step_m per pixel across a pixel's 3 x 3
+    neighbourhood (range over 2 px > 2 step_m) whose every pixel stands above the table (jumps to the
+    table are the outline itself, not a cut): the morphological gradient, a 2 px wide cut that _region
+    gives back."""
+    lo = cv2.erode(hroi, _K3)
+    jump = _gt(cv2.subtract(cv2.dilate(hroi, _K3), lo), 2.0 * step_m)
+    return cv2.bitwise_and(jump, _gt(lo, step_m))
+
+
+def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentConfig) -> np.ndarray:
+    """uint8 255 on top faces: flat patches (the height's 5 x 5 range below flat_tol_m after a 5 x 5
+    mean) at least 2 min_height_m above the table's local level, inside the (eroded) region."""
+    fl = cv2.blur(hroi, (5, 5))
+    flat = _gt(-(cv2.dilate(fl, _K5) - cv2.erode(fl, _K5)), -cfg.flat_tol_m)
+    return cv2.bitwise_and(cv2.bitwise_and(flat, _gt(fl, level + 2 * cfg.min_height_m)), cv2.erode(mask_c, _K3))
+
+
+def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: SegmentConfig) -> np.ndarray | None:
+    """uint8 255 on the watershed lines between two or more top faces (of min_area_px / 4 pixels)
+    inside one region, or None when there is at most one."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(tops, connectivity=8)
+    keep = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= cfg.min_area_px // 4]
+    if len(keep) < 2:
+        return None
+    markers = np.zeros(hroi.shape, np.int32)
+    for j, i in enumerate(keep, start=1):
+        markers[labels == i] = j
+    markers[cv2.dilate(mask_c, _K3) == 0] = len(keep) + 1  # the table around the region
+    # flood over the height map (its steps are the objects' borders; colour says nothing between two
+    # faces of one colour), quantised to 8 bits over 0..max_height_m
+    hq = np.clip(hroi * (255.0 / cfg.max_height_m), 0, 255).astype(np.uint8)
+    cv2.watershed(cv2.merge([hq, hq, hq]), markers)
+    line = ((markers == -1) & (mask_c > 0)).astype(np.uint8) * 255
+    return cv2.dilate(line, _K3)  # 1 px watershed lines leak under 8-connectivity: 3 px wide
+
+
+def _hue_edges(hsv: np.ndarray, step: int) -> np.ndarray:
+    """uint8 255 where the hue (OpenCV 0..179, circular) changes by more than step within a 3 x 3
+    neighbourhood whose every pixel is saturated (> 60): where two differently coloured objects meet."""
+    h = hsv[..., 0]
+    rng_h = cv2.subtract(cv2.dilate(h, _K3), cv2.erode(h, _K3))
+    rng_h = np.minimum(rng_h, 180 - rng_h)  # a red hue wraps around 0/179 inside one object
+    sat = cv2.compare(cv2.erode(hsv[..., 1], _K3), 60, cv2.CMP_GT)  # type: ignore[call-overload]
+    return cv2.bitwise_and(cv2.compare(rng_h, step, cv2.CMP_GT), sat)  # type: ignore[call-overload,no-any-return]
 
 
 def subpixel_contour(rgb: np.ndarray, contour_px: np.ndarray, table_rgb: tuple[float, float, float]) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pyarrow.parquet as pq
 
 
 def table(
-    columns: dict[str, object], units: dict[str, str] | None = None, metadata: dict[str, str] | None = None
+    columns: Mapping[str, object], units: dict[str, str] | None = None, metadata: dict[str, str] | None = None
 ) -> pa.Table:
     """A table from columns; ``units`` maps column -> unit (stored as field metadata 'unit')."""
     units = units or {}

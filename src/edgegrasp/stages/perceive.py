@@ -159,10 +159,10 @@ def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: b
                 for o in record.get("objects", []):
                     p_true = (X_BW @ np.array(o["X_WO"]))[:3, 3]
                     n_true += 1
-                    e = min((float(np.linalg.norm(d.p_BO_m - p_true)) for d in dets), default=math.inf)
-                    if e < 0.02:
+                    err = min((float(np.linalg.norm(d.p_BO_m - p_true)) for d in dets), default=math.inf)
+                    if err < 0.02:
                         n_found += 1
-                        errors.append(e)
+                        errors.append(err)
         t_units = {"u_px": "px", "v_px": "px", "area_px": "px^2", "x_B_m": "m", "y_B_m": "m", "z_B_m": "m",
                    "yaw_rad": "rad", "tilt_rad": "rad", "length_m": "m", "width_m": "m", "height_m": "m"}  # fmt: skip
         tables.write(tmp / "detections.parquet", tables.table(rows, t_units, {"frame_B": BASE_FRAME}))
