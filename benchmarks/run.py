@@ -332,13 +332,14 @@ def bench_capture(quick: bool) -> dict[str, object]:
 
 def bench_perception(quick: bool) -> dict[str, object]:
     """Per-frame perception (segment + locate, 2D + 3D, single thread) on a rendered 640x480 scene with 3
-    objects, beside the issue's baseline in the same run: a minimal OpenCV chain (HSV, inRange, opening,
-    findContours) on the same frame. Medians of repeats (true intrinsics and X_BC: speed, not accuracy)."""
+    objects, beside the issue's baseline in the same run, alternating: a minimal OpenCV chain (HSV,
+    inRange, opening, findContours) on the same frame. The table model is estimated once beforehand (a
+    fixed camera). Medians of repeats (true intrinsics and X_BC: speed, not accuracy)."""
     import cv2
 
     from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.perception.pose import locate
-    from edgegrasp.perception.segment import segment
+    from edgegrasp.perception.segment import segment, table_model
     from edgegrasp.scenario import default_scenario
     from edgegrasp.sim.cell import Cell, add_noise
 
@@ -347,12 +348,15 @@ def bench_perception(quick: bool) -> dict[str, object]:
     with Cell(sc) as cell:
         frame = add_noise(cell.render(), sc, np.random.default_rng(0))
     intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
-    n = 5 if quick else 30
+    t0 = time.perf_counter()
+    table = table_model(frame.rgb, frame.depth_m, intr)
+    table_ms = 1e3 * (time.perf_counter() - t0)
+    n = 20 if quick else 300
     ours, base, found = [], [], 0
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     for _ in range(n):
         t0 = time.perf_counter()
-        dets = locate(segment(frame.rgb, frame.depth_m, intr), intr, sc.X_BC)
+        dets = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, sc.X_BC)
         ours.append(time.perf_counter() - t0)
         found = len(dets)
         t0 = time.perf_counter()
@@ -365,16 +369,54 @@ def bench_perception(quick: bool) -> dict[str, object]:
         "frames": n,
         "objects": len(sc.objects),
         "detections": found,
+        "table_model_once_ms": table_ms,
         "pipeline_median_ms": 1e3 * float(np.median(ours)),
+        "pipeline_p90_ms": 1e3 * float(np.percentile(ours, 90)),
         "opencv_minimal_chain_median_ms": 1e3 * float(np.median(base)),
         "ratio": float(np.median(ours) / np.median(base)),
         "targets": {"pipeline_median_ms_max": 3.0},
     }
     print(
-        f"  perception: pipeline {res['pipeline_median_ms']:.1f} ms, minimal OpenCV chain "
-        f"{res['opencv_minimal_chain_median_ms']:.2f} ms (x{res['ratio']:.0f}); {found} of {len(sc.objects)} found"
+        f"  perception: pipeline {res['pipeline_median_ms']:.2f} ms, minimal OpenCV chain "
+        f"{res['opencv_minimal_chain_median_ms']:.2f} ms (x{res['ratio']:.1f}); {found} of {len(sc.objects)} found"
     )
     return res
+
+
+def bench_perception_eval(quick: bool) -> dict[str, object]:
+    """Perception against ground truth through an estimated calibration: a simulated run is captured
+    and calibrated (intrinsics + hand-eye), then 100 seeded scenes (0-5 objects) and 30 per robustness
+    condition (light x0.3..x1.5, specular, noise x3) are rendered and perceived. Writes
+    benchmarks/results/perception_eval/ (report.json, objects/scenes Parquet, sweep.png)."""
+    import shutil
+    import tempfile
+
+    from edgegrasp.perception.evaluate import run_evaluation
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.scenario import default_scenario
+    from edgegrasp.sim.capture import capture
+    from edgegrasp.sim.handeye_capture import capture_handeye
+    from edgegrasp.stages.calibrate import calibrate_run
+    from edgegrasp.stages.handeye import handeye_run
+
+    tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
+    try:
+        sc = default_scenario(seed=0, n_objects=3)
+        run = RunDir.create(tmp / "run", sc.to_json_dict())
+        capture(sc, run, scene_frames=1)
+        calibrate_run(run.root)
+        capture_handeye(sc, run)
+        handeye_run(str(run.root))
+        out = Path("benchmarks/results/perception_eval")
+        rep = run_evaluation(str(run.root), out, 10 if quick else 100, True, sweep_scenes=3 if quick else 30)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    for s in rep["summary"]:
+        print(
+            f"  {s['condition']:12s} recall {s['recall']:.3f}  pos {s['pos_err_median_mm']:.2f}/"
+            f"{s['pos_err_p95_mm']:.2f} mm  yaw {s['yaw_err_median_deg']:.2f} deg  fp {s['false_positives']}"
+        )
+    return {"summary": rep["summary"], "targets": rep["targets"], "out": str(out)}
 
 
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
@@ -383,6 +425,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "workspace": bench_workspace,
     "capture": bench_capture,
     "perception": bench_perception,
+    "perception_eval": bench_perception_eval,
 }
 
 

@@ -372,8 +372,10 @@ def solve_grasp_ik(
     symmetry: Symmetry = "parallel",
     config: GraspFamilyConfig | None = None,
     q_seed_rad: np.ndarray | None = None,
+    ranked_out: list[GraspIkResult] | None = None,
 ) -> GraspIkResult:
-    """Best feasible grasp of the family at TCP point p_BG (3,) m in B, object yaw yaw_rad about z_B.
+    """Best feasible grasp of the family at TCP point p_BG (3,) m in B, object yaw yaw_rad about z_B
+    (every feasible one, best first, appended to ranked_out when given).
 
     Each candidate's wrist centre is checked against the reachable shell, then solved by
     :func:`solve_ik` warm-started from the last solution. Returns the candidate maximising
@@ -435,7 +437,15 @@ def solve_grasp_ik(
             - cfg.weight_tilt * c.tilt_rad / tilt_norm
         )
 
-    best = max(feasible, key=score)
+    ranked = sorted(feasible, key=score, reverse=True)
+    if ranked_out is not None:
+        for f in ranked:
+            fc, fq, fm, fj = f
+            ranked_out.append(
+                GraspIkResult(True, "feasible", fq, fc.X_BG, fc.yaw_rad, fc.tilt_rad, fc.azimuth_rad, score(f), fm,
+                              fj, len(cands), len(in_reach), len(feasible), elapsed)
+            )  # fmt: skip
+    best = ranked[0]
     c, q, margin, manip = best
     return GraspIkResult(
         True,

@@ -189,9 +189,11 @@ def run_evaluation(
     scenes: int,
     sweep: bool,
     progress: Callable[[int, int], None] | None = None,
+    sweep_scenes: int | None = None,
 ) -> dict:
-    """evaluate() through a calibrated run's intrinsics and X_BC; writes out/: report.json (summary per
-    condition and the targets), objects.parquet, scenes.parquet, sweep.png. Returns the report."""
+    """evaluate() through a calibrated run's intrinsics and X_BC: `scenes` nominal scenes and, with
+    sweep, `sweep_scenes` (default: scenes) per robustness condition; writes out/: report.json (summary
+    per condition and the targets), objects.parquet, scenes.parquet, sweep.png. Returns the report."""
     import json
     from pathlib import Path
 
@@ -206,12 +208,15 @@ def run_evaluation(
     scenario = Scenario.from_json_dict(run.info["scenario"])
     intr = CameraIntrinsics.read(intr_path)
     X_BC = np.array(json.loads(he_path.read_text())["X_BC"])
-    conditions = SWEEP if sweep else (NOMINAL,)
     t0 = time.perf_counter()
-    objs, scene_rows = evaluate(scenario, intr, X_BC, range(scenes), conditions, progress=progress)
+    objs, scene_rows = evaluate(scenario, intr, X_BC, range(scenes), (NOMINAL,), progress=progress)
+    if sweep:
+        more = evaluate(scenario, intr, X_BC, range(sweep_scenes or scenes), SWEEP[1:], progress=progress)
+        objs, scene_rows = objs + more[0], scene_rows + more[1]
     summary = summarise(objs, scene_rows)
     report = {
-        "scenes_per_condition": scenes,
+        "scenes_nominal": scenes,
+        "scenes_per_sweep_condition": (sweep_scenes or scenes) if sweep else 0,
         "calibrated_run": str(run_dir),
         "match_radius_m": MATCH_M,
         "targets": {

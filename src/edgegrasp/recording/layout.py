@@ -72,10 +72,28 @@ class RunDir:
     def path(self, name: str) -> Path:
         return self.root / name
 
-    def register(self, stage: str, files: list[Path | str]) -> None:
-        """Record a stage's files (relative to the run) with size and sha256. Re-reads info.json first,
-        so stages that hold their own RunDir do not erase each other's entries."""
+    def is_done(self, stage: str, key: str) -> bool:
+        """Whether the stage was registered with this inputs key and its files are intact (a rerun of
+        the same scenario and settings skips it)."""
         self.info = RunDir.open(self.root).info
+        entries = self.info["stages"].get(stage)
+        if entries is None or self.info.get("stage_keys", {}).get(stage) != key:
+            return False
+        paths = [(self.root / e["path"], e["sha256"]) for e in entries]
+        return all(p.is_file() and sha256_file(p) == sha for p, sha in paths)
+
+    def mark(self, stage: str, key: str) -> None:
+        """Record the inputs key of a registered stage (see is_done)."""
+        self.info = RunDir.open(self.root).info
+        self.info.setdefault("stage_keys", {})[stage] = key
+        self._write()
+
+    def register(self, stage: str, files: list[Path | str], key: str | None = None) -> None:
+        """Record a stage's files (relative to the run) with size and sha256, and the key of its inputs.
+        Re-reads info.json first, so stages that hold their own RunDir do not erase each other's entries."""
+        self.info = RunDir.open(self.root).info
+        if key is not None:
+            self.info.setdefault("stage_keys", {})[stage] = key
         entries = []
         for f in files:
             p = self.root / f if not Path(f).is_absolute() else Path(f)

@@ -1,0 +1,1 @@
+"""Grasp planning: workspace gate, grasp candidates with IK, joint trajectories, collision checks."""

@@ -1,0 +1,190 @@
+"""Grasp planning for one detected object: workspace gate, grasp family + IK, pre-grasp / grasp / lift,
+quintic joint trajectories, and a collision check along them against the table and the other objects.
+
+Frames: B the arm's base, G the TCP (fingers close along y_G, approach along +z_G), O the object (x_O
+along its longer side). The TCP goes to the object's centre p_BO (fingertips 5 mm below it), raised
+to ``tcp_above_table_m`` above the table for low objects; the
+pre-grasp backs off ``approach_m`` along -z_G; the lift raises the grasp pose ``lift_m`` along +z_B.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from edgegrasp.arm.ik import GraspFamilyConfig, GraspIkResult, IkConfig, grasp_pose, solve_grasp_ik, solve_ik
+from edgegrasp.arm.model import ArmModel
+from edgegrasp.frames import make_X
+from edgegrasp.perception.pose import Detection
+from edgegrasp.planning.trajectory import quintic
+from edgegrasp.robot.interface import JointTrajectory
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    approach_m: float = 0.08  # pre-grasp: this far back along -z_G
+    lift_m: float = 0.10
+    grip_force_N: float = 20.0
+    stroke_margin_m: float = 0.010  # the closing width must be this much below the gripper's stroke
+    speed_fraction: float = 0.5  # of the joint velocity limits, for free motion
+    approach_speed_fraction: float = 0.15  # for the last approach and the lift
+    accel_per_velocity_s: float = 2.0  # a_max = this x v_max (rad/s^2)
+    collision_margin_m: float = 0.003
+    check_every: int = 6  # trajectory samples between two collision checks
+    max_candidates: int = 12  # ranked grasps tried before giving up
+    tcp_above_table_m: float = 0.022  # the TCP at least this high (fingertips 5 mm below it, tilt)
+    family: GraspFamilyConfig = field(default_factory=GraspFamilyConfig)
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """A plan, or the reason there is none (``ok`` False: nothing may be sent to the arm)."""
+
+    ok: bool
+    reason: str
+    grasp: GraspIkResult | None = None
+    q_pre_rad: np.ndarray | None = None
+    q_lift_rad: np.ndarray | None = None
+    approach: JointTrajectory | None = None  # start -> pre-grasp -> grasp
+    lift: JointTrajectory | None = None  # grasp -> lift
+    closing_width_m: float = math.nan
+    in_cooperative_workspace: bool | None = None
+    candidates_tried: int = 0
+    plan_ms: float = 0.0
+
+
+READY_TCP_B_M = (0.10, -0.15, -0.15)  # the working home: TCP above the table's near edge, pointing down
+
+
+def ready_configuration(arm: ArmModel) -> np.ndarray:
+    """(6,) rad: the arm's working home for grasping, TCP at READY_TCP_B_M pointing straight down (IK;
+    the closed form makes it deterministic). The kinematic zero hangs the hand below the table top,
+    from where no joint-space motion reaches the table without hitting its edge."""
+    X = grasp_pose(np.array(READY_TCP_B_M), 0.0, 0.0, 0.0)
+    res = solve_ik(arm, X, None, IkConfig(timeout_ms=50.0, max_attempts=20), np.random.default_rng(0))
+    if not res.success:
+        raise RuntimeError(f"the ready pose {READY_TCP_B_M} is not reachable: {res.reason}")
+    return res.q_rad
+
+
+def closing_options(det: Detection, stroke_m: float, margin_m: float) -> tuple[str, float, float] | str:
+    """(symmetry, yaw for grasp_yaws, closing width) for a detection, or why it cannot be gripped.
+    A box closes across its width at its yaw and, when its length also fits, across its length too."""
+    length, width = det.size_m[0], det.size_m[1]
+    limit = stroke_m - margin_m
+    if det.round:
+        if width > limit:
+            return f"too wide for the gripper: diameter {width * 1000:.0f} mm > {limit * 1000:.0f} mm"
+        return "cylinder", det.yaw_rad, width
+    if width > limit:
+        return f"too wide for the gripper: {width * 1000:.0f} mm across > {limit * 1000:.0f} mm"
+    return ("box" if length <= limit else "parallel"), det.yaw_rad, width
+
+
+class CollisionChecker:
+    """Clearance of one arm (every link of the side, fingers included) from the table and obstacle
+    bodies of a PyBullet world, at given joint angles; the world's state is restored afterwards."""
+
+    def __init__(self, client: int, robot: int, joint_ids: list[int], link_ids: list[int], margin_m: float) -> None:
+        self.client, self.robot, self.joints, self.margin = client, robot, joint_ids, margin_m
+        self.links = set(link_ids)
+
+    def first_collision(self, q_path: np.ndarray, obstacles: dict[str, int], every: int) -> tuple[int, str] | None:
+        """(sample index, obstacle name) of the first sample closer than the margin, or None."""
+        c = self.client
+        state = pb.saveState(physicsClientId=c)
+        try:
+            idx = list(range(0, len(q_path), max(1, every)))
+            if idx[-1] != len(q_path) - 1:
+                idx.append(len(q_path) - 1)
+            for i in idx:
+                for j, a in zip(self.joints, q_path[i], strict=True):
+                    pb.resetJointState(self.robot, j, float(a), physicsClientId=c)
+                pb.performCollisionDetection(physicsClientId=c)
+                for name, body in obstacles.items():
+                    pts = pb.getClosestPoints(self.robot, body, self.margin, physicsClientId=c)
+                    if any(pt[3] in self.links for pt in pts):  # pt[3]: the robot's link index
+                        return i, name
+            return None
+        finally:
+            pb.restoreState(stateId=state, physicsClientId=c)
+            pb.removeState(state, physicsClientId=c)
+
+
+def plan_grasp(
+    arm: ArmModel,
+    det: Detection,
+    q_start_rad: np.ndarray,
+    checker: CollisionChecker | None,
+    obstacles: dict[str, int],
+    cfg: PlanConfig | None = None,
+    workspace=None,  # type: ignore[no-untyped-def]  # WorkspaceModel (TCP point) or None
+    cooperative=None,  # type: ignore[no-untyped-def]  # CooperativeModel or None
+) -> GraspPlan:
+    """Plan the grasp of one detection (p_BO, yaw, size). Refuses, with the reason, a flagged detection,
+    a target outside the saved workspace, an object too wide for the gripper, no IK solution, or every
+    candidate colliding."""
+    cfg = cfg or PlanConfig()
+    t0 = time.perf_counter()
+
+    def refuse(reason: str, **kw: object) -> GraspPlan:
+        return GraspPlan(False, reason, plan_ms=(time.perf_counter() - t0) * 1e3, **kw)  # type: ignore[arg-type]
+
+    if det.flags:
+        return refuse(f"detection flagged: {'; '.join(det.flags)}")
+    p = np.asarray(det.p_BO_m, float)
+    if workspace is not None and not bool(workspace.in_workspace(p)[0]):
+        return refuse(f"target ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is outside the arm's saved workspace")
+    coop = None
+    if cooperative is not None:
+        p_T = arm.spec.X_TB[:3, :3] @ p + arm.spec.X_TB[:3, 3]
+        coop = bool(cooperative.in_cooperative_workspace(p_T)[0])
+    opt = closing_options(det, arm.spec.gripper.stroke_m, cfg.stroke_margin_m)
+    if isinstance(opt, str):
+        return refuse(opt, in_cooperative_workspace=coop)
+    symmetry, yaw, width = opt
+    table_z = p[2] - det.size_m[2] / 2  # the object stands on the table
+    p = np.array([p[0], p[1], max(p[2], table_z + cfg.tcp_above_table_m)])
+    ranked: list[GraspIkResult] = []
+    best = solve_grasp_ik(arm, p, yaw, symmetry, cfg.family, None, ranked)  # type: ignore[arg-type]
+    if not best.success:
+        return refuse(best.reason, in_cooperative_workspace=coop)
+    v = arm.spec.velocity_limits_rad_s
+    ik = IkConfig(timeout_ms=5.0, max_attempts=4)
+    rng = np.random.default_rng(0)
+    why = "no candidate"
+    for k, g in enumerate(ranked[: cfg.max_candidates], start=1):
+        assert g.q_rad is not None and g.X_BG is not None
+        X_pre = g.X_BG @ make_X(np.eye(3), np.array([0.0, 0.0, -cfg.approach_m]))
+        X_lift = make_X(np.eye(3), np.array([0.0, 0.0, cfg.lift_m])) @ g.X_BG
+        pre = solve_ik(arm, X_pre, g.q_rad, ik, rng)
+        lift = solve_ik(arm, X_lift, g.q_rad, ik, rng)
+        if not (pre.success and lift.success):
+            why = f"candidate {k}: no IK for the {'pre-grasp' if not pre.success else 'lift'} pose"
+            continue
+        free, _ = quintic([q_start_rad, pre.q_rad], cfg.speed_fraction * v, cfg.accel_per_velocity_s * v)
+        slow_v = cfg.approach_speed_fraction * v
+        last, _ = quintic([pre.q_rad, g.q_rad], slow_v, cfg.accel_per_velocity_s * slow_v)
+        up, _ = quintic([g.q_rad, lift.q_rad], slow_v, cfg.accel_per_velocity_s * slow_v)
+        approach = JointTrajectory(
+            np.concatenate([free.t_s, free.t_s[-1] + last.t_s[1:]]),
+            np.vstack([free.q_rad, last.q_rad[1:]]),
+            np.vstack([free.qd_rad_s, last.qd_rad_s[1:]]),
+        )
+        if checker is not None:
+            hit = checker.first_collision(approach.q_rad, obstacles, cfg.check_every)
+            if hit is not None:
+                why = f"candidate {k}: approach collides with {hit[1]} at t = {approach.t_s[hit[0]]:.2f} s"
+                continue
+            hit = checker.first_collision(up.q_rad, obstacles, cfg.check_every)
+            if hit is not None:
+                why = f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s"
+                continue
+        return GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, width, coop, k,
+                         (time.perf_counter() - t0) * 1e3)  # fmt: skip
+    return refuse(f"every grasp candidate failed; last: {why}", in_cooperative_workspace=coop,
+                  candidates_tried=min(len(ranked), cfg.max_candidates))  # fmt: skip

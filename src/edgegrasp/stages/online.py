@@ -1,0 +1,369 @@
+"""The online pipeline, stage by stage, into one run directory: capture -> calibrate -> hand-eye ->
+(workspace) -> per trial: place objects, perceive, plan, execute.
+
+Each stage is skipped when the run already holds it with the same inputs key (scenario, settings,
+code version) and intact files, so a rerun of the same scenario redoes only what is missing. A trial
+(``trials/trial_NNN/``) places ``objects_per_trial`` objects by rng([seed, 1 + trial]), renders the
+fixed camera, perceives through the *estimated* calibration, plans the grasp of one detected object and
+executes it in PyBullet; its row (errors against the truth, success, failure stage and reason,
+per-stage seconds) goes to ``summary.parquet``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from edgegrasp import __version__
+from edgegrasp.atomic import atomic_write_bytes, atomic_write_text, output_dir
+from edgegrasp.recording import tables
+from edgegrasp.recording.layout import RunDir
+from edgegrasp.scenario import Scenario, grasp_reachable, place_objects
+
+SUMMARY_UNITS = {
+    "intrinsics_fx_rel": "1", "intrinsics_cx_px": "px", "handeye_rot_deg": "deg", "handeye_trans_mm": "mm",
+    "pos_err_mm": "mm", "yaw_err_deg": "deg", "lift_m": "m", "perceive_ms": "ms", "plan_ms": "ms",
+    "execute_s": "s", "render_s": "s", "trial_s": "s",
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    trials: int = 3
+    objects_per_trial: int = 3
+    workspace_samples: int = 500_000  # TCP-point Monte Carlo samples per arm for the workspace gate
+    grip_force_N: float = 20.0
+    record_hz: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.trials < 0:
+            raise ValueError(f"trials must be >= 0, got {self.trials}")
+        if not 1 <= self.objects_per_trial <= 5:
+            raise ValueError(f"objects_per_trial must be 1..5, got {self.objects_per_trial}")
+        if self.workspace_samples < 10_000:
+            raise ValueError(f"workspace_samples must be >= 10000, got {self.workspace_samples}")
+
+
+def _key(*parts: object) -> str:
+    return hashlib.sha256(json.dumps([__version__, *parts], sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def open_run(out: str | Path, scenario: Scenario) -> RunDir:
+    """The run directory for this scenario: reopened when it holds the same scenario, else created."""
+    try:
+        run = RunDir.open(out)
+        if run.info["scenario"] == scenario.to_json_dict():
+            return run
+    except ValueError:
+        pass
+    return RunDir.create(out, scenario.to_json_dict())
+
+
+def stage_capture(run: RunDir) -> bool:
+    """Calibration views and one scene frame; True when it ran (False: skipped, already done)."""
+    from edgegrasp.sim.capture import capture
+
+    sc = Scenario.from_json_dict(run.info["scenario"])
+    key = _key("capture", sc.to_json_dict())
+    if run.is_done("capture", key):
+        return False
+    capture(sc, run, scene_frames=1)
+    run.mark("capture", key)
+    return True
+
+
+def stage_calibrate(run: RunDir) -> bool:
+    from edgegrasp.stages.calibrate import calibrate_run
+
+    key = _key("calibrate", run.info["stages"]["capture"])
+    if run.is_done("calibrate", key):
+        return False
+    calibrate_run(run.root)
+    run.mark("calibrate", key)
+    return True
+
+
+def stage_handeye(run: RunDir) -> bool:
+    from edgegrasp.sim.handeye_capture import capture_handeye
+    from edgegrasp.stages.handeye import handeye_run
+
+    sc = Scenario.from_json_dict(run.info["scenario"])
+    key = _key("handeye_capture", sc.to_json_dict())
+    ran = False
+    if not run.is_done("handeye_capture", key):
+        capture_handeye(sc, run)
+        run.mark("handeye_capture", key)
+        ran = True
+    key = _key("handeye", run.info["stages"]["handeye_capture"], run.info["stages"]["calibrate"])
+    if ran or not run.is_done("handeye", key):
+        handeye_run(str(run.root))
+        run.mark("handeye", key)
+        ran = True
+    return ran
+
+
+def stage_workspace(run: RunDir, samples: int) -> bool:
+    """The dual-arm TCP workspace (voxels for the planner's gate) into run/workspace/."""
+    from edgegrasp.workspace.run import run_workspace
+    from edgegrasp.workspace.sampling import WorkspaceConfig
+    from edgegrasp.workspace.store import ChunkStore, default_store_dir
+
+    key = _key("workspace", samples)
+    if run.is_done("workspace", key):
+        return False
+    cfg = WorkspaceConfig(samples=samples, seed=0, point="tcp")
+    out = run.path("workspace")
+    run_workspace("dual", cfg, out, ChunkStore(default_store_dir()), workers=1, plots=False)
+    run.register("workspace", sorted(p for p in out.rglob("*") if p.is_file()), key)
+    return True
+
+
+def _truth(run: RunDir) -> dict[str, float]:
+    cal = json.loads(run.path("calibration/truth_errors.json").read_text())
+    he = json.loads(run.path("handeye/truth_errors.json").read_text())
+    return {
+        "intrinsics_fx_rel": float(cal["fx_rel"]),
+        "intrinsics_cx_px": float(cal["cx_px"]),
+        "handeye_rot_deg": float(he["X_BC_rotation_deg"]),
+        "handeye_trans_mm": 1000 * float(he["X_BC_translation_m"]),
+    }
+
+
+def run_trial(run: RunDir, trial: int, cfg: OnlineConfig) -> dict:
+    """One seeded trial; returns its summary row (also written to trials/trial_NNN/result.json)."""
+    folder = run.path(f"trials/trial_{trial:03d}")
+    stage = f"trial_{trial:03d}"
+    key = _key(stage, asdict(cfg) | {"trials": None}, run.info["stages"].get("handeye"))
+    if run.is_done(stage, key):
+        return json.loads((folder / "result.json").read_text())  # type: ignore[no-any-return]
+    t_trial = time.perf_counter()
+    sc = Scenario.from_json_dict(run.info["scenario"])
+    objects = place_objects(sc.seed, 1 + trial, cfg.objects_per_trial, sc.table, grasp_reachable())
+    row = {"trial": trial, "seed": sc.seed, "n_objects": len(objects)} | _truth(run)
+    with output_dir(folder) as tmp:
+        row |= _execute_trial(run, replace(sc, objects=objects), cfg, tmp)
+        row["trial_s"] = time.perf_counter() - t_trial
+        atomic_write_text(tmp / "result.json", json.dumps(row, indent=2) + "\n")
+    run.register(stage, sorted(p for p in folder.rglob("*") if p.is_file()), key)
+    return row
+
+
+def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> dict:
+    """Render -> perceive -> plan -> execute in one PyBullet cell; writes the trial's recording."""
+    import cv2
+    import pybullet as pb
+
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.frames import X_from_pybullet
+    from edgegrasp.perception.evaluate import yaw_error_rad
+    from edgegrasp.perception.pose import locate
+    from edgegrasp.perception.segment import segment, table_model
+    from edgegrasp.planning.grasp import CollisionChecker, PlanConfig, plan_grasp, ready_configuration
+    from edgegrasp.recording.mcap_io import Recorder
+    from edgegrasp.robot.sim import PyBulletArm
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.stages.perceive import overlay
+    from edgegrasp.workspace.query import CooperativeModel, WorkspaceModel
+
+    intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
+    X_BC = np.array(json.loads(run.path("handeye/handeye.json").read_text())["X_BC"])
+    ws_dir = run.path("workspace/right")
+    workspace = WorkspaceModel.load(ws_dir) if ws_dir.is_dir() else None
+    coop = CooperativeModel.load(run.path("workspace")) if workspace is not None else None
+    arm = ArmModel(default_arm("right"))
+    row: dict = {"target": "", "success": False, "failure_stage": "", "reason": "", "pos_err_mm": math.nan,
+                 "yaw_err_deg": math.nan, "lift_m": math.nan, "perceive_ms": math.nan, "plan_ms": math.nan,
+                 "execute_s": math.nan, "render_s": math.nan, "candidates_tried": 0}  # fmt: skip
+    rng = np.random.default_rng([sc.seed, 17])
+    with Cell(sc) as cell, Recorder(out / "execution.mcap") as rec:
+        X_WB = sc.X_WB
+        names = {body: name for name, body in cell.objects.items()}
+
+        def observe(t_s: float) -> None:
+            t_ns = round(t_s * 1e9)
+            js = robot.joint_state()
+            rec.record("/robot/joint_state", {"q_rad": js.q_rad.tolist(), "qd_rad_s": js.qd_rad_s.tolist(),
+                                              "gripper_opening_m": js.gripper_opening_m}, t_ns)  # fmt: skip
+            rec.transform("world", "right_tcp", robot.X_WG(), t_ns)
+            for body, name in names.items():
+                pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=cell.client)
+                rec.transform("world", name, X_from_pybullet(pos, quat), t_ns)
+
+        every = max(1, round(240 / cfg.record_hz))
+        robot = PyBulletArm(cell, "right", observer=observe, observe_every=every, home_rad=ready_configuration(arm))
+        robot.connect()
+        robot.enable()
+        robot.reset()
+        robot.wait(0.3)  # objects settle on the table
+        truth = _object_poses_B(cell, X_WB)
+        t0 = time.perf_counter()
+        frame = add_noise(cell.render(), sc, rng)
+        row["render_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        table = table_model(frame.rgb, frame.depth_m, intr)
+        dets = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, X_BC)
+        row["perceive_ms"] = (time.perf_counter() - t0) * 1e3
+        atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(frame.rgb, dets))[1].tobytes())
+        if not dets:
+            return row | {"failure_stage": "perceive", "reason": "no object detected"}
+        # target: the graspable detection nearest the arm's preferred zone centre (0.25, -0.10) in B
+        order = sorted(range(len(dets)), key=lambda i: (bool(dets[i].flags), float(np.hypot(
+            dets[i].p_BO_m[0] - 0.25, dets[i].p_BO_m[1] + 0.10))))  # fmt: skip
+        t0 = time.perf_counter()
+        link_ids = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
+        checker = CollisionChecker(cell.client, cell.robot, robot.joints, link_ids, 0.003)
+        pcfg = PlanConfig(grip_force_N=cfg.grip_force_N)
+        plan, target_i, target_name = None, -1, ""
+        for i in order:
+            name = _nearest(truth, dets[i].p_BO_m)
+            obstacles = {"table": cell.table} | {n: b for n, b in cell.objects.items() if n != name}
+            plan = plan_grasp(arm, dets[i], robot.joint_state().q_rad, checker, obstacles, pcfg, workspace, coop)
+            target_i, target_name = i, name
+            if plan.ok:
+                break
+        row["plan_ms"] = (time.perf_counter() - t0) * 1e3
+        det = dets[target_i]
+        row["target"] = target_name
+        p_true, yaw_obj = truth[target_name]
+        row["pos_err_mm"] = 1000 * float(np.linalg.norm(det.p_BO_m - p_true))
+        obj = next(o for o in sc.objects if o.name == target_name)
+        ye = yaw_error_rad(replace(obj, yaw_rad=yaw_obj), det.yaw_rad)
+        row["yaw_err_deg"] = math.degrees(ye) if ye is not None else math.nan
+        assert plan is not None
+        row["candidates_tried"] = plan.candidates_tried
+        if not plan.ok:
+            return row | {"failure_stage": "plan", "reason": plan.reason}
+        t0 = time.perf_counter()
+        body = cell.objects[target_name]
+        z0 = _z_W(cell, body)
+        assert plan.approach is not None and plan.lift is not None
+        robot.open_gripper()
+        robot.move_joints(plan.approach)
+        opening = robot.close_gripper(cfg.grip_force_N)
+        robot.move_joints(plan.lift)
+        robot.wait(1.0)
+        lift = _z_W(cell, body) - z0
+        contacts = robot.finger_contacts(body)
+        row["execute_s"] = time.perf_counter() - t0
+        row["lift_m"] = lift
+        _write_joint_curves(out, plan)
+        success = lift >= 0.08 and all(contacts)
+        row["success"] = bool(success)
+        if not success:
+            why = f"object lifted {lift * 100:.1f} cm (needs >= 8); finger contacts {contacts}; "
+            why += f"opening {opening * 1000:.0f} mm"
+            row |= {"failure_stage": "execute", "reason": why}
+        robot.reset()
+    return row
+
+
+def _object_poses_B(cell, X_WB: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:  # type: ignore[no-untyped-def]
+    """{object: (p_BO (3,) m, yaw about z_B rad)} from the simulation (after settling)."""
+    import pybullet as pb
+
+    from edgegrasp.frames import X_from_pybullet, inv_X
+
+    out = {}
+    X_BW = inv_X(X_WB)
+    for name, body in cell.objects.items():
+        pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=cell.client)
+        X_BO = X_BW @ X_from_pybullet(pos, quat)
+        out[name] = (X_BO[:3, 3].copy(), math.atan2(X_BO[1, 0], X_BO[0, 0]))
+    return out
+
+
+def _nearest(truth: dict[str, tuple[np.ndarray, float]], p_B: np.ndarray) -> str:
+    return min(truth, key=lambda n: float(np.linalg.norm(truth[n][0] - p_B)))
+
+
+def _z_W(cell, body: int) -> float:  # type: ignore[no-untyped-def]
+    import pybullet as pb
+
+    return float(pb.getBasePositionAndOrientation(body, physicsClientId=cell.client)[0][2])
+
+
+def _write_joint_curves(out: Path, plan) -> None:  # type: ignore[no-untyped-def]
+    """The six joint-angle curves of the planned motion (the paper's Figure 6): Parquet and PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.concatenate([plan.approach.t_s, plan.approach.t_s[-1] + plan.lift.t_s[1:]])
+    q = np.vstack([plan.approach.q_rad, plan.lift.q_rad[1:]])
+    cols = {"t_s": t} | {f"q{i + 1}_rad": q[:, i] for i in range(6)}
+    tables.write(out / "joint_curves.parquet", tables.table(cols, {k: ("s" if k == "t_s" else "rad") for k in cols}))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i in range(6):
+        ax.plot(t, np.degrees(q[:, i]), label=f"joint {i + 1}")
+    ax.axvline(plan.approach.t_s[-1], color="k", ls=":", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("joint angle (deg)")
+    ax.set_title("joint angles: approach, grasp (dotted), lift")
+    ax.legend(ncol=3, fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "joint_curves.png", dpi=100, metadata={"Software": None})
+    plt.close(fig)
+
+
+def write_summary(run: RunDir, rows: list[dict]) -> Path:
+    """summary.parquet (one row per trial) in the run directory."""
+    cols = {k: [r.get(k) for r in rows] for k in rows[0]} if rows else {"trial": []}
+    path = tables.write(run.path("summary.parquet"), tables.table(cols, SUMMARY_UNITS))
+    run.register("summary", [path])
+    return path
+
+
+def summary_markdown(run: RunDir, rows: list[dict]) -> str:
+    """The key figures and the table, for a Prefect artifact and the terminal."""
+    n = len(rows)
+    ok = sum(bool(r["success"]) for r in rows)
+    lines = [f"# edgegrasp run `{run.root}`", "", f"grasp success: **{ok}/{n}**", ""]
+    if rows:
+        r0 = rows[0]
+        lines += [
+            f"camera fx error {100 * r0['intrinsics_fx_rel']:+.3f} %, cx {r0['intrinsics_cx_px']:+.2f} px; "
+            f"hand-eye X_BC {r0['handeye_rot_deg']:.3f} deg / {r0['handeye_trans_mm']:.2f} mm", "",
+            "| trial | target | pos err (mm) | yaw err (deg) | success | failure | perceive (ms) | plan (ms) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]  # fmt: skip
+        for r in rows:
+            fail = f"{r['failure_stage']}: {r['reason']}" if r["failure_stage"] else ""
+            lines.append(
+                f"| {r['trial']} | {r['target']} | {r['pos_err_mm']:.2f} | {r['yaw_err_deg']:.2f} | "
+                f"{'yes' if r['success'] else 'no'} | {fail} | {r['perceive_ms']:.1f} | {r['plan_ms']:.1f} |"
+            )
+    lines += ["", f"run directory: `{run.root}`"]
+    return "\n".join(lines) + "\n"
+
+
+def run_online(out: str | Path, seed: int, cfg: OnlineConfig, echo=print) -> tuple[RunDir, list[dict]]:  # type: ignore[no-untyped-def]
+    """The whole pipeline without Prefect (the CLI and `make demo`)."""
+    from edgegrasp.scenario import default_scenario
+
+    sc = default_scenario(seed=seed, n_objects=cfg.objects_per_trial)
+    run = open_run(out, sc)
+    for name, fn in (("capture", stage_capture), ("calibrate", stage_calibrate), ("hand-eye", stage_handeye)):
+        t0 = time.perf_counter()
+        ran = fn(run)
+        echo(f"{name}: {'done' if ran else 'reused'} ({time.perf_counter() - t0:.1f} s)")
+    t0 = time.perf_counter()
+    ran = stage_workspace(run, cfg.workspace_samples)
+    echo(f"workspace: {'done' if ran else 'reused'} ({time.perf_counter() - t0:.1f} s)")
+    rows = []
+    for k in range(cfg.trials):
+        row = run_trial(run, k, cfg)
+        rows.append(row)
+        echo(f"trial {k}: {'success' if row['success'] else 'FAILED ' + row['failure_stage'] + ': ' + row['reason']}")
+    write_summary(run, rows)
+    atomic_write_text(run.path("summary.md"), summary_markdown(run, rows))
+    return run, rows
