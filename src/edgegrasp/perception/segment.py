@@ -275,6 +275,8 @@ def segment(
     rough = cv2.morphologyEx(cv2.bitwise_and(candidates, table.region), cv2.MORPH_OPEN, k)
     # what rises above the table outside its image region (the robot, the torso) is not on the table
     above_out = cv2.bitwise_and(above, cv2.bitwise_not(table.region))
+    robot = np.zeros_like(above)  # the robot's pixels beyond the table region, filled in as found
+    pieces: tuple[np.ndarray, tuple[int, int, int, int]] | None = None
     if debug:
         hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         dbg |= {"1_undistorted": intr.undistort(rgb), "1_hsv_saturation": hsv_full[..., 1]}
@@ -294,8 +296,20 @@ def segment(
         roi_rough = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.drawContours(roi_rough, [blob], -1, 255, thickness=cv2.FILLED, offset=(-x0, -y0))
         roi_rough = cv2.bitwise_and(roi_rough, rough[y0:y1, x0:x1])
-        if cv2.countNonZero(cv2.bitwise_and(cv2.dilate(roi_rough, _K7), above_out[y0:y1, x0:x1])):
-            continue  # it continues beyond the table's region: the robot or the torso
+        touching = cv2.bitwise_and(cv2.dilate(roi_rough, _K7), above_out[y0:y1, x0:x1])
+        if cv2.countNonZero(touching):
+            # it continues beyond the table's image region: the robot / torso (large, tall, or running
+            # off the image: its parts are dropped below, an object cut from it by a depth edge stays),
+            # or an object standing near the table's edge whose top sticks out (taken in)
+            pieces = _outside_pieces(touching, (x0, y0), above, height, robot, cfg)
+        if cv2.countNonZero(touching) and pieces is not None:
+            px0, py0, px1, py1 = pieces[1]
+            nx0, ny0, nx1, ny1 = min(x0, px0 - m), min(y0, py0 - m), max(x1, px1 + m), max(y1, py1 + m)
+            nx0, ny0, nx1, ny1 = max(nx0, 0), max(ny0, 0), min(nx1, W), min(ny1, H)
+            grown = np.zeros((ny1 - ny0, nx1 - nx0), np.uint8)
+            grown[y0 - ny0 : y1 - ny0, x0 - nx0 : x1 - nx0] = roi_rough
+            grown |= pieces[0][ny0:ny1, nx0:nx1]
+            x0, y0, x1, y1, roi_rough = nx0, ny0, nx1, ny1, grown
         # 1. grey -> RGB -> HSV, in the ROI; chroma unlike the table's
         hsv = cv2.cvtColor(rgb[y0:y1, x0:x1], cv2.COLOR_RGB2HSV)
         coloured = unlike_table(hsv, table)
@@ -331,7 +345,7 @@ def segment(
         for c in parts:
             if len(c) < 16:  # a speck: its area is below min_area_px anyway
                 continue
-            reg = _region(c, (x0, y0, x1, y1), mask_a, cut, tops, hroi, hsv, rgb, above_out, table, cfg, (H, W))
+            reg = _region(c, (x0, y0, x1, y1), mask_a, cut, tops, hroi, hsv, rgb, robot, table, cfg, (H, W))
             if reg is not None:
                 regions.append(reg)
                 if debug:
@@ -350,7 +364,7 @@ def _region(
     hroi: np.ndarray,
     hsv: np.ndarray,  # the ROI's
     rgb: np.ndarray,
-    above_out: np.ndarray,
+    robot: np.ndarray,
     table: TableModel,
     cfg: SegmentConfig,
     shape: tuple[int, int],
@@ -375,8 +389,8 @@ def _region(
     h = h[np.isfinite(h)]
     if len(h) == 0 or quantile(h, 0.9) > cfg.max_height_m:
         return None
-    if cv2.countNonZero(cv2.bitwise_and(cv2.dilate(mask.astype(np.uint8), _K7), above_out[y0:y1, x0:x1])):
-        return None
+    if cv2.countNonZero(cv2.bitwise_and(filled, robot[y0:y1, x0:x1])) > 0.5 * cv2.countNonZero(filled):
+        return None  # this part is the robot's own surface
     H, W = shape
     bx, by, bw, bh = cv2.boundingRect(c)
     border = bx + x0 <= 1 or by + y0 <= 1 or bx + x0 + bw >= W - 1 or by + y0 + bh >= H - 1
@@ -395,6 +409,46 @@ def _depth_edges(hroi: np.ndarray, step_m: float) -> np.ndarray:
     lo = cv2.erode(hroi, _K3)
     jump = _gt(cv2.subtract(cv2.dilate(hroi, _K3), lo), 2.0 * step_m)
     return cv2.bitwise_and(jump, _gt(lo, step_m))
+
+
+def _outside_pieces(
+    touching: np.ndarray,
+    origin: tuple[int, int],
+    above: np.ndarray,
+    height: np.ndarray,
+    robot: np.ndarray,
+    cfg: SegmentConfig,
+) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
+    """The raised surfaces beyond the table's image region that a blob touches, flood-filled from the
+    touching pixels over continuous height: those that are small, low and inside the image (an
+    object's top sticking out past the table's edge in the image) as (mask (H, W) uint8 255, bounding
+    box x0, y0, x1, y1), or None when there are none; the robot's (larger than max_area_px, taller than
+    max_height_m, or running off the image) are added to ``robot``."""
+    H, W = above.shape
+    ys, xs = np.nonzero(touching)
+    # flood over continuous surfaces only (neighbours within depth_edge_m of height) of raised pixels,
+    # across the table region's border: an object's top in front of the torso is another surface
+    work = np.ones((H + 2, W + 2), np.uint8)
+    work[1:-1, 1:-1][above > 0] = 0
+    pieces = np.zeros_like(above)
+    box = [W, H, 0, 0]
+    step = cfg.depth_edge_m
+    flags = 4 | cv2.FLOODFILL_MASK_ONLY | (255 << 8)
+    for yy, xx in zip(ys + origin[1], xs + origin[0], strict=True):
+        if work[yy + 1, xx + 1] != 0:
+            continue  # already filled from an earlier seed
+        area, _, _, (rx, ry, rw, rh) = cv2.floodFill(height, work, (int(xx), int(yy)), 0, step, step, flags)
+        piece = work[1:-1, 1:-1] == 255
+        work[1:-1, 1:-1][piece] = 2
+        tall = float(height[piece].max()) > cfg.max_height_m
+        if area > cfg.max_area_px or tall or rx <= 0 or ry <= 0 or rx + rw >= W or ry + rh >= H:
+            robot[piece] = 255
+            continue
+        pieces[piece] = 255
+        box = [min(box[0], rx), min(box[1], ry), max(box[2], rx + rw), max(box[3], ry + rh)]
+    if box[2] == 0:
+        return None
+    return pieces, (box[0], box[1], box[2], box[3])
 
 
 def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentConfig) -> np.ndarray:
