@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/edgegrasp demo
+	$(BIN)/edgegrasp run --prefect --seed 0 --trials 3 --out recordings/demo
 
 test: $(STAMP)
 	$(BIN)/ruff check src pipelines tests benchmarks

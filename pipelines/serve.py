@@ -2,8 +2,10 @@
 
     PREFECT_API_URL=http://127.0.0.1:4200/api python pipelines/serve.py
 
-Deployments: ``workspace/default`` (the offline workspace analysis). Parameters can be overridden per
-run, e.g. ``prefect deployment run workspace/default --param samples=12000000 --param arm=dual``.
+Deployments: ``grasp/default`` (the online pipeline: calibrate once, then trials of perceive, plan,
+execute) and ``workspace/default`` (the offline workspace analysis). Parameters can be overridden per
+run, e.g. ``prefect deployment run grasp/default -p trials=5 --watch`` or
+``prefect deployment run workspace/default --param samples=12000000 --param arm=dual``.
 """
 
 from __future__ import annotations
@@ -11,11 +13,17 @@ from __future__ import annotations
 from prefect import serve
 from prefect.deployments.runner import RunnerDeployment
 
+from pipelines.grasp import grasp_flow
 from pipelines.workspace import workspace_flow
 
 
 def deployments() -> list[RunnerDeployment]:
     return [
+        grasp_flow.to_deployment(
+            name="default",
+            description="Online grasping: capture, calibrate, hand-eye, then trials of perceive, plan, execute.",
+            parameters={"seed": 0, "trials": 3, "out": "recordings/grasp"},
+        ),
         workspace_flow.to_deployment(
             name="default",
             description="Monte Carlo workspace analysis of the arm (boundaries, fits, areas, dual arm, reachability).",

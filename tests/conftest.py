@@ -80,3 +80,14 @@ def sim_run(tmp_path_factory):
     intr, errors = calibrate_run(run.root)
     capture_handeye(sc, run)
     return {"run": run, "scenario": sc, "intrinsics": intr, "calibration_errors": errors}
+
+
+@pytest.fixture(scope="session")
+def online_run(tmp_path_factory):
+    """The online pipeline run once (seed 0, 2 trials): capture, calibrate, hand-eye, workspace, trials."""
+    from edgegrasp.stages.online import OnlineConfig, run_online
+
+    out = tmp_path_factory.mktemp("online") / "run"
+    lines: list[str] = []
+    run, rows = run_online(out, 0, OnlineConfig(trials=2), echo=lines.append)
+    return {"run": run, "rows": rows, "log": lines}

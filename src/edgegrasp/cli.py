@@ -459,6 +459,43 @@ def calibrate_handeye_cmd(
     )
 
 
+@app.command("run")
+def run_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Run directory (reused when it holds the same scenario).")] = Path(
+        "recordings/run"
+    ),
+    seed: Annotated[int, typer.Option(help="Scenario seed (camera, calibration poses, object placements).")] = 0,
+    trials: Annotated[int, typer.Option(help="Seeded object placements, each perceived, planned and executed.")] = 3,
+    objects: Annotated[int, typer.Option(help="Objects per trial (1-5).")] = 3,
+    prefect: Annotated[bool, typer.Option("--prefect", help="Run as the Prefect flow `grasp` (embedded).")] = False,
+) -> None:
+    """The online pipeline: capture, calibrate, hand-eye, then trials of perceive, plan and execute."""
+    from edgegrasp.stages.online import OnlineConfig, run_online, summary_markdown
+
+    try:
+        cfg = OnlineConfig(trials=trials, objects_per_trial=objects)
+    except ValueError as exc:
+        raise InputError(str(exc).replace("trials", "--trials").replace("objects_per_trial", "--objects")) from None
+    t0 = time.perf_counter()
+    try:
+        if prefect:
+            from pipelines.grasp import grasp_flow
+
+            grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects)
+            from edgegrasp.recording.layout import RunDir
+            from edgegrasp.recording.tables import pq
+
+            run = RunDir.open(out)
+            rows = pq.read_table(run.path("summary.parquet")).to_pylist()
+        else:
+            run, rows = run_online(out, seed, cfg, echo=typer.echo)
+    except OSError as exc:
+        raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
+    typer.echo("")
+    typer.echo(summary_markdown(run, rows))
+    typer.echo(f"recording: {run.root} (summary.parquet, trials/*/execution.mcap) in {time.perf_counter() - t0:.1f} s")
+
+
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(

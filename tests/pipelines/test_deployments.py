@@ -9,6 +9,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
@@ -62,7 +63,10 @@ def prefect_server(tmp_path_factory):
         log.close()
 
 
-def test_workspace_deployment_runs(prefect_server, tmp_path):
+def test_workspace_and_grasp_deployments_run(prefect_server, online_run, tmp_path):
+    """Both deployments served by pipelines/serve.py, run with `prefect deployment run ... --watch`. The
+    grasp run reuses the online fixture's run directory: its calibrated stages and two trials are
+    skipped, the third trial is computed (perceive, plan, execute) under the deployment."""
     env = prefect_server
     serve_log = open(tmp_path / "serve.log", "w")
     serving = subprocess.Popen(
@@ -85,6 +89,15 @@ def test_workspace_deployment_runs(prefect_server, tmp_path):
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         summary = json.loads((out / "summary.json").read_text())
         assert summary["samples"] == 100_000 and summary["run"]["chunks_computed"] == 4
+        grasp_out = online_run["run"].root
+        run = subprocess.run(
+            [PREFECT, "deployment", "run", "grasp/default", "--param", "trials=3", "--param", f"out={grasp_out}",
+             "--watch"],
+            env=env, capture_output=True, text=True, timeout=400,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+        rows = pq.read_table(grasp_out / "summary.parquet").to_pylist()
+        assert len(rows) == 3 and (grasp_out / "trials" / "trial_002" / "execution.mcap").is_file()
     finally:
         _stop(serving)
         serve_log.close()

@@ -58,7 +58,7 @@ def open_run(out: str | Path, scenario: Scenario) -> RunDir:
     """The run directory for this scenario: reopened when it holds the same scenario, else created."""
     try:
         run = RunDir.open(out)
-        if run.info["scenario"] == scenario.to_json_dict():
+        if json.dumps(run.info["scenario"], sort_keys=True) == json.dumps(scenario.to_json_dict(), sort_keys=True):
             return run
     except ValueError:
         pass

@@ -1,0 +1,72 @@
+"""Prefect flow ``grasp``: the online pipeline, one task per stage, into one run directory.
+
+capture -> calibrate -> hand-eye -> workspace (the planner's gate) -> ``trials`` x (place objects,
+perceive, plan, execute). The stages are thin wrappers over ``edgegrasp.stages.online``; each skips
+itself when the run directory already holds its output for the same inputs (scenario, settings, code
+version), so a rerun of the same scenario redoes only what is missing, with or without a Prefect
+server. Parameters are validated before any stage runs. The flow ends with ``summary.parquet`` and a
+markdown artifact (key figures, the per-trial table, the run directory).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+from prefect.cache_policies import NO_CACHE
+
+from edgegrasp.recording.layout import RunDir
+from edgegrasp.scenario import default_scenario
+from edgegrasp.stages import online
+
+
+@task(cache_policy=NO_CACHE)
+def capture_task(run_dir: str) -> bool:
+    return online.stage_capture(RunDir.open(run_dir))
+
+
+@task(cache_policy=NO_CACHE)
+def calibrate_task(run_dir: str) -> bool:
+    return online.stage_calibrate(RunDir.open(run_dir))
+
+
+@task(cache_policy=NO_CACHE)
+def handeye_task(run_dir: str) -> bool:
+    return online.stage_handeye(RunDir.open(run_dir))
+
+
+@task(cache_policy=NO_CACHE)
+def workspace_task(run_dir: str, samples: int) -> bool:
+    return online.stage_workspace(RunDir.open(run_dir), samples)
+
+
+@task(cache_policy=NO_CACHE, task_run_name="trial-{trial}")
+def trial_task(run_dir: str, trial: int, cfg: dict) -> dict:
+    return online.run_trial(RunDir.open(run_dir), trial, online.OnlineConfig(**cfg))
+
+
+@flow(name="grasp")
+def grasp_flow(
+    seed: int = 0,
+    trials: int = 3,
+    out: str = "recordings/grasp",
+    objects_per_trial: int = 3,
+    workspace_samples: int = 500_000,
+) -> dict:
+    """Calibrate once, then `trials` seeded placements, each perceived, planned and executed."""
+    log = get_run_logger()
+    cfg = online.OnlineConfig(trials=trials, objects_per_trial=objects_per_trial, workspace_samples=workspace_samples)
+    run = online.open_run(out, default_scenario(seed=seed, n_objects=objects_per_trial))
+    root = str(run.root)
+    for name, t in (("capture", capture_task), ("calibrate", calibrate_task), ("hand-eye", handeye_task)):
+        log.info("%s: %s", name, "done" if t(root) else "reused from the run directory")
+    workspace_task(root, workspace_samples)
+    rows = [trial_task(root, k, asdict(cfg)) for k in range(trials)]
+    run = RunDir.open(root)
+    path = online.write_summary(run, rows)
+    md = online.summary_markdown(run, rows)
+    create_markdown_artifact(md, key="grasp-summary", description="Grasp run: error budget and outcomes")
+    ok = sum(bool(r["success"]) for r in rows)
+    log.info("grasp success %d/%d; summary %s", ok, len(rows), path)
+    return {"run": root, "summary": str(path), "trials": len(rows), "successes": ok}

@@ -1,0 +1,60 @@
+"""The online pipeline end to end in PyBullet: perceive through the estimated calibration, plan, grasp."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from edgegrasp.recording.mcap_io import summary_counts
+from edgegrasp.recording.tables import units_of
+from edgegrasp.stages.online import OnlineConfig, run_online
+
+
+def test_trials_grasp_and_lift_the_object(online_run):
+    rows = online_run["rows"]
+    assert len(rows) == 2
+    for r in rows:
+        assert r["success"], r
+        assert r["lift_m"] >= 0.08 and r["pos_err_mm"] < 4.0
+        assert r["handeye_trans_mm"] < 2.0 and abs(r["intrinsics_fx_rel"]) < 0.005
+
+
+def test_outputs_summary_recordings_and_joint_curves(online_run):
+    run = online_run["run"]
+    t = pq.read_table(run.path("summary.parquet"))
+    assert t.num_rows == 2 and units_of(t)["pos_err_mm"] == "mm"
+    assert {"failure_stage", "reason", "perceive_ms", "plan_ms", "execute_s"} <= set(t.column_names)
+    trial = run.path("trials/trial_000")
+    counts = summary_counts(trial / "execution.mcap")
+    assert counts["/robot/joint_state"][1] > 30 and counts["/tf"][0] == "foxglove.FrameTransform"
+    curves = pq.read_table(trial / "joint_curves.parquet")
+    assert curves.column_names == ["t_s"] + [f"q{i}_rad" for i in range(1, 7)]
+    t_s = curves.column("t_s").to_numpy()
+    assert np.all(np.diff(t_s) > 0)
+    assert (trial / "joint_curves.png").is_file() and (trial / "perception.png").is_file()
+    assert run.verify() == []
+
+
+def test_rerun_skips_finished_stages_and_reproduces_the_rows(online_run):
+    run = online_run["run"]
+    lines: list[str] = []
+    _, rows = run_online(run.root, 0, OnlineConfig(trials=2), echo=lines.append)
+    assert all("reused" in ln for ln in lines if ln.split(":")[0] in ("capture", "calibrate", "hand-eye", "workspace"))
+    assert json.dumps(rows) == json.dumps(online_run["rows"])  # not rerun: the recorded rows come back (NaN-safe)
+    # a trial computed again from scratch gives the same outcome and errors (seeded)
+    info = json.loads(run.path("meta/info.json").read_text())
+    del info["stage_keys"]["trial_001"]
+    run.path("meta/info.json").write_text(json.dumps(info))
+    _, again = run_online(run.root, 0, OnlineConfig(trials=2), echo=lines.append)
+    keep = ("success", "target", "pos_err_mm", "yaw_err_deg", "lift_m", "candidates_tried")
+    assert json.dumps({k: again[1][k] for k in keep}) == json.dumps({k: rows[1][k] for k in keep})
+
+
+def test_cli_rejects_bad_parameters_before_any_stage(tmp_path):
+    cli = [sys.executable, "-m", "edgegrasp.cli", "run", "--out", str(tmp_path / "r")]
+    for args, needle in ((["--trials", "-1"], "--trials"), (["--objects", "9"], "--objects")):
+        r = subprocess.run([*cli, *args], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
+        assert not (tmp_path / "r").exists()

@@ -1,0 +1,71 @@
+"""Grasp planning pieces: the time law, closing widths, refusals before any motion."""
+
+import math
+
+import numpy as np
+import pytest
+
+from edgegrasp.arm.model import ArmModel
+from edgegrasp.arm.spec import default_arm
+from edgegrasp.perception.pose import Detection
+from edgegrasp.planning.grasp import closing_options, plan_grasp, ready_configuration
+from edgegrasp.planning.trajectory import PEAK_ACC, PEAK_VEL, quintic
+from edgegrasp.robot.interface import JointTrajectory
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return ArmModel(default_arm("right"))
+
+
+def _det(p, size=(0.05, 0.04, 0.05), yaw=0.3, round_=False, flags=()):
+    return Detection((0.0, 0.0), 1000, np.array(p, float), yaw, 0.0, size, round_, 0.9, tuple(flags), np.zeros((0, 2)))
+
+
+def test_quintic_respects_the_limits_and_rests_at_the_ends():
+    v, a = np.full(6, 1.0), np.full(6, 2.0)
+    q0, q1, q2 = np.zeros(6), np.array([1.0, -0.5, 0.2, 0, 0, 0]), np.array([1.0, 0.5, 0.2, 0.3, 0, 0])
+    traj, starts = quintic([q0, q1, q2], v, a)
+    assert np.allclose(traj.q_rad[0], q0) and np.allclose(traj.q_rad[-1], q2) and len(starts) == 3
+    assert np.all(np.abs(traj.qd_rad_s) <= v + 1e-9)
+    assert np.allclose(traj.qd_rad_s[0], 0) and np.allclose(traj.qd_rad_s[-1], 0)
+    qdd = np.diff(traj.qd_rad_s, axis=0) / np.diff(traj.t_s)[:, None]
+    assert np.max(np.abs(qdd)) <= a[0] * 1.02  # finite differences of the analytic peak
+    # the shortest duration is set by the binding limit
+    T1 = starts[1] - starts[0]
+    assert T1 == pytest.approx(max(PEAK_VEL * 1.0 / 1.0, math.sqrt(PEAK_ACC * 1.0 / 2.0)), rel=1e-9)
+    with pytest.raises(ValueError, match="increase"):
+        JointTrajectory(np.array([0.0, 0.0]), np.zeros((2, 6)), np.zeros((2, 6)))
+
+
+def test_closing_width_decides_the_grasp_axis():
+    assert closing_options(_det((0.25, -0.1, -0.3), (0.06, 0.04, 0.05)), 0.085, 0.01)[0] == "box"
+    assert closing_options(_det((0.25, -0.1, -0.3), (0.09, 0.04, 0.05)), 0.085, 0.01)[0] == "parallel"
+    assert "too wide" in closing_options(_det((0.25, -0.1, -0.3), (0.09, 0.08, 0.05)), 0.085, 0.01)
+    assert closing_options(_det((0.25, -0.1, -0.3), (0.05, 0.05, 0.05), round_=True), 0.085, 0.01)[0] == "cylinder"
+
+
+def test_refusals_send_no_motion(arm):
+    q0 = ready_configuration(arm)
+    flagged = plan_grasp(arm, _det((0.25, -0.1, -0.3), flags=("cut by the image border",)), q0, None, {})
+    assert not flagged.ok and "flagged" in flagged.reason and flagged.approach is None
+    far = plan_grasp(arm, _det((0.9, -0.1, -0.3)), q0, None, {})
+    assert not far.ok and "no grasp" in far.reason and far.approach is None
+    wide = plan_grasp(arm, _det((0.25, -0.1, -0.3), (0.12, 0.10, 0.05)), q0, None, {})
+    assert not wide.ok and "too wide" in wide.reason
+
+
+def test_workspace_gate_refuses_with_the_reason(arm, tmp_path):
+    from edgegrasp.workspace.query import WorkspaceModel
+    from edgegrasp.workspace.run import run_workspace
+    from edgegrasp.workspace.sampling import WorkspaceConfig
+
+    run_workspace("right", WorkspaceConfig(samples=200_000, point="tcp"), tmp_path / "ws", None, workers=1, plots=False)
+    ws = WorkspaceModel.load(tmp_path / "ws")
+    q0 = ready_configuration(arm)
+    out = plan_grasp(arm, _det((0.0, 0.0, -0.9)), q0, None, {}, workspace=ws)
+    assert not out.ok and "outside the arm's saved workspace" in out.reason
+    ok = plan_grasp(arm, _det((0.25, -0.10, -0.305)), q0, None, {}, workspace=ws)
+    assert ok.ok, ok.reason
+    assert ok.approach is not None and ok.lift is not None
+    assert np.allclose(ok.approach.q_rad[0], q0) and np.allclose(ok.approach.q_rad[-1], ok.grasp.q_rad)
