@@ -1,6 +1,6 @@
 """Prefect flow ``grasp``: the online pipeline, one task per stage, into one run directory.
 
-capture -> calibrate -> hand-eye -> workspace (the planner's gate) -> ``trials`` x (place objects,
+capture -> calibrate -> table model -> hand-eye -> workspace (the planner's gate) -> ``trials`` x (place objects,
 perceive, plan, execute). The stages are thin wrappers over ``edgegrasp.stages.online``; each skips
 itself when the run directory already holds its output for the same inputs (scenario, settings, code
 version), so a rerun of the same scenario redoes only what is missing, with or without a Prefect
@@ -32,6 +32,11 @@ def calibrate_task(run_dir: str) -> bool:
 
 
 @task(cache_policy=NO_CACHE)
+def table_task(run_dir: str) -> bool:
+    return online.stage_table(RunDir.open(run_dir))
+
+
+@task(cache_policy=NO_CACHE)
 def handeye_task(run_dir: str) -> bool:
     return online.stage_handeye(RunDir.open(run_dir))
 
@@ -59,7 +64,9 @@ def grasp_flow(
     cfg = online.OnlineConfig(trials=trials, objects_per_trial=objects_per_trial, workspace_samples=workspace_samples)
     run = online.open_run(out, default_scenario(seed=seed, n_objects=objects_per_trial))
     root = str(run.root)
-    for name, t in (("capture", capture_task), ("calibrate", calibrate_task), ("hand-eye", handeye_task)):
+    stages = (("capture", capture_task), ("calibrate", calibrate_task), ("table", table_task),
+              ("hand-eye", handeye_task))  # fmt: skip
+    for name, t in stages:
         log.info("%s: %s", name, "done" if t(root) else "reused from the run directory")
     workspace_task(root, workspace_samples)
     rows = [trial_task(root, k, asdict(cfg)) for k in range(trials)]

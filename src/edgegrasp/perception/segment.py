@@ -73,6 +73,29 @@ class TableModel:
     gain: np.ndarray
     noise_m: float = 0.0  # robust std of the table's heights about its plane (MAD x 1.4826), raw depth
 
+    def to_json_dict(self) -> dict:
+        """The estimated parts (plane, region as its convex polygon, colour ranges, noise); the rays
+        and gain follow from the intrinsics."""
+        contours, _ = cv2.findContours(self.region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        hull = cv2.convexHull(max(contours, key=cv2.contourArea)).reshape(-1, 2).tolist() if contours else []
+        return {"plane_C": self.plane_C.tolist(), "region_polygon_px": hull,
+                "hsv_ranges": [list(map(list, r)) for r in self.hsv_ranges], "table_rgb": list(self.table_rgb),
+                "noise_m": self.noise_m, "image_size_px": [self.region.shape[1], self.region.shape[0]]}  # fmt: skip
+
+    @staticmethod
+    def from_json_dict(d: dict, intr: CameraIntrinsics) -> TableModel:
+        w, h = intr.image_size_px
+        if list(d["image_size_px"]) != [w, h]:
+            raise ValueError(f"table model is for {d['image_size_px']} px images, the camera has {[w, h]}")
+        plane = np.array(d["plane_C"], float)
+        rays = pixel_rays(intr)
+        gain = (rays[..., 0] * plane[0] + rays[..., 1] * plane[1] + plane[2]).astype(np.float32)
+        region = np.zeros((h, w), np.uint8)
+        if d["region_polygon_px"]:
+            cv2.fillConvexPoly(region, np.array(d["region_polygon_px"], np.int32), 255)
+        ranges = tuple((tuple(lo), tuple(hi)) for lo, hi in d["hsv_ranges"])
+        return TableModel(plane, region, ranges, tuple(d["table_rgb"]), rays, gain, float(d["noise_m"]))  # type: ignore[arg-type]
+
     def height_m(self, depth_m: np.ndarray, smooth_px: int = 1) -> np.ndarray:
         """(H, W) float32 height above the table plane (0 where depth is missing), box-filtered over
         smooth_px x smooth_px when smooth_px > 1 (noise std / smooth_px)."""

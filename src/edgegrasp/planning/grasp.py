@@ -37,7 +37,8 @@ class PlanConfig:
     check_every: int = 6  # trajectory samples between two collision checks
     max_candidates: int = 12  # ranked grasps tried before giving up
     tcp_above_table_m: float = 0.022  # the TCP at least this high (fingertips 5 mm below it, tilt)
-    family: GraspFamilyConfig = field(default_factory=GraspFamilyConfig)
+    # 6 yaws over [0, pi) for a cylinder (x2 finger orders): the family's 12 cost ~3x the planning time
+    family: GraspFamilyConfig = field(default_factory=lambda: GraspFamilyConfig(cylinder_yaw_samples=6))
 
 
 @dataclass(frozen=True)

@@ -108,6 +108,24 @@ def stage_handeye(run: RunDir) -> bool:
     return ran
 
 
+def stage_table(run: RunDir) -> bool:
+    """The fixed camera's table model, estimated once from the capture's scene frame (perception/table.json)."""
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import table_model
+    from edgegrasp.stages.perceive import scene_frames
+
+    key = _key("table", run.info["stages"]["capture"], run.info["stages"]["calibrate"])
+    if run.is_done("table", key):
+        return False
+    intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
+    _, rgb, depth, _ = scene_frames(run)[0]
+    path = atomic_write_text(
+        run.path("table/table.json"), json.dumps(table_model(rgb, depth, intr).to_json_dict()) + "\n"
+    )
+    run.register("table", [path], key)
+    return True
+
+
 def stage_workspace(run: RunDir, samples: int) -> bool:
     """The dual-arm TCP workspace (voxels for the planner's gate) into run/workspace/."""
     from edgegrasp.workspace.run import run_workspace
@@ -139,7 +157,9 @@ def run_trial(run: RunDir, trial: int, cfg: OnlineConfig) -> dict:
     """One seeded trial; returns its summary row (also written to trials/trial_NNN/result.json)."""
     folder = run.path(f"trials/trial_{trial:03d}")
     stage = f"trial_{trial:03d}"
-    key = _key(stage, asdict(cfg) | {"trials": None}, run.info["stages"].get("handeye"))
+    key = _key(
+        stage, asdict(cfg) | {"trials": None}, run.info["stages"].get("handeye"), run.info["stages"].get("table")
+    )
     if run.is_done(stage, key):
         return json.loads((folder / "result.json").read_text())  # type: ignore[no-any-return]
     t_trial = time.perf_counter()
@@ -165,7 +185,7 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
     from edgegrasp.frames import X_from_pybullet
     from edgegrasp.perception.evaluate import yaw_error_rad
     from edgegrasp.perception.pose import locate
-    from edgegrasp.perception.segment import segment, table_model
+    from edgegrasp.perception.segment import TableModel, segment
     from edgegrasp.planning.grasp import CollisionChecker, PlanConfig, plan_grasp, ready_configuration
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.robot.sim import PyBulletArm
@@ -174,6 +194,7 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
     from edgegrasp.workspace.query import CooperativeModel, WorkspaceModel
 
     intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
+    table = TableModel.from_json_dict(json.loads(run.path("table/table.json").read_text()), intr)
     X_BC = np.array(json.loads(run.path("handeye/handeye.json").read_text())["X_BC"])
     ws_dir = run.path("workspace/right")
     workspace = WorkspaceModel.load(ws_dir) if ws_dir.is_dir() else None
@@ -208,7 +229,6 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
         frame = add_noise(cell.render(), sc, rng)
         row["render_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        table = table_model(frame.rgb, frame.depth_m, intr)
         dets = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, X_BC)
         row["perceive_ms"] = (time.perf_counter() - t0) * 1e3
         atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(frame.rgb, dets))[1].tobytes())
@@ -352,7 +372,9 @@ def run_online(out: str | Path, seed: int, cfg: OnlineConfig, echo=print) -> tup
 
     sc = default_scenario(seed=seed, n_objects=cfg.objects_per_trial)
     run = open_run(out, sc)
-    for name, fn in (("capture", stage_capture), ("calibrate", stage_calibrate), ("hand-eye", stage_handeye)):
+    stages = (("capture", stage_capture), ("calibrate", stage_calibrate), ("table", stage_table),
+              ("hand-eye", stage_handeye))  # fmt: skip
+    for name, fn in stages:
         t0 = time.perf_counter()
         ran = fn(run)
         echo(f"{name}: {'done' if ran else 'reused'} ({time.perf_counter() - t0:.1f} s)")
