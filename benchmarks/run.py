@@ -419,6 +419,47 @@ def bench_perception_eval(quick: bool) -> dict[str, object]:
     return {"summary": rep["summary"], "targets": rep["targets"], "out": str(out)}
 
 
+def bench_grasp(quick: bool) -> dict[str, object]:
+    """The whole online pipeline: one calibrated run (seed 0), then 200 seeded trials (3 objects each),
+    each perceived through the estimated calibration, planned and executed in PyBullet. Success rate,
+    every failure with its stage and reason, and perception + planning per trial (simulation excluded).
+    The run directory is benchmarks/results/grasp_run/ (summary.parquet; trial recordings deleted to
+    keep the results small)."""
+    import shutil
+
+    from edgegrasp.stages.online import OnlineConfig, run_online
+
+    out = Path("benchmarks/results/grasp_run")
+    shutil.rmtree(out, ignore_errors=True)
+    trials = 10 if quick else 200
+    t0 = time.perf_counter()
+    run, rows = run_online(out, 0, OnlineConfig(trials=trials), echo=lambda s: None)
+    wall = time.perf_counter() - t0
+    shutil.rmtree(run.path("trials"), ignore_errors=True)
+    for name in ("capture.mcap", "handeye_capture.mcap"):
+        run.path(name).unlink(missing_ok=True)
+    pp = [r["perceive_ms"] + r["plan_ms"] for r in rows if r["failure_stage"] != "perceive"]
+    failures = [{k: r[k] for k in ("trial", "target", "failure_stage", "reason")} for r in rows if not r["success"]]
+    res = {
+        "trials": trials,
+        "successes": sum(bool(r["success"]) for r in rows),
+        "success_rate": float(np.mean([bool(r["success"]) for r in rows])),
+        "failures": failures,
+        "perceive_plus_plan_median_ms": float(np.median(pp)),
+        "perceive_median_ms": float(np.median([r["perceive_ms"] for r in rows])),
+        "plan_median_ms": float(np.median([r["plan_ms"] for r in rows])),
+        "pos_err_median_mm": float(np.nanmedian([r["pos_err_mm"] for r in rows])),
+        "execute_median_s": float(np.nanmedian([r["execute_s"] for r in rows])),
+        "wall_s": wall,
+        "targets": {"success_rate_min": 0.98, "perceive_plus_plan_median_ms_max": 50.0},
+    }
+    print(
+        f"  grasp: {res['successes']}/{trials} ({100 * res['success_rate']:.1f} %), perception + planning median "
+        f"{res['perceive_plus_plan_median_ms']:.1f} ms (plan {res['plan_median_ms']:.1f}); {len(failures)} failures"
+    )
+    return res
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "ik_tracik": bench_ik_tracik,
     "fk_vectorised": bench_fk_vectorised,
@@ -426,6 +467,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "capture": bench_capture,
     "perception": bench_perception,
     "perception_eval": bench_perception_eval,
+    "grasp": bench_grasp,
 }
 
 

@@ -9,6 +9,7 @@ pre-grasp backs off ``approach_m`` along -z_G; the lift raises the grasp pose ``
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -150,15 +151,43 @@ def plan_grasp(
     symmetry, yaw, width = opt
     table_z = p[2] - det.size_m[2] / 2  # the object stands on the table
     p = np.array([p[0], p[1], max(p[2], table_z + cfg.tcp_above_table_m)])
-    ranked: list[GraspIkResult] = []
-    best = solve_grasp_ik(arm, p, yaw, symmetry, cfg.family, None, ranked)  # type: ignore[arg-type]
-    if not best.success:
-        return refuse(best.reason, in_cooperative_workspace=coop)
+    # straight-down grasps first (cheap: a few candidates); the tilted family only when none of them
+    # gives a complete plan
+    passes = [dataclasses.replace(cfg.family, tilt_levels=0), cfg.family] if cfg.family.tilt_levels else [cfg.family]
+    tried = 0
+    why = "no candidate"
+    last_reason = ""
+    for fam in passes:
+        ranked: list[GraspIkResult] = []
+        best = solve_grasp_ik(arm, p, yaw, symmetry, fam, None, ranked)  # type: ignore[arg-type]
+        if not best.success:
+            last_reason = best.reason
+            continue
+        plan, why, n = _first_complete(arm, ranked[: cfg.max_candidates], q_start_rad, checker, obstacles, cfg)
+        tried += n
+        if plan is not None:
+            return dataclasses.replace(plan, closing_width_m=width, in_cooperative_workspace=coop,
+                                       candidates_tried=tried, plan_ms=(time.perf_counter() - t0) * 1e3)  # fmt: skip
+    if tried == 0:
+        return refuse(last_reason, in_cooperative_workspace=coop)
+    return refuse(f"every grasp candidate failed; last: {why}", in_cooperative_workspace=coop, candidates_tried=tried)
+
+
+def _first_complete(
+    arm: ArmModel,
+    ranked: list[GraspIkResult],
+    q_start_rad: np.ndarray,
+    checker: CollisionChecker | None,
+    obstacles: dict[str, int],
+    cfg: PlanConfig,
+) -> tuple[GraspPlan | None, str, int]:
+    """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
+    (plan or None, why the last one failed, candidates tried)."""
     v = arm.spec.velocity_limits_rad_s
     ik = IkConfig(timeout_ms=5.0, max_attempts=4)
     rng = np.random.default_rng(0)
     why = "no candidate"
-    for k, g in enumerate(ranked[: cfg.max_candidates], start=1):
+    for k, g in enumerate(ranked, start=1):
         assert g.q_rad is not None and g.X_BG is not None
         X_pre = g.X_BG @ make_X(np.eye(3), np.array([0.0, 0.0, -cfg.approach_m]))
         X_lift = make_X(np.eye(3), np.array([0.0, 0.0, cfg.lift_m])) @ g.X_BG
@@ -185,7 +214,5 @@ def plan_grasp(
             if hit is not None:
                 why = f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s"
                 continue
-        return GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, width, coop, k,
-                         (time.perf_counter() - t0) * 1e3)  # fmt: skip
-    return refuse(f"every grasp candidate failed; last: {why}", in_cooperative_workspace=coop,
-                  candidates_tried=min(len(ranked), cfg.max_candidates))  # fmt: skip
+        return GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up), why, k
+    return None, why, len(ranked)
