@@ -17,7 +17,6 @@ from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.scenario import default_scenario
 from edgegrasp.stages import online
 
 
@@ -58,11 +57,13 @@ def grasp_flow(
     out: str = "recordings/grasp",
     objects_per_trial: int = 3,
     workspace_samples: int = 500_000,
+    scenario_file: str | None = None,
 ) -> dict:
-    """Calibrate once, then `trials` seeded placements, each perceived, planned and executed."""
+    """Calibrate once, then `trials` seeded placements, each perceived, planned and executed. Bad
+    parameters or a scenario file that does not validate fail the run before any stage."""
     log = get_run_logger()
     cfg = online.OnlineConfig(trials=trials, objects_per_trial=objects_per_trial, workspace_samples=workspace_samples)
-    run = online.open_run(out, default_scenario(seed=seed, n_objects=objects_per_trial))
+    run = online.open_run(out, online.scenario_for(seed, cfg, scenario_file))
     root = str(run.root)
     stages = (("capture", capture_task), ("calibrate", calibrate_task), ("table", table_task),
               ("hand-eye", handeye_task))  # fmt: skip

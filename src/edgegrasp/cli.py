@@ -468,27 +468,32 @@ def run_cmd(
     trials: Annotated[int, typer.Option(help="Seeded object placements, each perceived, planned and executed.")] = 3,
     objects: Annotated[int, typer.Option(help="Objects per trial (1-5).")] = 3,
     prefect: Annotated[bool, typer.Option("--prefect", help="Run as the Prefect flow `grasp` (embedded).")] = False,
+    scenario: Annotated[
+        Path | None, typer.Option("--scenario", help="Scenario JSON (a run's meta/info.json works too).")
+    ] = None,
 ) -> None:
     """The online pipeline: capture, calibrate, hand-eye, then trials of perceive, plan and execute."""
-    from edgegrasp.stages.online import OnlineConfig, run_online, summary_markdown
+    from edgegrasp.stages.online import OnlineConfig, run_online, scenario_for, summary_markdown
 
     try:
         cfg = OnlineConfig(trials=trials, objects_per_trial=objects)
     except ValueError as exc:
         raise InputError(str(exc).replace("trials", "--trials").replace("objects_per_trial", "--objects")) from None
+    scenario_for(seed, cfg, scenario)  # validate before any stage runs (raises ValueError -> exit 2)
     t0 = time.perf_counter()
     try:
         if prefect:
             from pipelines.grasp import grasp_flow
 
-            grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects)
+            grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects,
+                       scenario_file=None if scenario is None else str(scenario))  # fmt: skip
             from edgegrasp.recording.layout import RunDir
             from edgegrasp.recording.tables import pq
 
             run = RunDir.open(out)
             rows = pq.read_table(run.path("summary.parquet")).to_pylist()
         else:
-            run, rows = run_online(out, seed, cfg, echo=typer.echo)
+            run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario)
     except OSError as exc:
         raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
     typer.echo("")

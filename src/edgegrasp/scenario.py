@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -162,6 +163,50 @@ class Scenario:
 
     def to_json(self) -> str:
         return json.dumps(self.to_json_dict(), sort_keys=True)
+
+    def validate(self) -> Scenario:
+        """ValueError naming the first field that makes no sense; returns self."""
+        from edgegrasp.camera.board import BoardSpec
+
+        c = self.camera
+        checks = [
+            (c.width_px > 0 and c.height_px > 0, f"camera size must be positive, got {c.width_px}x{c.height_px}"),
+            (c.fx_px > 0 and c.fy_px > 0, "camera focal lengths must be positive"),
+            (0 <= c.cx_px < c.width_px and 0 <= c.cy_px < c.height_px, "camera principal point outside the image"),
+            (c.supersample >= 1 and c.supersample % 2 == 1, "camera supersample must be an odd integer >= 1"),
+            (len(c.dist) == 5, "camera dist must hold k1 k2 p1 p2 k3"),
+            (0 < c.near_m < c.far_m, "camera near/far clip planes must satisfy 0 < near < far"),
+            (self.lighting.intensity > 0, "lighting intensity must be positive"),
+            (self.calibration_views >= 4, f"calibration_views must be >= 4, got {self.calibration_views}"),
+            (self.handeye_views >= 3, f"handeye_views must be >= 3, got {self.handeye_views}"),
+            (all(v > 0 for v in self.table.size_xy_m), "table size must be positive"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(f"scenario: {msg}")
+        BoardSpec.parse(self.board)
+        for o in self.objects:
+            if o.kind not in ("box", "cylinder") or min(o.size_m) <= 0:
+                raise ValueError(f"scenario: object {o.name!r} must be a box or cylinder with positive size")
+        return self
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A scenario JSON file (Scenario.to_json; a run's meta/info.json 'scenario' has the same form),
+    validated; ValueError with one line naming the problem."""
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"scenario file {p} does not exist") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"scenario file {p} is not JSON: {exc}") from None
+    if isinstance(d, dict) and "scenario" in d and "format_version" in d:
+        d = d["scenario"]  # a run's meta/info.json
+    try:
+        return Scenario.from_json_dict(d).validate()
+    except (TypeError, KeyError, AttributeError) as exc:
+        raise ValueError(f"scenario file {p} does not validate: {exc}") from None
 
 
 PALETTE = {

@@ -58,3 +58,15 @@ def test_cli_rejects_bad_parameters_before_any_stage(tmp_path):
         r = subprocess.run([*cli, *args], capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
         assert not (tmp_path / "r").exists()
+    bad = tmp_path / "scenario.json"
+    from edgegrasp.scenario import default_scenario
+
+    d = default_scenario(0, 3).to_json_dict()
+    d["calibration_views"] = 2
+    bad.write_text(json.dumps(d))
+    for text, needle in ((None, "calibration_views"), ("{not json", "not JSON"), ('{"format": 1}', "does not validate")):
+        if text is not None:
+            bad.write_text(text)
+        r = subprocess.run([*cli, "--scenario", str(bad)], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
+        assert not (tmp_path / "r").exists()

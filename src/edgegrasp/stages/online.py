@@ -366,11 +366,20 @@ def summary_markdown(run: RunDir, rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_online(out: str | Path, seed: int, cfg: OnlineConfig, echo=print) -> tuple[RunDir, list[dict]]:  # type: ignore[no-untyped-def]
-    """The whole pipeline without Prefect (the CLI and `make demo`)."""
-    from edgegrasp.scenario import default_scenario
+def scenario_for(seed: int, cfg: OnlineConfig, scenario_file: str | Path | None = None) -> Scenario:
+    """The run's scenario: a validated file, or the default cell for the seed."""
+    from edgegrasp.scenario import default_scenario, load_scenario
 
-    sc = default_scenario(seed=seed, n_objects=cfg.objects_per_trial)
+    if scenario_file is not None:
+        return load_scenario(scenario_file)
+    return default_scenario(seed=seed, n_objects=cfg.objects_per_trial)
+
+
+def run_online(
+    out: str | Path, seed: int, cfg: OnlineConfig, echo=print, scenario_file: str | Path | None = None
+) -> tuple[RunDir, list[dict]]:  # type: ignore[no-untyped-def]
+    """The whole pipeline without Prefect (the CLI and `make demo`)."""
+    sc = scenario_for(seed, cfg, scenario_file)
     run = open_run(out, sc)
     stages = (("capture", stage_capture), ("calibrate", stage_calibrate), ("table", stage_table),
               ("hand-eye", stage_handeye))  # fmt: skip
