@@ -3,7 +3,8 @@
     PREFECT_API_URL=http://127.0.0.1:4200/api python pipelines/serve.py
 
 Deployments: ``grasp/default`` (the online pipeline: calibrate once, then trials of perceive, plan,
-execute) and ``workspace/default`` (the offline workspace analysis). Parameters can be overridden per
+execute), ``replay/default`` and ``batch/default`` (reprocess recordings), and ``workspace/default``
+(the offline workspace analysis). Parameters can be overridden per
 run, e.g. ``prefect deployment run grasp/default -p trials=5 --watch`` or
 ``prefect deployment run workspace/default --param samples=12000000 --param arm=dual``.
 """
@@ -14,6 +15,7 @@ from prefect import serve
 from prefect.deployments.runner import RunnerDeployment
 
 from pipelines.grasp import grasp_flow
+from pipelines.replay import batch_flow, replay_flow
 from pipelines.workspace import workspace_flow
 
 
@@ -23,6 +25,16 @@ def deployments() -> list[RunnerDeployment]:
             name="default",
             description="Online grasping: capture, calibrate, hand-eye, then trials of perceive, plan, execute.",
             parameters={"seed": 0, "trials": 3, "out": "recordings/grasp"},
+        ),
+        replay_flow.to_deployment(
+            name="default",
+            description="Replay a recorded run through calibrate, hand-eye, perceive and plan; per-stage diff.",
+            parameters={"run_dir": "recordings/samples/sim_320x240", "out": "recordings/replay"},
+        ),
+        batch_flow.to_deployment(
+            name="default",
+            description="Replay every recording of a dataset folder (thread pool; see `edgegrasp batch` for Dask).",
+            parameters={"dataset": "recordings/samples", "out": "recordings/batch"},
         ),
         workspace_flow.to_deployment(
             name="default",

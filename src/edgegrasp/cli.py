@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -502,6 +503,65 @@ def run_cmd(
 
 
 @app.command()
+def replay(
+    run: Annotated[
+        Path, typer.Argument(help="A recorded run directory (capture.mcap, handeye_capture.mcap, trials/).")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="New run directory for the replayed stages.")],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="stage.param=value (calibrate, handeye, perceive, plan); repeatable."),
+    ] = None,
+    execute: Annotated[
+        bool, typer.Option("--execute", help="Re-simulate each trial's grasp from the recorded scene.")
+    ] = False,
+    prefect: Annotated[bool, typer.Option("--prefect", help="Run as the Prefect flow `replay` (embedded).")] = False,
+) -> None:
+    """Re-run calibrate, hand-eye, perceive and plan on a recording; a per-stage diff against it."""
+    from edgegrasp.stages.replay import parse_sets
+    from edgegrasp.stages.replay import replay as do_replay
+
+    sets = parse_sets(set_ or [])
+    try:
+        if prefect:
+            from pipelines.replay import replay_flow
+
+            replay_flow(str(run), str(out), set_ or [], execute)
+            import json as _json
+
+            rep = _json.loads((Path(out) / "replay.json").read_text())
+        else:
+            rep = do_replay(run, out, sets, execute)
+    except OSError as exc:
+        raise InputError(f"cannot replay {run} into {out}: {exc.strerror or exc}") from None
+    changed = {s: d for s, d in rep["diff"].items() if not d.get("identical", False)}
+    _print({"out": rep["out"], "settings": rep["settings"], "partial": rep["partial"], "trials": rep["trials"],
+            "identical_stages": sorted(set(rep["diff"]) - set(changed)), "changed": changed,
+            "seconds": rep["seconds"]})  # fmt: skip
+
+
+@app.command()
+def batch(
+    dataset: Annotated[Path, typer.Argument(help="A folder of recorded run directories.")],
+    out: Annotated[
+        Path, typer.Option("--out", help="Output folder: one replayed run per recording + batch_summary.parquet.")
+    ],
+    workers: Annotated[int, typer.Option(help="Local worker processes (also the concurrency limit).")] = 2,
+    dask_address: Annotated[
+        str | None, typer.Option("--dask-address", help="Run on an existing Dask cluster, e.g. tcp://host:8786.")
+    ] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="stage.param=value for every replay.")] = None,
+    execute: Annotated[bool, typer.Option("--execute", help="Re-simulate the grasps too.")] = False,
+) -> None:
+    """Replay every recording of a dataset (Prefect flow `batch`), one row each in batch_summary.parquet."""
+    from pipelines.replay import run_batch
+
+    t0 = time.perf_counter()
+    res = run_batch(str(dataset), str(out), workers, dask_address, set_ or [], execute)
+    _print(res | {"seconds": time.perf_counter() - t0})
+
+
+@app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(
         "recordings/demo"
@@ -524,6 +584,8 @@ def demo(
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning bad input into one line on stderr and exit status 2."""
+    # the embedded Prefect server (and every batch worker process) must not race on its telemetry row
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     command = typer.main.get_command(app)
     args = sys.argv[1:] if argv is None else argv
     try:

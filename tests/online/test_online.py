@@ -64,7 +64,8 @@ def test_cli_rejects_bad_parameters_before_any_stage(tmp_path):
     d = default_scenario(0, 3).to_json_dict()
     d["calibration_views"] = 2
     bad.write_text(json.dumps(d))
-    for text, needle in ((None, "calibration_views"), ("{not json", "not JSON"), ('{"format": 1}', "does not validate")):
+    cases = ((None, "calibration_views"), ("{not json", "not JSON"), ('{"format": 1}', "does not validate"))
+    for text, needle in cases:
         if text is not None:
             bad.write_text(text)
         r = subprocess.run([*cli, "--scenario", str(bad)], capture_output=True, text=True, timeout=120)

@@ -15,7 +15,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as pb
 
 from edgegrasp.arm.ik import GraspFamilyConfig, GraspIkResult, IkConfig, grasp_pose, solve_grasp_ik, solve_ik
 from edgegrasp.arm.model import ArmModel
@@ -97,6 +96,8 @@ class CollisionChecker:
 
     def first_collision(self, q_path: np.ndarray, obstacles: dict[str, int], every: int) -> tuple[int, str] | None:
         """(sample index, obstacle name) of the first sample closer than the margin, or None."""
+        import pybullet as pb  # imported here: the planner's records load without the simulator
+
         c = self.client
         state = pb.saveState(physicsClientId=c)
         try:

@@ -82,6 +82,11 @@ class RunDir:
         paths = [(self.root / e["path"], e["sha256"]) for e in entries]
         return all(p.is_file() and sha256_file(p) == sha for p, sha in paths)
 
+    def refresh(self) -> RunDir:
+        """Re-read info.json (stages run through another RunDir object register there)."""
+        self.info = RunDir.open(self.root).info
+        return self
+
     def mark(self, stage: str, key: str) -> None:
         """Record the inputs key of a registered stage (see is_done)."""
         self.info = RunDir.open(self.root).info

@@ -81,7 +81,7 @@ def stage_capture(run: RunDir) -> bool:
 def stage_calibrate(run: RunDir) -> bool:
     from edgegrasp.stages.calibrate import calibrate_run
 
-    key = _key("calibrate", run.info["stages"]["capture"])
+    key = _key("calibrate", run.refresh().info["stages"]["capture"])
     if run.is_done("calibrate", key):
         return False
     calibrate_run(run.root)
@@ -100,7 +100,7 @@ def stage_handeye(run: RunDir) -> bool:
         capture_handeye(sc, run)
         run.mark("handeye_capture", key)
         ran = True
-    key = _key("handeye", run.info["stages"]["handeye_capture"], run.info["stages"]["calibrate"])
+    key = _key("handeye", run.refresh().info["stages"]["handeye_capture"], run.info["stages"]["calibrate"])
     if ran or not run.is_done("handeye", key):
         handeye_run(str(run.root))
         run.mark("handeye", key)
@@ -114,7 +114,7 @@ def stage_table(run: RunDir) -> bool:
     from edgegrasp.perception.segment import table_model
     from edgegrasp.stages.perceive import scene_frames
 
-    key = _key("table", run.info["stages"]["capture"], run.info["stages"]["calibrate"])
+    key = _key("table", run.refresh().info["stages"]["capture"], run.info["stages"]["calibrate"])
     if run.is_done("table", key):
         return False
     intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
@@ -174,8 +174,18 @@ def run_trial(run: RunDir, trial: int, cfg: OnlineConfig) -> dict:
     return row
 
 
-def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> dict:
-    """Render -> perceive -> plan -> execute in one PyBullet cell; writes the trial's recording."""
+def _execute_trial(
+    run: RunDir,
+    sc: Scenario,
+    cfg: OnlineConfig,
+    out: Path,
+    frame=None,  # type: ignore[no-untyped-def]  # a recorded (rgb, depth_m) to perceive instead of rendering
+    execute: bool = True,
+    seg_cfg=None,  # type: ignore[no-untyped-def]
+    plan_cfg=None,  # type: ignore[no-untyped-def]
+) -> dict:
+    """Render (or take the recorded frame) -> perceive -> plan -> execute (unless not execute) in one
+    PyBullet cell; writes the trial's recording."""
     import cv2
     import pybullet as pb
 
@@ -202,7 +212,8 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
     arm = ArmModel(default_arm("right"))
     row: dict = {"target": "", "success": False, "failure_stage": "", "reason": "", "pos_err_mm": math.nan,
                  "yaw_err_deg": math.nan, "lift_m": math.nan, "perceive_ms": math.nan, "plan_ms": math.nan,
-                 "execute_s": math.nan, "render_s": math.nan, "candidates_tried": 0}  # fmt: skip
+                 "execute_s": math.nan, "render_s": math.nan, "candidates_tried": 0, "planned": False,
+                 "q_grasp_rad": []}  # fmt: skip
     rng = np.random.default_rng([sc.seed, 17])
     with Cell(sc) as cell, Recorder(out / "execution.mcap") as rec:
         X_WB = sc.X_WB
@@ -225,13 +236,18 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
         robot.reset()
         robot.wait(0.3)  # objects settle on the table
         truth = _object_poses_B(cell, X_WB)
+        if frame is None:
+            t0 = time.perf_counter()
+            f = add_noise(cell.render(), sc, rng)
+            row["render_s"] = time.perf_counter() - t0
+            _write_trial_capture(out / "capture.mcap", sc, f, cell)
+            rgb, depth = f.rgb, f.depth_m
+        else:
+            rgb, depth = frame
         t0 = time.perf_counter()
-        frame = add_noise(cell.render(), sc, rng)
-        row["render_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        dets = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, X_BC)
+        dets = locate(segment(rgb, depth, intr, table, seg_cfg), intr, X_BC)
         row["perceive_ms"] = (time.perf_counter() - t0) * 1e3
-        atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(frame.rgb, dets))[1].tobytes())
+        atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(rgb, dets))[1].tobytes())
         if not dets:
             return row | {"failure_stage": "perceive", "reason": "no object detected"}
         # target: the graspable detection nearest the arm's preferred zone centre (0.25, -0.10) in B
@@ -240,7 +256,7 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
         t0 = time.perf_counter()
         link_ids = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
         checker = CollisionChecker(cell.client, cell.robot, robot.joints, link_ids, 0.003)
-        pcfg = PlanConfig(grip_force_N=cfg.grip_force_N)
+        pcfg = plan_cfg or PlanConfig(grip_force_N=cfg.grip_force_N)
         plan, target_i, target_name = None, -1, ""
         for i in order:
             name = _nearest(truth, dets[i].p_BO_m)
@@ -261,13 +277,20 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
         row["candidates_tried"] = plan.candidates_tried
         if not plan.ok:
             return row | {"failure_stage": "plan", "reason": plan.reason}
+        row["planned"] = True
+        row["q_grasp_rad"] = (
+            plan.grasp.q_rad.tolist() if plan.grasp is not None and plan.grasp.q_rad is not None else []
+        )
+        if not execute:
+            _write_joint_curves(out, plan)
+            return row
         t0 = time.perf_counter()
         body = cell.objects[target_name]
         z0 = _z_W(cell, body)
         assert plan.approach is not None and plan.lift is not None
         robot.open_gripper()
         robot.move_joints(plan.approach)
-        opening = robot.close_gripper(cfg.grip_force_N)
+        opening = robot.close_gripper(pcfg.grip_force_N)
         robot.move_joints(plan.lift)
         robot.wait(1.0)
         lift = _z_W(cell, body) - z0
@@ -283,6 +306,28 @@ def _execute_trial(run: RunDir, sc: Scenario, cfg: OnlineConfig, out: Path) -> d
             row |= {"failure_stage": "execute", "reason": why}
         robot.reset()
     return row
+
+
+def _write_trial_capture(path: Path, sc: Scenario, frame, cell) -> None:  # type: ignore[no-untyped-def]
+    """The trial's camera frame and its ground truth, in the capture stage's form (replay reads it)."""
+    import pybullet as pb
+
+    from edgegrasp.frames import X_from_pybullet
+    from edgegrasp.recording.mcap_io import Recorder
+    from edgegrasp.sim.capture import FRAME_SCHEMA
+
+    objects = []
+    for o in sc.objects:
+        pos, quat = pb.getBasePositionAndOrientation(cell.objects[o.name], physicsClientId=cell.client)
+        objects.append({"name": o.name, "kind": o.kind, "size_m": list(o.size_m),
+                        "X_WO": X_from_pybullet(pos, quat).tolist()})  # fmt: skip
+    with Recorder(path) as rec:
+        schema = {"title": "edgegrasp.Scenario", "type": "object", "description": "the trial's Scenario"}
+        rec.record("/meta/scenario", sc.to_json_dict(), 0, schema)
+        rec.transform("world", "camera", sc.camera.X_WC, 0)
+        rec.image_rgb("/camera/image", frame.rgb, "camera", 0)
+        rec.image_depth("/camera/depth", frame.depth_m, "camera", 0)
+        rec.record("/capture/frame", {"index": 0, "kind": "scene", "X_WK": None, "objects": objects}, 0, FRAME_SCHEMA)
 
 
 def _object_poses_B(cell, X_WB: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:  # type: ignore[no-untyped-def]

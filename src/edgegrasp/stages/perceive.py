@@ -33,10 +33,13 @@ CAMERA_FRAME = "camera_estimated"
 
 def scene_frames(run: RunDir) -> list[tuple[int, np.ndarray, np.ndarray, dict]]:
     """[(t_ns, rgb (H, W, 3) uint8, depth (H, W) float32 m, frame record)] of the run's scene frames."""
+    return scene_frames_in(run.path("capture.mcap"))
+
+
+def scene_frames_in(path: Path) -> list[tuple[int, np.ndarray, np.ndarray, dict]]:
+    """The scene frames of one capture MCAP (a run's, or a trial's)."""
     frames: dict[int, dict] = {}
-    for topic, _, t, msg in read_messages(
-        run.path("capture.mcap"), ["/camera/image", "/camera/depth", "/capture/frame"]
-    ):
+    for topic, _, t, msg in read_messages(path, ["/camera/image", "/camera/depth", "/capture/frame"]):
         frames.setdefault(t, {})[topic] = msg
     out = []
     for t in sorted(frames):

@@ -1,0 +1,76 @@
+"""Prefect flows ``replay`` (one recorded run through the downstream stages again, with settings) and
+``batch`` (a dataset folder of recordings, replayed in parallel: a process pool here, or an existing
+Dask cluster through prefect-dask; one failing recording is listed, not fatal)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+from prefect.cache_policies import NO_CACHE
+from prefect.task_runners import ProcessPoolTaskRunner
+
+from edgegrasp.stages.batch import list_recordings, replay_one, write_batch_summary
+from edgegrasp.stages.replay import parse_sets, replay
+
+
+@flow(name="replay")
+def replay_flow(run_dir: str, out: str, sets: list[str] | None = None, execute: bool = False) -> dict:
+    """Replay run_dir into out with settings like ["perceive.min_height_m=0.01"]."""
+    rep = replay(run_dir, out, parse_sets(sets or []), execute)
+    changed = [s for s, d in rep["diff"].items() if not d.get("identical", False)]
+    create_markdown_artifact(
+        f"# replay of `{run_dir}`\n\nout: `{out}`\n\nsettings: `{rep['settings']}`\n\n"
+        f"stages whose numbers changed: {', '.join(changed) or 'none'}\n",
+        key="replay-summary",
+    )
+    get_run_logger().info("replayed %s -> %s; changed: %s", run_dir, out, changed or "nothing")
+    return {"out": rep["out"], "changed_stages": changed}
+
+
+@task(cache_policy=NO_CACHE, task_run_name="replay-{name}")
+def replay_task(src: str, out: str, sets: dict, execute: bool, name: str) -> dict:
+    return replay_one(src, out, sets, execute)
+
+
+def batch_rows(dataset: str, out: str, sets: list[str] | None = None, execute: bool = False) -> list[dict]:
+    """Map the replay over the dataset with the flow's task runner; rows in dataset order."""
+    runs = list_recordings(dataset)
+    parsed = parse_sets(sets or [])
+    futures = [replay_task.submit(str(r), str(Path(out) / r.name), parsed, execute, r.name) for r in runs]
+    return [f.result() for f in futures]
+
+
+@flow(name="batch")
+def batch_flow(dataset: str, out: str, sets: list[str] | None = None, execute: bool = False) -> dict:
+    """Replay every recording of dataset into out/<name>/ and write out/batch_summary.parquet. Run it
+    with_options(task_runner=...) to choose the pool (see edgegrasp.stages.batch / the CLI)."""
+    rows = batch_rows(dataset, out, sets, execute)
+    path = write_batch_summary(out, rows)
+    failed = [r for r in rows if not r["ok"]]
+    lines = [f"# batch `{dataset}`", "", f"{len(rows) - len(failed)}/{len(rows)} recordings replayed", "",
+             "| recording | ok | trials | planned | handeye rms (px) | reason |",
+             "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    lines += [f"| {r['recording']} | {r['ok']} | {r['trials']} | {r['planned']} | {r['handeye_rms_px']:.3f} | "
+              f"{r['reason']} |" for r in rows]  # fmt: skip
+    create_markdown_artifact("\n".join(lines) + "\n", key="batch-summary")
+    return {"summary": str(path), "recordings": len(rows), "failed": len(failed)}
+
+
+def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None = None,
+              sets: list[str] | None = None, execute: bool = False) -> dict:  # fmt: skip
+    """The batch flow on a local process pool of `workers`, or on the Dask cluster at dask_address."""
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    list_recordings(dataset)  # a clear error before Prefect starts
+    parse_sets(sets or [])
+    runner: Any
+    if dask_address:
+        from prefect_dask import DaskTaskRunner
+
+        runner = DaskTaskRunner(address=dask_address)
+    else:
+        runner = ProcessPoolTaskRunner(max_workers=workers)
+    return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute)  # type: ignore[no-any-return]

@@ -1,0 +1,106 @@
+"""Replay the committed sample recording; batch over a dataset on a local Dask cluster and a process pool."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from edgegrasp.stages.replay import parse_sets, replay
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLE = REPO / "recordings" / "samples" / "sim_320x240"
+CLI = [sys.executable, "-m", "edgegrasp.cli"]
+
+
+def test_sample_is_small_and_intact():
+    from edgegrasp.recording.layout import RunDir
+
+    size = sum(p.stat().st_size for p in SAMPLE.rglob("*") if p.is_file())
+    assert size <= 5_000_000 and RunDir.open(SAMPLE).verify() == []
+
+
+def test_replay_with_unchanged_settings_reproduces_the_outputs(tmp_path):
+    rep = replay(SAMPLE, tmp_path / "r")
+    assert set(rep["diff"]) == {"calibrate", "handeye", "plan"}
+    assert all(d["identical"] for d in rep["diff"].values()), rep["diff"]
+    for rel in ("calibration/intrinsics.json", "handeye/handeye.json", "table/table.json"):
+        assert (tmp_path / "r" / rel).read_bytes() == (SAMPLE / rel).read_bytes(), rel
+    assert (tmp_path / "r" / "replay.json").is_file()
+    assert (tmp_path / "r" / "perception" / "detections.parquet").is_file()
+
+
+def test_changed_settings_are_reported_per_stage(tmp_path):
+    rep = replay(SAMPLE, tmp_path / "r", parse_sets(["perceive.grow_px=0", "calibrate.max_rounds=1"]))
+    assert rep["settings"] == {"perceive": {"grow_px": 0}, "calibrate": {"max_rounds": 1}}
+    assert not rep["diff"]["plan"]["identical"]
+    changed = rep["diff"]["plan"]["trial_0"]
+    assert changed["pos_err_mm"]["changed"] and changed["pos_err_mm"]["max_abs_change"] > 0
+
+
+def test_bad_settings_and_recordings_are_one_line_errors(tmp_path):
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120)
+
+    cases = (("perceive.nope=1", "no parameter"), ("nostage.x=1", "unknown stage"),
+             ("perceive.min_height_m=abc", "not a valid float"), ("garbage", "stage.param=value"))  # fmt: skip
+    for item, needle in cases:
+        r = run("replay", str(SAMPLE), "--out", str(tmp_path / "o"), "--set", item)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
+    # an unknown recording format version
+    bad = tmp_path / "bad"
+    shutil.copytree(SAMPLE, bad)
+    info = json.loads((bad / "meta" / "info.json").read_text())
+    info["format_version"] = 99
+    (bad / "meta" / "info.json").write_text(json.dumps(info))
+    r = run("replay", str(bad), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "format version" in r.stderr and r.stderr.count("\n") == 1
+    # a capture truncated to nothing usable
+    trunc = tmp_path / "trunc"
+    shutil.copytree(SAMPLE, trunc)
+    (trunc / "capture.mcap").write_bytes((SAMPLE / "capture.mcap").read_bytes()[:100])
+    r = run("replay", str(trunc), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "capture.mcap" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "o" / "calibration").exists()
+    (tmp_path / "empty").mkdir()
+    r = run("batch", str(tmp_path / "empty"), "--out", str(tmp_path / "b"))
+    assert r.returncode == 2 and "no recordings" in r.stderr and r.stderr.count("\n") == 1
+
+
+@pytest.fixture()
+def dataset(tmp_path):
+    d = tmp_path / "dataset"
+    for name in ("a", "b"):
+        shutil.copytree(SAMPLE, d / name)
+    (d / "broken" / "meta").mkdir(parents=True)
+    (d / "broken" / "meta" / "info.json").write_text(json.dumps({"format_version": 1, "scenario": {}, "stages": {}}))
+    return d
+
+
+def _check(out: Path) -> None:
+    rows = {r["recording"]: r for r in pq.read_table(out / "batch_summary.parquet").to_pylist()}
+    assert set(rows) == {"a", "b", "broken"}
+    assert rows["a"]["ok"] and rows["b"]["ok"] and rows["a"]["identical_to_source"]
+    assert not rows["broken"]["ok"] and "capture.mcap is missing" in rows["broken"]["reason"]
+
+
+def test_batch_on_a_local_dask_cluster_of_two_workers(dataset, tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    from pipelines.replay import run_batch
+
+    monkeypatch.setenv("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        res = run_batch(str(dataset), str(tmp_path / "out"), dask_address=cluster.scheduler_address)
+    assert res == {"summary": str(tmp_path / "out" / "batch_summary.parquet"), "recordings": 3, "failed": 1}
+    _check(tmp_path / "out")
+
+
+def test_batch_cli_on_a_process_pool(dataset, tmp_path):
+    r = subprocess.run([*CLI, "batch", str(dataset), "--out", str(tmp_path / "out"), "--workers", "2"],
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    _check(tmp_path / "out")
