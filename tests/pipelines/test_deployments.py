@@ -78,7 +78,7 @@ def test_workspace_and_grasp_deployments_run(prefect_server, online_run, tmp_pat
         deadline = time.time() + 120
         while True:  # wait until the deployment is registered
             ls = subprocess.run([PREFECT, "deployment", "ls"], env=env, capture_output=True, text=True)
-            if "workspace/default" in ls.stdout or time.time() > deadline:
+            if ("workspace/default" in ls.stdout and "replay/default" in ls.stdout) or time.time() > deadline:
                 break
             time.sleep(1)
         run = subprocess.run(
@@ -98,6 +98,15 @@ def test_workspace_and_grasp_deployments_run(prefect_server, online_run, tmp_pat
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         rows = pq.read_table(grasp_out / "summary.parquet").to_pylist()
         assert len(rows) == 3 and (grasp_out / "trials" / "trial_002" / "execution.mcap").is_file()
+        replay_out = tmp_path / "replayed"
+        run = subprocess.run(
+            [PREFECT, "deployment", "run", "replay/default", "--param", f"out={replay_out}",
+             "--param", f"run_dir={REPO / 'recordings' / 'samples' / 'sim_320x240'}", "--watch"],
+            env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+        report = json.loads((replay_out / "replay.json").read_text())
+        assert all(d["identical"] for d in report["diff"].values())
     finally:
         _stop(serving)
         serve_log.close()
