@@ -460,6 +460,80 @@ def bench_grasp(quick: bool) -> dict[str, object]:
     return res
 
 
+def _dataset(root: Path, n: int, trials: int) -> Path:
+    """n recorded runs (seeds 0..n-1, 640x480, `trials` trials each) under root/dataset/."""
+    from edgegrasp.stages.online import OnlineConfig, run_online
+
+    d = root / "dataset"
+    for seed in range(n):
+        run_online(d / f"seed_{seed}", seed, OnlineConfig(trials=trials), echo=lambda s: None)
+    return d
+
+
+def bench_replay(quick: bool) -> dict[str, object]:
+    """Replay of perception + planning on recorded frames: one recording with 30 trial frames (3
+    objects each); frames/s of (read the frame from MCAP + perceive + plan) per trial, single process,
+    beside MCAP reading alone; plus the whole replay's stage times."""
+    import tempfile
+
+    from edgegrasp.recording.mcap_io import read_messages
+    from edgegrasp.stages.replay import replay
+
+    trials = 5 if quick else 30
+    with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp:
+        d = _dataset(Path(tmp), 1, trials)
+        src = d / "seed_0"
+        caps = sorted(src.glob("trials/*/capture.mcap"))
+        t0 = time.perf_counter()
+        for _ in range(3):
+            for c in caps:
+                for _msg in read_messages(c, ["/camera/image", "/camera/depth"]):
+                    pass
+        read_fps = 3 * len(caps) / (time.perf_counter() - t0)
+        rep = replay(src, Path(tmp) / "replayed")
+        rows = [json.loads(p.read_text()) for p in sorted((Path(tmp) / "replayed").glob("trials/*/result.json"))]
+    per_frame_ms = [r["perceive_ms"] + r["plan_ms"] for r in rows]
+    res = {
+        "frames": len(rows),
+        "perceive_plus_plan_median_ms": float(np.median(per_frame_ms)),
+        "perceive_plus_plan_fps": float(1e3 / np.median(per_frame_ms)),
+        "trials_stage_fps": float(len(rows) / rep["seconds"]["trials"]),
+        "mcap_read_fps": float(read_fps),
+        "stage_seconds": rep["seconds"],
+        "identical": all(d.get("identical", False) for d in rep["diff"].values()),
+        "targets": {"perceive_plus_plan_fps_min": 100.0},
+    }
+    print(
+        f"  replay: perception + planning {res['perceive_plus_plan_fps']:.0f} frames/s (median "
+        f"{res['perceive_plus_plan_median_ms']:.1f} ms); trials stage incl. collision world and MCAP "
+        f"{res['trials_stage_fps']:.1f} frames/s; MCAP read {read_fps:.0f} frames/s"
+    )
+    return res
+
+
+def bench_batch(quick: bool) -> dict[str, object]:
+    """Batch of 8 recordings (1 trial each) on 1 and then 2 local worker processes (Prefect's process
+    pool), wall time and speed-up, in the same run."""
+    import tempfile
+
+    from pipelines.replay import run_batch
+
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    n = 2 if quick else 8
+    with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp:
+        d = _dataset(Path(tmp), n, 1)
+        walls = {}
+        for workers in (1, 2):
+            t0 = time.perf_counter()
+            res = run_batch(str(d), str(Path(tmp) / f"out_{workers}"), workers=workers)
+            walls[workers] = time.perf_counter() - t0
+            assert res["failed"] == 0, res
+    speedup = walls[1] / walls[2]
+    out = {"recordings": n, "wall_s": walls, "speedup_2_workers": speedup, "targets": {"speedup_min": 1.7}}
+    print(f"  batch: {n} recordings, 1 worker {walls[1]:.1f} s, 2 workers {walls[2]:.1f} s (x{speedup:.2f})")
+    return out
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "ik_tracik": bench_ik_tracik,
     "fk_vectorised": bench_fk_vectorised,
@@ -468,6 +542,8 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "perception": bench_perception,
     "perception_eval": bench_perception_eval,
     "grasp": bench_grasp,
+    "replay": bench_replay,
+    "batch": bench_batch,
 }
 
 

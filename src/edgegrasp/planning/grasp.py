@@ -34,7 +34,7 @@ class PlanConfig:
     approach_speed_fraction: float = 0.15  # for the last approach and the lift
     accel_per_velocity_s: float = 2.0  # a_max = this x v_max (rad/s^2)
     collision_margin_m: float = 0.003
-    check_every: int = 6  # trajectory samples between two collision checks
+    check_every: int = 0  # unused (kept for settings files); the checker spaces checks by joint motion
     max_candidates: int = 12  # ranked grasps tried before giving up
     tcp_above_table_m: float = 0.022  # the TCP at least this high (fingertips 5 mm below it, tilt)
     # 6 yaws over [0, pi) for a cylinder (x2 finger orders): the family's 12 cost ~3x the planning time
@@ -94,17 +94,16 @@ class CollisionChecker:
         self.client, self.robot, self.joints, self.margin = client, robot, joint_ids, margin_m
         self.links = set(link_ids)
 
-    def first_collision(self, q_path: np.ndarray, obstacles: dict[str, int], every: int) -> tuple[int, str] | None:
+    step_rad: float = 0.03  # check the path wherever some joint has moved this much since the last check
+
+    def first_collision(self, q_path: np.ndarray, obstacles: dict[str, int], every: int = 0) -> tuple[int, str] | None:
         """(sample index, obstacle name) of the first sample closer than the margin, or None."""
         import pybullet as pb  # imported here: the planner's records load without the simulator
 
         c = self.client
-        state = pb.saveState(physicsClientId=c)
+        saved = [pb.getJointState(self.robot, j, physicsClientId=c)[:2] for j in self.joints]
         try:
-            idx = list(range(0, len(q_path), max(1, every)))
-            if idx[-1] != len(q_path) - 1:
-                idx.append(len(q_path) - 1)
-            for i in idx:
+            for i in check_indices(q_path, self.step_rad):
                 for j, a in zip(self.joints, q_path[i], strict=True):
                     pb.resetJointState(self.robot, j, float(a), physicsClientId=c)
                 pb.performCollisionDetection(physicsClientId=c)
@@ -113,9 +112,19 @@ class CollisionChecker:
                     if any(pt[3] in self.links for pt in pts):  # pt[3]: the robot's link index
                         return i, name
             return None
-        finally:
-            pb.restoreState(stateId=state, physicsClientId=c)
-            pb.removeState(state, physicsClientId=c)
+        finally:  # the arm's joints as they were (cheaper than saving the whole world's state)
+            for j, (pos, vel) in zip(self.joints, saved, strict=True):
+                pb.resetJointState(self.robot, j, pos, vel, physicsClientId=c)
+
+
+def check_indices(q_path: np.ndarray, step_rad: float) -> list[int]:
+    """Indices of q_path (n, 6) about step_rad of path apart (path length measured as the sum of the
+    largest joint step per sample), plus the last: a resolution in joint space, independent of the
+    sampling rate."""
+    moved = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q_path, axis=0)), axis=1))])
+    marks = np.arange(0.0, moved[-1], step_rad)
+    idx = np.unique(np.concatenate([np.searchsorted(moved, marks), [len(q_path) - 1]]))
+    return [int(i) for i in idx]
 
 
 def plan_grasp(
