@@ -99,6 +99,7 @@ def test_batch_on_a_local_dask_cluster_of_two_workers(dataset, tmp_path, monkeyp
     _check(tmp_path / "out")
 
 
+@pytest.mark.slow  # ~25 s of Prefect process-pool start-up; `make test-slow` (the Dask test covers the mapping)
 def test_batch_cli_on_a_process_pool(dataset, tmp_path):
     r = subprocess.run([*CLI, "batch", str(dataset), "--out", str(tmp_path / "out"), "--workers", "2"],
                        capture_output=True, text=True, timeout=600)  # fmt: skip
