@@ -35,11 +35,11 @@ def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, o
         "methods": [
             {
                 "name": m.name,
-                hand_key: m.X_hand.tolist(),
-                world_key: m.X_world.tolist(),
-                "reprojection_rms_px": m.reprojection_rms_px,
-                "rotation_consistency_deg": m.rotation_consistency_deg,
-                "translation_consistency_m": m.translation_consistency_m,
+                hand_key: m.X_hand.tolist() if np.all(np.isfinite(m.X_hand)) else None,
+                world_key: m.X_world.tolist() if np.all(np.isfinite(m.X_world)) else None,
+                "reprojection_rms_px": _finite_or_none(m.reprojection_rms_px),
+                "rotation_consistency_deg": _finite_or_none(m.rotation_consistency_deg),
+                "translation_consistency_m": _finite_or_none(m.translation_consistency_m),
                 "loo_spread_deg": _finite_or_none(m.loo_spread_deg),
                 "loo_spread_m": _finite_or_none(m.loo_spread_m),
                 "failed": m.failed,

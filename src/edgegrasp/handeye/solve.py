@@ -175,19 +175,23 @@ def opencv_methods(views: list[HandEyeView], setup: Setup) -> dict[str, tuple[np
     for name, flag in HAND_EYE_METHODS.items():
         try:
             R, t = cv2.calibrateHandEye(Rg, tg, Rt, tt, method=flag)
-            X_hand = make_X(R, t.ravel())
-            out[name] = (X_hand, _world_from_hand(views, X_hand, setup)[0])
         except cv2.error:
             continue
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+            continue  # a method that broke down on these poses (NaN) has no result to report
+        X_hand = make_X(R, t.ravel())
+        out[name] = (X_hand, _world_from_hand(views, X_hand, setup)[0])
     inv_robot = [inv_X(X) for X in robot]
     for name, flag in RWHE_METHODS.items():
         try:
             R_kb, t_kb, R_cg, t_cg = cv2.calibrateRobotWorldHandEye(
                 Rt, tt, [X[:3, :3] for X in inv_robot], [X[:3, 3].reshape(3, 1) for X in inv_robot], method=flag
             )
-            out[name] = (inv_X(make_X(R_cg, t_cg.ravel())), inv_X(make_X(R_kb, t_kb.ravel())))
         except cv2.error:
             continue
+        if not all(np.all(np.isfinite(a)) for a in (R_kb, t_kb, R_cg, t_cg)):
+            continue
+        out[name] = (inv_X(make_X(R_cg, t_cg.ravel())), inv_X(make_X(R_kb, t_kb.ravel())))
     return out
 
 
@@ -364,6 +368,11 @@ def solve(
             failed = not math.isfinite(rms) or rms > cfg.failure_reprojection_px
             note = f"failed: reprojection RMS {rms:.1f} px; result not usable" if failed else ""
             methods.append(MethodResult(name, H, Wd, rms, rc, tc, failed, note))
+        for name in (*HAND_EYE_METHODS, *RWHE_METHODS):
+            if name not in sols:
+                nan = np.full((4, 4), math.nan)
+                note = "failed: OpenCV raised an error or returned NaN on these poses"
+                methods.append(MethodResult(name, nan, nan, math.nan, math.nan, math.nan, True, note))
         ok = [m for m in methods if not m.failed]
         if not ok:
             alt = _best_other_setup_rms(views, K, dist, cfg.setup)

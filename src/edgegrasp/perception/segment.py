@@ -300,6 +300,7 @@ def segment(
     above_out = cv2.bitwise_and(above, cv2.bitwise_not(table.region))
     robot = np.zeros_like(above)  # the robot's pixels beyond the table region, filled in as found
     pieces: tuple[np.ndarray, tuple[int, int, int, int]] | None = None
+    flood: _Flood | None = None
     if debug:
         hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         dbg |= {"1_undistorted": intr.undistort(rgb), "1_hsv_saturation": hsv_full[..., 1]}
@@ -324,7 +325,9 @@ def segment(
             # it continues beyond the table's image region: the robot / torso (large, tall, or running
             # off the image: its parts are dropped below, an object cut from it by a depth edge stays),
             # or an object standing near the table's edge whose top sticks out (taken in)
-            pieces = _outside_pieces(touching, (x0, y0), above, height, robot, cfg)
+            if flood is None:
+                flood = _Flood(above, height, robot, cfg)
+            pieces = flood.pieces(touching, (x0, y0))
         if cv2.countNonZero(touching) and pieces is not None:
             px0, py0, px1, py1 = pieces[1]
             nx0, ny0, nx1, ny1 = min(x0, px0 - m), min(y0, py0 - m), max(x1, px1 + m), max(y1, py1 + m)
@@ -434,44 +437,49 @@ def _depth_edges(hroi: np.ndarray, step_m: float) -> np.ndarray:
     return cv2.bitwise_and(jump, _gt(lo, step_m))
 
 
-def _outside_pieces(
-    touching: np.ndarray,
-    origin: tuple[int, int],
-    above: np.ndarray,
-    height: np.ndarray,
-    robot: np.ndarray,
-    cfg: SegmentConfig,
-) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
-    """The raised surfaces beyond the table's image region that a blob touches, flood-filled from the
-    touching pixels over continuous height: those that are small, low and inside the image (an
-    object's top sticking out past the table's edge in the image) as (mask (H, W) uint8 255, bounding
-    box x0, y0, x1, y1), or None when there are none; the robot's (larger than max_area_px, taller than
-    max_height_m, or running off the image) are added to ``robot``."""
-    H, W = above.shape
-    ys, xs = np.nonzero(touching)
-    # flood over continuous surfaces only (neighbours within depth_edge_m of height) of raised pixels,
-    # across the table region's border: an object's top in front of the torso is another surface
-    work = np.ones((H + 2, W + 2), np.uint8)
-    work[1:-1, 1:-1][above > 0] = 0
-    pieces = np.zeros_like(above)
-    box = [W, H, 0, 0]
-    step = cfg.depth_edge_m
-    flags = 4 | cv2.FLOODFILL_MASK_ONLY | (255 << 8)
-    for yy, xx in zip(ys + origin[1], xs + origin[0], strict=True):
-        if work[yy + 1, xx + 1] != 0:
-            continue  # already filled from an earlier seed
-        area, _, _, (rx, ry, rw, rh) = cv2.floodFill(height, work, (int(xx), int(yy)), 0, step, step, flags)
-        piece = work[1:-1, 1:-1] == 255
-        work[1:-1, 1:-1][piece] = 2
-        tall = float(height[piece].max()) > cfg.max_height_m
-        if area > cfg.max_area_px or tall or rx <= 0 or ry <= 0 or rx + rw >= W or ry + rh >= H:
-            robot[piece] = 255
-            continue
-        pieces[piece] = 255
-        box = [min(box[0], rx), min(box[1], ry), max(box[2], rx + rw), max(box[3], ry + rh)]
-    if box[2] == 0:
-        return None
-    return pieces, (box[0], box[1], box[2], box[3])
+class _Flood:
+    """Per frame, made on first use: flood fills over continuous raised surfaces (neighbours within
+    depth_edge_m of height) from the pixels where a blob touches the outside of the table's image
+    region. An object's top in front of the torso is another surface than the torso. Surfaces larger
+    than max_area_px, taller than max_height_m or running off the image are the robot (``robot``)."""
+
+    def __init__(self, above: np.ndarray, height: np.ndarray, robot: np.ndarray, cfg: SegmentConfig) -> None:
+        blocked = cv2.compare(above, 0, cv2.CMP_EQ)  # type: ignore[call-overload]
+        self.work = cv2.copyMakeBorder(blocked, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=255)
+        self.work[self.work == 255] = 1  # 1: not raised, 0: raised and not yet filled
+        self.height, self.robot, self.cfg = height, robot, cfg
+
+    def pieces(
+        self, touching: np.ndarray, origin: tuple[int, int]
+    ) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
+        """The object pieces (mask (H, W) uint8 255, bounding box x0, y0, x1, y1) the touching pixels
+        lead to, or None when they lead only to the robot (or to nothing new)."""
+        H, W = self.height.shape
+        ys, xs = np.nonzero(touching)
+        pieces: np.ndarray | None = None
+        box = [W, H, 0, 0]
+        step, cfg = self.cfg.depth_edge_m, self.cfg
+        flags = 4 | cv2.FLOODFILL_MASK_ONLY | (255 << 8)
+        for yy, xx in zip(ys + origin[1], xs + origin[0], strict=True):
+            if self.work[yy + 1, xx + 1] != 0:
+                continue  # not raised, or filled from an earlier seed
+            area, _, _, (rx, ry, rw, rh) = cv2.floodFill(
+                self.height, self.work, (int(xx), int(yy)), 0, step, step, flags
+            )
+            sub = self.work[ry + 1 : ry + rh + 1, rx + 1 : rx + rw + 1]
+            piece = sub == 255
+            sub[piece] = 2
+            tall = float(self.height[ry : ry + rh, rx : rx + rw][piece].max()) > cfg.max_height_m
+            if area > cfg.max_area_px or tall or rx <= 0 or ry <= 0 or rx + rw >= W or ry + rh >= H:
+                self.robot[ry : ry + rh, rx : rx + rw][piece] = 255
+                continue
+            if pieces is None:
+                pieces = np.zeros((H, W), np.uint8)
+            pieces[ry : ry + rh, rx : rx + rw][piece] = 255
+            box = [min(box[0], rx), min(box[1], ry), max(box[2], rx + rw), max(box[3], ry + rh)]
+        if pieces is None:
+            return None
+        return pieces, (box[0], box[1], box[2], box[3])
 
 
 def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentConfig) -> np.ndarray:

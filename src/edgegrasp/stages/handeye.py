@@ -64,6 +64,7 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
     per_method = {
         m.name: dict(zip(("rotation_deg", "translation_m"), pose_difference(m.X_hand, scenario.X_BC), strict=True))
         for m in rep.methods
+        if np.all(np.isfinite(m.X_hand))
     }
     out = run.path("handeye")
     with output_dir(out) as tmp:
