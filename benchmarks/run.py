@@ -512,22 +512,32 @@ def bench_replay(quick: bool) -> dict[str, object]:
 
 
 def bench_batch(quick: bool) -> dict[str, object]:
-    """Batch of 8 recordings (1 trial each) on 1 and then 2 local worker processes (Prefect's process
-    pool), wall time and speed-up, in the same run."""
+    """Batch of 8 recordings (2 trials each) on 1 and then 2 local worker processes (Prefect's process
+    pool, one thread per worker), against one Prefect server started here for both runs (as a user's
+    server would be): wall time and speed-up, in the same run."""
     import tempfile
+
+    from prefect.server.api.server import SubprocessASGIServer
 
     from pipelines.replay import run_batch
 
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     n = 2 if quick else 8
     with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp:
-        d = _dataset(Path(tmp), n, 1)
+        d = _dataset(Path(tmp), n, 1 if quick else 2)
+        server = SubprocessASGIServer()
+        server.start()
+        os.environ["PREFECT_API_URL"] = server.api_url
         walls = {}
-        for workers in (1, 2):
-            t0 = time.perf_counter()
-            res = run_batch(str(d), str(Path(tmp) / f"out_{workers}"), workers=workers)
-            walls[workers] = time.perf_counter() - t0
-            assert res["failed"] == 0, res
+        try:
+            for workers in (1, 2):
+                t0 = time.perf_counter()
+                res = run_batch(str(d), str(Path(tmp) / f"out_{workers}"), workers=workers)
+                walls[workers] = time.perf_counter() - t0
+                assert res["failed"] == 0, res
+        finally:
+            os.environ.pop("PREFECT_API_URL", None)
+            server.stop()
     speedup = walls[1] / walls[2]
     out = {"recordings": n, "wall_s": walls, "speedup_2_workers": speedup, "targets": {"speedup_min": 1.7}}
     print(f"  batch: {n} recordings, 1 worker {walls[1]:.1f} s, 2 workers {walls[2]:.1f} s (x{speedup:.2f})")

@@ -4,6 +4,7 @@ Dask cluster through prefect-dask; one failing recording is listed, not fatal)."
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -73,4 +74,21 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
         runner = DaskTaskRunner(address=dask_address)
     else:
         runner = ProcessPoolTaskRunner(max_workers=workers)
-    return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute)  # type: ignore[no-any-return]
+    # one process per worker, one thread each: no oversubscription of the cores by OpenCV / BLAS pools
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    started = None
+    if not dask_address and not os.environ.get("PREFECT_API_URL"):
+        # without a server, every worker process would start its own temporary one (~10 s each):
+        # start one here and let the workers inherit its address
+        from prefect.server.api.server import SubprocessASGIServer
+
+        started = SubprocessASGIServer()
+        started.start()
+        os.environ["PREFECT_API_URL"] = started.api_url
+    try:
+        return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute)  # type: ignore[no-any-return]
+    finally:
+        if started is not None:
+            os.environ.pop("PREFECT_API_URL", None)
+            started.stop()

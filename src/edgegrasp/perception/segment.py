@@ -328,6 +328,8 @@ def segment(
             if flood is None:
                 flood = _Flood(above, height, robot, cfg)
             pieces = flood.pieces(touching, (x0, y0))
+            if 2 * cv2.countNonZero(cv2.bitwise_and(roi_rough, robot[y0:y1, x0:x1])) > cv2.countNonZero(roi_rough):
+                continue  # the blob is mostly the robot's own surface
         if cv2.countNonZero(touching) and pieces is not None:
             px0, py0, px1, py1 = pieces[1]
             nx0, ny0, nx1, ny1 = min(x0, px0 - m), min(y0, py0 - m), max(x1, px1 + m), max(y1, py1 + m)
@@ -562,6 +564,9 @@ def _table_region(table_px: np.ndarray) -> np.ndarray:
     t = cv2.morphologyEx(
         table_px.astype(np.uint8) * 255, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (5, 5))
     )
+    # an opening breaks thin bridges to other things that cross the table's plane (an arm link, a
+    # torso edge), which would otherwise stretch the hull over them
+    t = cv2.morphologyEx(t, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (9, 9)))
     contours, _ = cv2.findContours(t, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     out = np.zeros_like(t)
     if contours:

@@ -42,7 +42,7 @@ class RunDir:
     def create(root: str | Path, scenario: dict, code_version: str = __version__) -> RunDir:
         """Start a run (the folder may exist; an existing info.json is replaced)."""
         r = RunDir(
-            Path(root),
+            Path(root).absolute(),
             {"format_version": FORMAT_VERSION, "code_version": code_version, "scenario": scenario, "stages": {}},
         )
         (r.root / "meta").mkdir(parents=True, exist_ok=True)
@@ -64,7 +64,7 @@ class RunDir:
             raise ValueError(
                 f"{root}: recording format version {version!r} is not supported (this edgegrasp reads {FORMAT_VERSION})"
             )
-        return RunDir(Path(root), info)
+        return RunDir(Path(root).absolute(), info)
 
     def _write(self) -> None:
         atomic_write_text(self.root / INFO, json.dumps(self.info, indent=2, sort_keys=True) + "\n")

@@ -30,10 +30,12 @@ def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: boo
     """One recording's row: replayed, or failed with the reason (never raises)."""
     import json
 
+    import cv2
     import numpy as np
 
     from edgegrasp.stages.replay import replay
 
+    cv2.setNumThreads(1)  # one worker, one core: the pool provides the parallelism
     t0 = time.perf_counter()
     row: dict[str, Any] = {"recording": Path(src).name, "ok": False, "reason": "", "partial": False, "trials": 0,
                            "planned": 0, "calibration_rms_px": float("nan"), "handeye_rms_px": float("nan"),
