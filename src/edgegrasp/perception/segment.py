@@ -294,7 +294,7 @@ def segment(
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
     # missing depth is unknown, not table: it joins the rough mask (an object whose depth is lost is
     # then reported with the loss measured and flagged; a patch with no top face of its own is dropped)
-    candidates = above if cv2.checkRange(depth)[0] else cv2.bitwise_or(above, cv2.compare(depth, depth, cv2.CMP_NE))
+    candidates = cv2.bitwise_or(above, cv2.compare(depth, depth, cv2.CMP_NE))  # NaN != NaN: missing depth
     rough = cv2.morphologyEx(cv2.bitwise_and(candidates, table.region), cv2.MORPH_OPEN, k)
     # what rises above the table outside its image region (the robot, the torso) is not on the table
     above_out = cv2.bitwise_and(above, cv2.bitwise_not(table.region))
