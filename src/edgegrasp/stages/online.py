@@ -388,6 +388,11 @@ def write_summary(run: RunDir, rows: list[dict]) -> Path:
     return path
 
 
+def _f2(x: float | None) -> str:
+    """Two decimals, or a dash where there is no number (a cylinder's yaw, a trial that stopped early)."""
+    return "-" if x is None or not math.isfinite(x) else f"{x:.2f}"
+
+
 def summary_markdown(run: RunDir, rows: list[dict]) -> str:
     """The key figures and the table, for a Prefect artifact and the terminal."""
     n = len(rows)
@@ -404,8 +409,8 @@ def summary_markdown(run: RunDir, rows: list[dict]) -> str:
         for r in rows:
             fail = f"{r['failure_stage']}: {r['reason']}" if r["failure_stage"] else ""
             lines.append(
-                f"| {r['trial']} | {r['target']} | {r['pos_err_mm']:.2f} | {r['yaw_err_deg']:.2f} | "
-                f"{'yes' if r['success'] else 'no'} | {fail} | {r['perceive_ms']:.1f} | {r['plan_ms']:.1f} |"
+                f"| {r['trial']} | {r['target']} | {_f2(r['pos_err_mm'])} | {_f2(r['yaw_err_deg'])} | "
+                f"{'yes' if r['success'] else 'no'} | {fail} | {_f2(r['perceive_ms'])} | {_f2(r['plan_ms'])} |"
             )
     lines += ["", f"run directory: `{run.root}`"]
     return "\n".join(lines) + "\n"
