@@ -5,7 +5,9 @@ the tests (320 x 240 camera, 8 calibration and 8 hand-eye views, one trial; unde
 
 The run keeps its recordings (capture.mcap, handeye_capture.mcap, the trial's capture.mcap) and its
 small outputs (intrinsics, hand-eye, table model, the trial's result, summary.parquet), so a replay
-can be diffed against it; execution recordings, images and the workspace are dropped.
+can be diffed against it; execution recordings, images and the workspace are dropped. Regenerate it
+whenever calibration, table, hand-eye, perception or planning code changes what they compute: the
+replay test asserts the sample is reproduced exactly.
 """
 
 from __future__ import annotations
