@@ -251,6 +251,19 @@ def _consistency(views: list[HandEyeView], X_hand: np.ndarray, setup: Setup) -> 
     return float(np.sqrt(np.mean([a * a for a, _ in d]))), float(np.sqrt(np.mean([t * t for _, t in d])))
 
 
+def _leave_out_groups(views: list[HandEyeView], groups: int) -> tuple[int, list[list[HandEyeView]]]:
+    """(k, the k view subsets): each leaves out every k-th view from a different offset."""
+    k = min(len(views), groups)
+    return k, [[v for i, v in enumerate(views) if i % k != g] for g in range(k)]
+
+
+def _jackknife_error(diffs: list[tuple[float, float]], k: int) -> tuple[float, float]:
+    """sqrt((k - 1) / k * sum d_i^2) for the rotation and translation changes d_i (degrees, metres)."""
+    a = np.array(diffs, dtype=float).reshape(-1, 2)
+    scale = (k - 1) / k
+    return math.sqrt(scale * float(np.sum(a[:, 0] ** 2))), math.sqrt(scale * float(np.sum(a[:, 1] ** 2)))
+
+
 def _loo_spread(
     views: list[HandEyeView],
     X_hand: np.ndarray,
@@ -262,44 +275,27 @@ def _loo_spread(
     """Jackknife standard error of the refined hand unknown (degrees, metres): refit without each view
     (or, for more than loo_groups views, without each of loo_groups interleaved groups), then
     sqrt((k - 1) / k * sum d_i^2), d_i the change from the full-data estimate."""
-    n = len(views)
-    k = min(n, cfg.loo_groups)
-    rots, trans = [], []
-    for g in range(k):
-        keep = [v for i, v in enumerate(views) if i % k != g]
+    k, subsets = _leave_out_groups(views, cfg.loo_groups)
+    diffs = []
+    for keep in subsets:
         H, _ = refine(keep, X_hand, X_world, K, dist, cfg.setup, cfg.loss_scale_px)
-        dr, dt = pose_difference(X_hand, H)
-        rots.append(dr)
-        trans.append(dt)
-    scale = (k - 1) / k
-    return math.sqrt(scale * float(np.sum(np.square(rots)))), math.sqrt(scale * float(np.sum(np.square(trans))))
+        diffs.append(pose_difference(X_hand, H))
+    return _jackknife_error(diffs, k)
 
 
 def _linear_loo_spread(views: list[HandEyeView], setup: Setup, groups: int) -> dict[str, tuple[float, float]]:
     """Jackknife standard error of every linear method's hand unknown (degrees, metres), the same
     grouping as _loo_spread: how far each method's answer moves when a few views are left out."""
-    n = len(views)
-    k = min(n, groups)
+    k, subsets = _leave_out_groups(views, groups)
     full = opencv_methods(views, setup)
     d: dict[str, list[tuple[float, float]]] = {name: [] for name in full}
-    for g in range(k):
-        keep = [v for i, v in enumerate(views) if i % k != g]
+    for keep in subsets:
         if len(keep) < 3:
             continue
         for name, (H, _) in opencv_methods(keep, setup).items():
             if name in d:
                 d[name].append(pose_difference(full[name][0], H))
-    out = {}
-    for name, diffs in d.items():
-        if len(diffs) != k:
-            out[name] = (math.nan, math.nan)
-            continue
-        a = np.array(diffs)
-        out[name] = (
-            math.sqrt((k - 1) / k * float(np.sum(a[:, 0] ** 2))),
-            math.sqrt((k - 1) / k * float(np.sum(a[:, 1] ** 2))),
-        )
-    return out
+    return {name: _jackknife_error(diffs, k) if len(diffs) == k else (math.nan, math.nan) for name, diffs in d.items()}
 
 
 def _intrinsics_spread(
