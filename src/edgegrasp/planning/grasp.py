@@ -34,7 +34,6 @@ class PlanConfig:
     approach_speed_fraction: float = 0.15  # for the last approach and the lift
     accel_per_velocity_s: float = 2.0  # a_max = this x v_max (rad/s^2)
     collision_margin_m: float = 0.003
-    check_every: int = 0  # unused (kept for settings files); the checker spaces checks by joint motion
     max_candidates: int = 12  # ranked grasps tried before giving up
     tcp_above_table_m: float = 0.022  # the TCP at least this high (fingertips 5 mm below it, tilt)
     # 6 yaws over [0, pi) for a cylinder (x2 finger orders): the family's 12 cost ~3x the planning time
@@ -96,7 +95,7 @@ class CollisionChecker:
 
     step_rad: float = 0.03  # check the path wherever some joint has moved this much since the last check
 
-    def first_collision(self, q_path: np.ndarray, obstacles: dict[str, int], every: int = 0) -> tuple[int, str] | None:
+    def first_collision(self, q_path: np.ndarray, obstacles: dict[str, int]) -> tuple[int, str] | None:
         """(sample index, obstacle name) of the first sample closer than the margin, or None."""
         import pybullet as pb  # imported here: the planner's records load without the simulator
 
@@ -216,11 +215,11 @@ def _first_complete(
             np.vstack([free.qd_rad_s, last.qd_rad_s[1:]]),
         )
         if checker is not None:
-            hit = checker.first_collision(approach.q_rad, obstacles, cfg.check_every)
+            hit = checker.first_collision(approach.q_rad, obstacles)
             if hit is not None:
                 why = f"candidate {k}: approach collides with {hit[1]} at t = {approach.t_s[hit[0]]:.2f} s"
                 continue
-            hit = checker.first_collision(up.q_rad, obstacles, cfg.check_every)
+            hit = checker.first_collision(up.q_rad, obstacles)
             if hit is not None:
                 why = f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s"
                 continue

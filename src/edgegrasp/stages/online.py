@@ -255,8 +255,8 @@ def _execute_trial(
             dets[i].p_BO_m[0] - 0.25, dets[i].p_BO_m[1] + 0.10))))  # fmt: skip
         t0 = time.perf_counter()
         link_ids = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
-        checker = CollisionChecker(cell.client, cell.robot, robot.joints, link_ids, 0.003)
         pcfg = plan_cfg or PlanConfig(grip_force_N=cfg.grip_force_N)
+        checker = CollisionChecker(cell.client, cell.robot, robot.joints, link_ids, pcfg.collision_margin_m)
         plan, target_i, target_name = None, -1, ""
         for i in order:
             name = _nearest(truth, dets[i].p_BO_m)
