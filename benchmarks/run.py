@@ -354,9 +354,10 @@ def bench_perception(quick: bool) -> dict[str, object]:
     n = 20 if quick else 300
     ours, base, found = [], [], 0
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    X_BC = sc.X_BC  # a calibration result: fixed, not recomputed per frame (Scenario.X_BC builds it)
     for _ in range(n):
         t0 = time.perf_counter()
-        dets = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, sc.X_BC)
+        dets = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, X_BC)
         ours.append(time.perf_counter() - t0)
         found = len(dets)
         t0 = time.perf_counter()

@@ -23,6 +23,7 @@ from edgegrasp.frames import make_X, rot_z
 from edgegrasp.perception.segment import Segmentation, quantile
 
 TOP_BAND_M = 0.004
+_K3 = np.ones((3, 3), np.uint8)
 MAX_TILT_DEG = 10.0  # a top face tilted more than this is not resting flat: flagged
 
 
@@ -52,11 +53,12 @@ class Detection:
 
 
 def long_side_yaw(xy: np.ndarray) -> tuple[float, float, float]:
-    """Minimum-area rectangle of (m, 2) float32 points: (yaw of its longer side in [0, pi), length,
-    width), in the points' units. x_O runs along the longer side (a box's yaw is then known modulo pi)."""
-    corners = cv2.boxPoints(cv2.minAreaRect(xy)).astype(np.float64)
-    e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
-    n1, n2 = float(np.linalg.norm(e1)), float(np.linalg.norm(e2))
+    """Minimum-area rectangle of (m, 2) or (m, 1, 2) float32 points (or their convex hull): (yaw of its
+    longer side in [0, pi), length, width), in the points' units. x_O runs along the longer side (a box's
+    yaw is then known modulo pi)."""
+    (ax, ay), (bx, by), (cx, cy), _ = cv2.boxPoints(cv2.minAreaRect(xy)).tolist()
+    e1, e2 = (bx - ax, by - ay), (cx - bx, cy - by)
+    n1, n2 = math.hypot(*e1), math.hypot(*e2)
     e = e1 if n1 >= n2 else e2
     return math.atan2(e[1], e[0]) % math.pi, max(n1, n2), min(n1, n2)
 
@@ -70,41 +72,56 @@ def locate(
     out = []
     band = max(TOP_BAND_M, 3.0 * seg.table.noise_m / seg.smooth_px)
     d_plane = float(seg.plane_C[3])
+    W = seg.depth_m.shape[1]
+    rays_all, gain_all = seg.table.rays.reshape(-1, 2), seg.table.gain.ravel()
+    depth_all, height_all = seg.depth_m.ravel(), seg.height_m.ravel()
     for r in seg.regions:
         x0, y0, _, _ = r.roi
-        sl = (slice(y0, y0 + r.mask.shape[0]), slice(x0, x0 + r.mask.shape[1]))
-        rays = seg.table.rays[sl][r.mask].astype(np.float64)
-        gain = seg.table.gain[sl][r.mask].astype(np.float64)
-        z = seg.depth_m[sl][r.mask].astype(np.float64)
-        h = seg.height_m[sl][r.mask].astype(np.float64)
-        ok = np.isfinite(z) & np.isfinite(h)
-        missing = 1.0 - float(ok.mean())
-        rays, gain, z, h = rays[ok], gain[ok], z[ok], h[ok]
+        ys, xs = np.nonzero(r.mask)
+        idx = (ys + y0) * W + (xs + x0)  # the region's pixels, flat indices into the full image
+        z = depth_all[idx].astype(np.float64)
+        ok = np.isfinite(z)  # the height map has no NaN (missing depth reads as the table)
+        missing = 1.0 - float(np.count_nonzero(ok)) / len(z)
+        if missing > 0.0:
+            idx, z, ys, xs = idx[ok], z[ok], ys[ok], xs[ok]
         if len(z) < 10:
             continue
+        h = height_all[idx].astype(np.float64)
         # the top face: the highest band of (filtered) heights; its height is their median
-        top_h = quantile(h, 0.95)
-        sel = h > top_h - band
+        sel = h > quantile(h, 0.95) - band
+        idx, z, fy, fx = idx[sel], z[sel], ys[sel], xs[sel]
         height = quantile(h[sel], 0.5)
+        gain = gain_all[idx].astype(np.float64)
         # each top pixel's ray meets the plane parallel to the table at that height: the face's geometry
         # comes from pixels and the calibration, depth noise enters only through one median height
-        t = (height - d_plane) / gain[sel]
-        top = np.column_stack([rays[sel] * t[:, None], t])
-        centre_top_C = top.mean(axis=0)
-        p_CO = centre_top_C - 0.5 * height * n_C
-        p_BO = R_BC @ p_CO + p_BC
-        top_B = top @ R_BC.T + p_BC
-        xy_mm = (top_B[:, :2] * 1000).astype(np.float32)
-        # tilt: least-squares slope of the raw heights across the face
-        h_raw = z[sel] * gain[sel] + d_plane
-        A = np.column_stack([np.ones(len(h_raw)), top_B[:, 0] - top_B[:, 0].mean(), top_B[:, 1] - top_B[:, 1].mean()])
-        try:
-            coef = np.linalg.solve(A.T @ A, A.T @ h_raw)
-        except np.linalg.LinAlgError:  # a degenerate (line-like) face: no slope to speak of
-            coef = np.zeros(3)
-        tilt = math.atan(math.hypot(coef[1], coef[2]))
-        yaw, length_mm, width_mm = long_side_yaw(xy_mm)
-        roundness = float(cv2.contourArea(cv2.convexHull(xy_mm)) / max(length_mm * width_mm, 1e-9))  # disc pi/4
+        t = (height - d_plane) / gain
+        m = len(t)
+        top = np.empty((m, 3))
+        np.multiply(rays_all[idx], t[:, None], out=top[:, :2])
+        top[:, 2] = t
+        centre_C = np.full(m, 1.0 / m) @ top  # the top face's centre (a mean as one product)
+        p_BO = R_BC @ (centre_C - 0.5 * height * n_C) + p_BC
+        # the face in the table plane's x_B, y_B, about its centre (m, 2)
+        dxy = (top - centre_C) @ R_BC[:2].T
+        xy_mm = ((dxy + (R_BC[:2] @ centre_C + p_BC[:2])) * 1000).astype(np.float32)
+        # tilt: least-squares slope of the raw heights across the face (centred coordinates: a 2 x 2
+        # system; dxy sums to zero, so the heights need no centring)
+        S = dxy.T @ dxy
+        b = dxy.T @ (z * gain)
+        det = S[0, 0] * S[1, 1] - S[0, 1] ** 2
+        if det > 1e-18 * max(S[0, 0] * S[1, 1], 1e-300):
+            sx, sy = (S[1, 1] * b[0] - S[0, 1] * b[1]) / det, (S[0, 0] * b[1] - S[0, 1] * b[0]) / det
+        else:  # a degenerate (line-like) face: no slope to speak of
+            sx = sy = 0.0
+        tilt = math.atan(math.hypot(sx, sy))
+        # the face's hull (and its minimum-area rectangle) from its outline pixels only: an interior pixel,
+        # surrounded by its 8 neighbours, stays inside their hull under the smooth pixel -> plane map
+        face = np.zeros(r.mask.shape, np.uint8)
+        face[fy, fx] = 1
+        inner = cv2.erode(face, _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        hull_mm = cv2.convexHull(xy_mm[inner[fy, fx] == 0])
+        yaw, length_mm, width_mm = long_side_yaw(hull_mm)
+        roundness = float(cv2.contourArea(hull_mm) / max(length_mm * width_mm, 1e-9))  # disc pi/4
         is_round = roundness < 0.85
         size = (length_mm / 1000 + 0.002, width_mm / 1000 + 0.002, height)  # + a pixel's worth at the edges
         flags = []
@@ -116,10 +133,9 @@ def locate(
             flags.append(f"not resting flat (top tilted {math.degrees(tilt):.0f} deg)")
         if missing > 0.3:
             flags.append(f"depth missing on {missing:.0%} of the region")
-        conf = float(min(1.0, r.rectangularity) * min(1.0, len(top) / 50) * (1.0 - missing))
+        conf = float(min(1.0, r.rectangularity) * min(1.0, len(t) / 50) * (1.0 - missing))
         if conf < 0.5:
             flags.append(f"low confidence ({conf:.2f})")
-        mom = cv2.moments(r.mask.astype(np.uint8), binaryImage=True)
-        centroid = (x0 + mom["m10"] / mom["m00"], y0 + mom["m01"] / mom["m00"])
+        centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
         out.append(Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, tuple(flags), r.contour_px))
     return out

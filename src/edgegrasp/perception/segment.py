@@ -27,6 +27,7 @@ Every intermediate image is kept in ``Segmentation.debug`` when asked for.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -96,6 +97,11 @@ class TableModel:
         ranges = tuple((tuple(lo), tuple(hi)) for lo, hi in d["hsv_ranges"])
         return TableModel(plane, region, ranges, tuple(d["table_rgb"]), rays, gain, float(d["noise_m"]))  # type: ignore[arg-type]
 
+    @functools.cached_property
+    def outside(self) -> np.ndarray:
+        """(H, W) uint8, 255 outside the table's image region."""
+        return cv2.bitwise_not(self.region)  # type: ignore[no-any-return]
+
     def height_m(self, depth_m: np.ndarray, smooth_px: int = 1) -> np.ndarray:
         """(H, W) float32 height above the table plane (0 where depth is missing), box-filtered over
         smooth_px x smooth_px when smooth_px > 1 (noise std / smooth_px)."""
@@ -152,8 +158,8 @@ class Segmentation:
         return np.column_stack([r[:, 0] * z, r[:, 1] * z, z])
 
 
-def check_frame(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) -> None:
-    """ValueError naming what is wrong with a frame."""
+def check_frame(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
+    """ValueError naming what is wrong with a frame; else the (H, W) uint8 mask of missing depth (255)."""
     w, h = intr.image_size_px
     if not isinstance(rgb, np.ndarray) or rgb.shape != (h, w, 3) or rgb.dtype != np.uint8:
         raise ValueError(f"colour image must be ({h}, {w}, 3) uint8, got {np.shape(rgb)} {getattr(rgb, 'dtype', '?')}")
@@ -161,14 +167,18 @@ def check_frame(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) ->
         raise ValueError(
             f"depth image must be ({h}, {w}) float metres, got {np.shape(depth_m)} {getattr(depth_m, 'dtype', '?')}"
         )
-    if cv2.countNonZero(cv2.compare(depth_m, depth_m, cv2.CMP_EQ)) < 0.5 * depth_m.size:  # NaN != NaN
+    missing = cv2.compare(depth_m, depth_m, cv2.CMP_NE)  # NaN != NaN
+    if cv2.countNonZero(missing) > 0.5 * depth_m.size:
         raise ValueError("depth image is mostly missing (NaN/inf)")
+    return missing  # type: ignore[no-any-return]
 
 
 _RAYS: dict[bytes, np.ndarray] = {}
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _K7 = np.ones((7, 7), np.uint8)
+_S9 = np.linspace(-2.0, 2.0, 9, dtype=np.float32)  # sub-pixel profile samples along the normal (px)
+_SUM3 = np.ones((1, 3), np.float32)
 
 
 def _gt(img: np.ndarray, threshold: float) -> np.ndarray:
@@ -282,7 +292,7 @@ def segment(
     """Steps 1-7 on one RGB-D frame (distorted, as the camera delivers it). Without a table model one
     is estimated from this frame (slower: a fixed camera estimates it once, see table_model)."""
     cfg = cfg or SegmentConfig()
-    check_frame(rgb, depth_m, intr)
+    missing = check_frame(rgb, depth_m, intr)
     if table is None:
         table = table_model(rgb, depth_m, intr, cfg)
     depth = depth_m.astype(np.float32, copy=False)
@@ -294,11 +304,10 @@ def segment(
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
     # missing depth is unknown, not table: it joins the rough mask (an object whose depth is lost is
     # then reported with the loss measured and flagged; a patch with no top face of its own is dropped)
-    candidates = cv2.bitwise_or(above, cv2.compare(depth, depth, cv2.CMP_NE))  # NaN != NaN: missing depth
-    rough = cv2.morphologyEx(cv2.bitwise_and(candidates, table.region), cv2.MORPH_OPEN, k)
+    rough = cv2.morphologyEx(cv2.bitwise_and(cv2.bitwise_or(above, missing), table.region), cv2.MORPH_OPEN, k)
     # what rises above the table outside its image region (the robot, the torso) is not on the table
-    above_out = cv2.bitwise_and(above, cv2.bitwise_not(table.region))
-    robot = np.zeros_like(above)  # the robot's pixels beyond the table region, filled in as found
+    above_out = cv2.bitwise_and(above, table.outside)
+    robot: np.ndarray | None = None  # the robot's pixels beyond the table region, found by the flood
     pieces: tuple[np.ndarray, tuple[int, int, int, int]] | None = None
     flood: _Flood | None = None
     if debug:
@@ -326,8 +335,10 @@ def segment(
             # off the image: its parts are dropped below, an object cut from it by a depth edge stays),
             # or an object standing near the table's edge whose top sticks out (taken in)
             if flood is None:
+                robot = np.zeros_like(above)
                 flood = _Flood(above, height, robot, cfg)
             pieces = flood.pieces(touching, (x0, y0))
+            assert robot is not None
             if 2 * cv2.countNonZero(cv2.bitwise_and(roi_rough, robot[y0:y1, x0:x1])) > cv2.countNonZero(roi_rough):
                 continue  # the blob is mostly the robot's own surface
         if cv2.countNonZero(touching) and pieces is not None:
@@ -358,22 +369,23 @@ def segment(
         # 6 (first half). 3D edges (a height step) and hue edges between saturated neighbours (shading
         # changes brightness, not hue) cut touching objects apart
         cut = cv2.bitwise_or(_depth_edges(hroi, cfg.depth_edge_m), _hue_edges(hsv, cfg.hue_edge))
-        mask_c = cv2.bitwise_and(mask_a, cv2.bitwise_not(cut))
+        mask_c = cv2.subtract(mask_a, cut)  # 0/255 masks: a AND NOT b
         # ... and where one region still holds two top faces (flush side faces), a watershed on the
         # height map grown from the tops draws the line between them
         tops = _top_faces(hroi, mask_c, level, cfg)
         split = _split_by_tops(hroi, mask_c, tops, cfg)
         if split is not None:
             cut = cv2.bitwise_or(cut, split)
-            mask_c = cv2.bitwise_and(mask_c, cv2.bitwise_not(split))
+            mask_c = cv2.subtract(mask_c, split)
         if debug:
             np.bitwise_or(fine_dbg[y0:y1, x0:x1], fine, out=fine_dbg[y0:y1, x0:x1])
             np.bitwise_or(a_dbg[y0:y1, x0:x1], mask_a, out=a_dbg[y0:y1, x0:x1])
         parts, _ = cv2.findContours(mask_c, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cut_a = cv2.bitwise_and(mask_a, cut)
         for c in parts:
             if len(c) < 16:  # a speck: its area is below min_area_px anyway
                 continue
-            reg = _region(c, (x0, y0, x1, y1), mask_a, cut, tops, hroi, hsv, rgb, robot, table, cfg, (H, W))
+            reg = _region(c, (x0, y0, x1, y1), mask_a, cut_a, tops, hroi, hsv, rgb, robot, table, cfg, (H, W))
             if reg is not None:
                 regions.append(reg)
                 if debug:
@@ -387,12 +399,12 @@ def _region(
     c: np.ndarray,
     roi: tuple[int, int, int, int],
     mask_a: np.ndarray,
-    cut: np.ndarray,
+    cut_a: np.ndarray,
     tops: np.ndarray,
     hroi: np.ndarray,
     hsv: np.ndarray,  # the ROI's
     rgb: np.ndarray,
-    robot: np.ndarray,
+    robot: np.ndarray | None,
     table: TableModel,
     cfg: SegmentConfig,
     shape: tuple[int, int],
@@ -408,25 +420,27 @@ def _region(
         return None
     filled = np.zeros_like(mask_a)
     cv2.drawContours(filled, [c], -1, 255, thickness=cv2.FILLED)
-    # the cut edge pixels next to this part belong to it when they are as high as it is
-    grown = cv2.bitwise_and(cv2.dilate(filled, np.ones((3, 3), np.uint8)), cv2.bitwise_and(mask_a, cut))
-    mask = (filled > 0) | (grown > 0)
     if cv2.countNonZero(cv2.bitwise_and(tops, filled)) < cfg.min_area_px // 4:
         return None  # no top face of its own: a piece of side face cut off by an edge, not an object
-    h = hroi[mask]
-    h = h[np.isfinite(h)]
-    if len(h) == 0 or quantile(h, 0.9) > cfg.max_height_m:
+    # the cut edge pixels next to this part (cut_a: the cut inside mask A) belong to it when they are as
+    # high as it is
+    mask8 = cv2.bitwise_or(filled, cv2.bitwise_and(cv2.dilate(filled, _K3), cut_a))
+    n = cv2.countNonZero(mask8)
+    # its 0.9-quantile height (the lower order statistic k) above max_height_m <=> >= n - k pixels above
+    k = min(n - 1, max(0, int(0.9 * (n - 1))))
+    if n == 0 or cv2.countNonZero(cv2.bitwise_and(_gt(hroi, cfg.max_height_m), mask8)) >= n - k:
         return None
-    if cv2.countNonZero(cv2.bitwise_and(filled, robot[y0:y1, x0:x1])) > 0.5 * cv2.countNonZero(filled):
+    on_robot = 0 if robot is None else cv2.countNonZero(cv2.bitwise_and(filled, robot[y0:y1, x0:x1]))
+    if 2 * on_robot > cv2.countNonZero(filled):
         return None  # this part is the robot's own surface
     H, W = shape
-    bx, by, bw, bh = cv2.boundingRect(c)
+    bx, by, bw, bh = cv2.boundingRect(c)  # ROI coordinates
     border = bx + x0 <= 1 or by + y0 <= 1 or bx + x0 + bw >= W - 1 or by + y0 + bh >= H - 1
-    hsv_mean = tuple(float(v) for v in cv2.mean(hsv, mask=mask.astype(np.uint8))[:3])
+    hsv_mean = tuple(float(v) for v in cv2.mean(hsv, mask=mask8)[:3])
     contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
     if cfg.subpixel:
-        contour = subpixel_contour(rgb, contour, table.table_rgb)
-    return Region(roi, mask, contour, int(mask.sum()), float(rect), hsv_mean, bool(border))  # type: ignore[arg-type]
+        contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
+    return Region(roi, mask8 > 0, contour, n, float(rect), hsv_mean, bool(border))  # type: ignore[arg-type]
 
 
 def _depth_edges(hroi: np.ndarray, step_m: float) -> np.ndarray:
@@ -446,9 +460,8 @@ class _Flood:
     than max_area_px, taller than max_height_m or running off the image are the robot (``robot``)."""
 
     def __init__(self, above: np.ndarray, height: np.ndarray, robot: np.ndarray, cfg: SegmentConfig) -> None:
-        blocked = cv2.compare(above, 0, cv2.CMP_EQ)  # type: ignore[call-overload]
-        self.work = cv2.copyMakeBorder(blocked, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=255)
-        self.work[self.work == 255] = 1  # 1: not raised, 0: raised and not yet filled
+        _, blocked = cv2.threshold(above, 0, 1, cv2.THRESH_BINARY_INV)  # 1: not raised, 0: raised, not yet filled
+        self.work = cv2.copyMakeBorder(blocked, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
         self.height, self.robot, self.cfg = height, robot, cfg
 
     def pieces(
@@ -488,7 +501,8 @@ def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentC
     """uint8 255 on top faces: flat patches (the height's 5 x 5 range below flat_tol_m after a 5 x 5
     mean) at least 2 min_height_m above the table's local level, inside the (eroded) region."""
     fl = cv2.blur(hroi, (5, 5))
-    flat = _gt(-(cv2.dilate(fl, _K5) - cv2.erode(fl, _K5)), -cfg.flat_tol_m)
+    rng = cv2.subtract(cv2.dilate(fl, _K5), cv2.erode(fl, _K5))
+    flat = cv2.compare(rng, cfg.flat_tol_m, cv2.CMP_LT)  # type: ignore[call-overload]
     return cv2.bitwise_and(cv2.bitwise_and(flat, _gt(fl, level + 2 * cfg.min_height_m)), cv2.erode(mask_c, _K3))
 
 
@@ -514,48 +528,59 @@ def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: 
 def _hue_edges(hsv: np.ndarray, step: int) -> np.ndarray:
     """uint8 255 where the hue (OpenCV 0..179, circular) changes by more than step within a 3 x 3
     neighbourhood whose every pixel is saturated (> 60): where two differently coloured objects meet."""
-    h = hsv[..., 0]
+    h, s, _ = cv2.split(hsv)
     rng_h = cv2.subtract(cv2.dilate(h, _K3), cv2.erode(h, _K3))
-    rng_h = np.minimum(rng_h, 180 - rng_h)  # a red hue wraps around 0/179 inside one object
-    sat = cv2.compare(cv2.erode(hsv[..., 1], _K3), 60, cv2.CMP_GT)  # type: ignore[call-overload]
+    # a red hue wraps around 0/179 inside one object: the circular range is min(r, 180 - r)
+    rng_h = cv2.min(rng_h, cv2.absdiff(rng_h, 180.0))  # type: ignore[call-overload]
+    sat = cv2.compare(cv2.erode(s, _K3), 60, cv2.CMP_GT)  # type: ignore[call-overload]
     return cv2.bitwise_and(cv2.compare(rng_h, step, cv2.CMP_GT), sat)  # type: ignore[call-overload,no-any-return]
 
 
-def subpixel_contour(rgb: np.ndarray, contour_px: np.ndarray, table_rgb: tuple[float, float, float]) -> np.ndarray:
+def subpixel_contour(
+    rgb: np.ndarray,
+    contour_px: np.ndarray,
+    table_rgb: tuple[float, float, float],
+    bbox_px: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
     """(n, 2) contour points moved along their normals to the sub-pixel edge: the point where the colour
-    distance to the table crosses halfway between its values 2 px inside and 2 px outside (linear
-    interpolation on 9 bilinear samples from -2 to +2 px). Points with no clear step stay put."""
+    distance to the table (L1 over RGB) crosses halfway between its values 2 px inside and 2 px outside
+    (linear interpolation on 9 bilinear samples from -2 to +2 px). Points with no clear step stay put.
+    bbox_px: the integer contour's bounding box (x, y, w, h), when the caller has it (cv2.boundingRect)."""
     n = len(contour_px)
     if n < 5:
         return contour_px
-    tangent = np.roll(contour_px, -2, axis=0) - np.roll(contour_px, 2, axis=0)
-    norm = np.linalg.norm(tangent, axis=1, keepdims=True)
-    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / np.maximum(norm, 1e-9)
-    x0, y0 = np.floor(contour_px.min(axis=0)).astype(int) - 4
-    x1, y1 = np.ceil(contour_px.max(axis=0)).astype(int) + 5
+    c = contour_px
+    wrapped = np.concatenate([c[-2:], c, c[:2]])
+    tangent = wrapped[4:] - wrapped[:-4]  # central difference over +-2 points
+    norm = np.maximum(np.hypot(tangent[:, 0], tangent[:, 1]), 1e-9)
+    normal = np.empty_like(c)
+    normal[:, 0] = tangent[:, 1] / norm
+    normal[:, 1] = -tangent[:, 0] / norm
     H, W = rgb.shape[:2]
+    if bbox_px is None:
+        (cx0, cy0), (cx1, cy1) = c.min(axis=0), c.max(axis=0)
+        x0, y0, x1, y1 = math.floor(cx0) - 4, math.floor(cy0) - 4, math.ceil(cx1) + 5, math.ceil(cy1) + 5
+    else:
+        x0, y0, x1, y1 = bbox_px[0] - 4, bbox_px[1] - 4, bbox_px[0] + bbox_px[2] + 4, bbox_px[1] + bbox_px[3] + 4
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
-    patch = rgb[y0:y1, x0:x1].astype(np.float32)
-    dist = np.abs(patch - np.array(table_rgb, np.float32)).sum(axis=2)
-    s = np.linspace(-2.0, 2.0, 9, dtype=np.float32)
-    pts = contour_px[:, None, :] + s[None, :, None] * normal[:, None, :]
-    mx = (pts[..., 0] - x0).astype(np.float32)
-    my = (pts[..., 1] - y0).astype(np.float32)
-    prof = cv2.remap(dist, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (n, 9)
+    diff = cv2.absdiff(rgb[y0:y1, x0:x1].astype(np.float32), np.array(table_rgb, np.float32).reshape(1, 1, 3))
+    dist = cv2.transform(diff, _SUM3)  # (h, w) float32 sum over the channels
+    xy = np.empty((n, 9, 2), np.float32)  # the sample points, patch coordinates (px)
+    xy[..., 0] = (c[:, 0] - x0)[:, None] + _S9 * normal[:, 0:1]
+    xy[..., 1] = (c[:, 1] - y0)[:, None] + _S9 * normal[:, 1:2]
+    prof = cv2.remap(dist, xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (n, 9)
     # orient each profile so it goes from inside (high) to outside (low) along +s
-    flip = prof[:, 0] < prof[:, -1]
-    prof = np.where(flip[:, None], prof[:, ::-1], prof)
-    sgn = np.where(flip, -1.0, 1.0)
-    inside, outside = prof[:, :2].mean(axis=1), prof[:, -2:].mean(axis=1)
+    flip = prof[:, 0] < prof[:, 8]
+    prof[flip] = prof[flip, ::-1]
+    inside, outside = 0.5 * (prof[:, 0] + prof[:, 1]), 0.5 * (prof[:, 7] + prof[:, 8])
     level = 0.5 * (inside + outside)
-    below = prof < level[:, None]
-    first = np.argmax(below, axis=1)
-    ok = (inside - outside > 20.0) & below.any(axis=1) & (first > 0)
-    i = np.clip(first, 1, 8)
-    a, b = prof[np.arange(n), i - 1], prof[np.arange(n), i]
+    first = np.argmax(prof < level[:, None], axis=1)  # 0 also when no sample lies below the level
+    ok = (inside - outside > 20.0) & (first > 0)
+    at = np.arange(0, 9 * n, 9) + np.maximum(first, 1)  # flat index of the first sample below the level
+    a, b = prof.ravel()[at - 1], prof.ravel()[at]
     frac = np.where(np.abs(a - b) > 1e-6, (a - level) / (a - b + 1e-12), 0.5)
-    offset = sgn * (s[i - 1] + frac * (s[1] - s[0]))
-    return contour_px + np.where(ok, offset, 0.0)[:, None] * normal
+    offset = _S9[at % 9 - 1] + frac * (_S9[1] - _S9[0])
+    return c + np.where(ok, np.where(flip, -offset, offset), 0.0)[:, None] * normal
 
 
 def _table_region(table_px: np.ndarray) -> np.ndarray:
