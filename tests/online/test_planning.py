@@ -69,3 +69,49 @@ def test_workspace_gate_refuses_with_the_reason(arm, tmp_path):
     assert ok.ok, ok.reason
     assert ok.approach is not None and ok.lift is not None
     assert np.allclose(ok.approach.q_rad[0], q0) and np.allclose(ok.approach.q_rad[-1], ok.grasp.q_rad)
+
+
+def test_collision_checker_finds_the_first_colliding_sample_and_restores_the_arm(arm):
+    """A straight joint-space path from the ready pose down through the table top: clear at the start,
+    in collision at the end; the checker reports the table at a sample between (every checked sample
+    sees the arm where that sample puts it), and leaves the arm's joints as they were."""
+    import pybullet as pb
+
+    from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
+    from edgegrasp.planning.grasp import CollisionChecker, check_indices
+    from edgegrasp.scenario import default_scenario
+    from edgegrasp.sim.cell import Cell
+
+    sc = default_scenario(0, 0)
+    q_ready = ready_configuration(arm)
+    with Cell(sc) as cell:
+        joints = [cell.joint_index[f"right_{n}"] for n in arm.spec.joint_names]
+        links = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
+        checker = CollisionChecker(cell.client, cell.robot, joints, links, 0.003)
+        # the table top in B: the height of its highest point under the ready TCP
+        hit = pb.rayTest(*(list(p) for p in _ray_W(sc, (0.25, -0.10))), physicsClientId=cell.client)[0]
+        assert hit[0] == cell.table
+        z_top_B = float((np.linalg.inv(sc.X_WB) @ np.append(hit[3], 1.0))[2])
+        below = solve_ik(arm, grasp_pose(np.array([0.25, -0.10, z_top_B - 0.03]), 0.0, 0.0, 0.0), q_ready,
+                         IkConfig(timeout_ms=50.0, max_attempts=20), np.random.default_rng(0))  # fmt: skip
+        assert below.success
+        path = np.linspace(q_ready, below.q_rad, 200)
+        before = [pb.getJointState(cell.robot, j, physicsClientId=cell.client)[0] for j in joints]
+        assert checker.first_collision(path[:1], {"table": cell.table}) is None
+        found = checker.first_collision(path, {"table": cell.table})
+        assert found is not None and found[1] == "table"
+        assert 0 < found[0] < len(path) - 1 and found[0] in check_indices(path, checker.step_rad)
+        # the sample checked just before it is clear: the first colliding one was found, not a later one
+        idx = check_indices(path, checker.step_rad)
+        prev = idx[idx.index(found[0]) - 1]
+        assert checker.first_collision(path[prev : prev + 1], {"table": cell.table}) is None
+        assert checker.first_collision(path[::-1], {"table": cell.table})[0] == 0  # type: ignore[index]
+        after = [pb.getJointState(cell.robot, j, physicsClientId=cell.client)[0] for j in joints]
+        assert after == before
+
+
+def _ray_W(sc, xy_B):  # type: ignore[no-untyped-def]
+    """A vertical ray in W through (x, y) of B, from 1 m above B's origin height to 1 m below."""
+    top = sc.X_WB @ np.array([xy_B[0], xy_B[1], 1.0, 1.0])
+    bottom = sc.X_WB @ np.array([xy_B[0], xy_B[1], -1.0, 1.0])
+    return top[:3], bottom[:3]

@@ -74,7 +74,8 @@ def locate(
     d_plane = float(seg.plane_C[3])
     W = seg.depth_m.shape[1]
     rays_all, gain_all = seg.table.rays.reshape(-1, 2), seg.table.gain.ravel()
-    depth_all, height_all = seg.depth_m.ravel(), seg.height_m.ravel()
+    depth_all = seg.depth_m.ravel()
+    height_all = None if seg.height_m is None else seg.height_m.ravel()  # filtered, or z * gain + d below
     for r in seg.regions:
         x0, y0, _, _ = r.roi
         ys, xs = np.nonzero(r.mask)
@@ -86,7 +87,10 @@ def locate(
             idx, z, ys, xs = idx[ok], z[ok], ys[ok], xs[ok]
         if len(z) < 10:
             continue
-        h = height_all[idx].astype(np.float64)
+        if height_all is None:  # float32 as TableModel.height_window_m computes it
+            h = (depth_all[idx] * gain_all[idx] + np.float32(d_plane)).astype(np.float64)
+        else:
+            h = height_all[idx].astype(np.float64)
         # the top face: the highest band of (filtered) heights; its height is their median
         sel = h > quantile(h, 0.95) - band
         idx, z, fy, fx = idx[sel], z[sel], ys[sel], xs[sel]

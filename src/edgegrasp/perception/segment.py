@@ -97,6 +97,26 @@ class TableModel:
         ranges = tuple((tuple(lo), tuple(hi)) for lo, hi in d["hsv_ranges"])
         return TableModel(plane, region, ranges, tuple(d["table_rgb"]), rays, gain, float(d["noise_m"]))  # type: ignore[arg-type]
 
+    def depth_limit_m(self, height_m: float) -> np.ndarray:
+        """(H, W) float32: a pixel stands more than height_m above the table iff its depth is below this
+        (z gain + d > h <=> z < (h - d) / gain, gain < 0 where the ray meets the table; +inf where it
+        does not, as every depth is then above). Computed once per height (a fixed camera)."""
+        cache = self.__dict__.setdefault("_depth_limits", {})
+        if height_m not in cache:
+            g = self.gain.astype(np.float64)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lim = np.where(g < 0, (height_m - self.plane_C[3]) / g, np.inf)
+            cache[height_m] = lim.astype(np.float32)
+        return cache[height_m]  # type: ignore[no-any-return]
+
+    def height_window_m(self, depth_m: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """(y1 - y0, x1 - x0) float32 height above the table of one window of the (unfiltered) depth
+        image, element for element what height_m(depth_m) holds there."""
+        h = cv2.multiply(depth_m[y0:y1, x0:x1], self.gain[y0:y1, x0:x1])
+        np.add(h, np.float32(self.plane_C[3]), out=h)
+        cv2.patchNaNs(h, 0.0)
+        return h  # type: ignore[no-any-return]
+
     @functools.cached_property
     def outside(self) -> np.ndarray:
         """(H, W) uint8, 255 outside the table's image region."""
@@ -142,7 +162,9 @@ class Segmentation:
     regions: tuple[Region, ...]
     table: TableModel
     depth_m: np.ndarray  # (H, W) float32 as delivered (distorted), z along the optical axis
-    height_m: np.ndarray  # (H, W) float32 height above the table plane, box-filtered over smooth_px
+    # (H, W) float32 height above the table plane box-filtered over smooth_px when smooth_px > 1; None when
+    # unfiltered (smooth_px 1): then a pixel's height is z * gain + d (TableModel.height_window_m)
+    height_m: np.ndarray | None
     smooth_px: int = 1
     debug: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -299,8 +321,19 @@ def segment(
     dbg: dict[str, np.ndarray] = {}
     # 2. coarse, over the whole image: clearly above the table plane, inside the table's region
     smooth = table.smooth_px(cfg)
-    height = table.height_m(depth, smooth)
-    above = _gt(height, cfg.min_height_m)
+    if smooth > 1:  # noisy depth: the coarse step needs the filtered height everywhere
+        filtered = table.height_m(depth, smooth)
+        above = _gt(filtered, cfg.min_height_m)
+        height: np.ndarray | None = filtered
+    else:  # one comparison with a per-pixel depth limit; heights only where a window needs them
+        height = None
+        above = cv2.compare(depth, table.depth_limit_m(cfg.min_height_m), cv2.CMP_LT)
+
+    def height_window(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        if height is not None:
+            return height[y0:y1, x0:x1]
+        return table.height_window_m(depth, x0, y0, x1, y1)
+
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
     # missing depth is unknown, not table: it joins the rough mask (an object whose depth is lost is
     # then reported with the loss measured and flagged; a patch with no top face of its own is dropped)
@@ -336,7 +369,7 @@ def segment(
             # or an object standing near the table's edge whose top sticks out (taken in)
             if flood is None:
                 robot = np.zeros_like(above)
-                flood = _Flood(above, height, robot, cfg)
+                flood = _Flood(above, height_window, robot, cfg)
             pieces = flood.pieces(touching, (x0, y0))
             assert robot is not None
             if 2 * cv2.countNonZero(cv2.bitwise_and(roi_rough, robot[y0:y1, x0:x1])) > cv2.countNonZero(roi_rough):
@@ -353,7 +386,7 @@ def segment(
         hsv = cv2.cvtColor(rgb[y0:y1, x0:x1], cv2.COLOR_RGB2HSV)
         coloured = unlike_table(hsv, table)
         # 3. fine
-        hroi = height[y0:y1, x0:x1]
+        hroi = height_window(x0, y0, x1, y1)
         # the table's local level around the region (the plane model is global; tables sag, sensors
         # drift) and a threshold just above it: the side faces' low parts are kept
         around = hroi[roi_rough == 0]
@@ -459,23 +492,29 @@ class _Flood:
     region. An object's top in front of the torso is another surface than the torso. Surfaces larger
     than max_area_px, taller than max_height_m or running off the image are the robot (``robot``)."""
 
-    def __init__(self, above: np.ndarray, height: np.ndarray, robot: np.ndarray, cfg: SegmentConfig) -> None:
-        _, blocked = cv2.threshold(above, 0, 1, cv2.THRESH_BINARY_INV)  # 1: not raised, 0: raised, not yet filled
-        self.work = cv2.copyMakeBorder(blocked, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
-        self.height, self.robot, self.cfg = height, robot, cfg
+    def __init__(self, above: np.ndarray, height_window, robot: np.ndarray, cfg: SegmentConfig) -> None:  # type: ignore[no-untyped-def]
+        # every raised pixel lies in above's bounding box, and a fill only visits raised pixels: the
+        # fills run on that window (its height only), in the window's coordinates (ox, oy)
+        ox, oy, w, h = cv2.boundingRect(above)
+        self.origin, self.shape = (ox, oy), above.shape
+        _, blocked = cv2.threshold(above[oy : oy + h, ox : ox + w], 0, 1, cv2.THRESH_BINARY_INV)  # 1: not raised
+        self.work = cv2.copyMakeBorder(blocked, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)  # 0: raised, unfilled
+        self.height = height_window(ox, oy, ox + w, oy + h)
+        self.robot, self.cfg = robot, cfg
 
     def pieces(
         self, touching: np.ndarray, origin: tuple[int, int]
     ) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
         """The object pieces (mask (H, W) uint8 255, bounding box x0, y0, x1, y1) the touching pixels
         lead to, or None when they lead only to the robot (or to nothing new)."""
-        H, W = self.height.shape
+        H, W = self.shape
+        ox, oy = self.origin
         ys, xs = np.nonzero(touching)
         pieces: np.ndarray | None = None
         box = [W, H, 0, 0]
         step, cfg = self.cfg.depth_edge_m, self.cfg
         flags = 4 | cv2.FLOODFILL_MASK_ONLY | (255 << 8)
-        for yy, xx in zip(ys + origin[1], xs + origin[0], strict=True):
+        for yy, xx in zip(ys + (origin[1] - oy), xs + (origin[0] - ox), strict=True):
             if self.work[yy + 1, xx + 1] != 0:
                 continue  # not raised, or filled from an earlier seed
             area, _, _, (rx, ry, rw, rh) = cv2.floodFill(
@@ -485,6 +524,7 @@ class _Flood:
             piece = sub == 255
             sub[piece] = 2
             tall = float(self.height[ry : ry + rh, rx : rx + rw][piece].max()) > cfg.max_height_m
+            rx, ry = rx + ox, ry + oy  # image coordinates
             if area > cfg.max_area_px or tall or rx <= 0 or ry <= 0 or rx + rw >= W or ry + rh >= H:
                 self.robot[ry : ry + rh, rx : rx + rw][piece] = 255
                 continue

@@ -103,9 +103,9 @@ class CollisionChecker:
         saved = [pb.getJointState(self.robot, j, physicsClientId=c)[:2] for j in self.joints]
         try:
             for i in check_indices(q_path, self.step_rad):
-                for j, a in zip(self.joints, q_path[i], strict=True):
-                    pb.resetJointState(self.robot, j, float(a), physicsClientId=c)
-                pb.performCollisionDetection(physicsClientId=c)
+                pb.resetJointStatesMultiDof(self.robot, self.joints, [[a] for a in q_path[i].tolist()],
+                                            physicsClientId=c)  # fmt: skip
+                # getClosestPoints runs its own narrow phase on the links' current placements
                 for name, body in obstacles.items():
                     pts = pb.getClosestPoints(self.robot, body, self.margin, physicsClientId=c)
                     if any(pt[3] in self.links for pt in pts):  # pt[3]: the robot's link index
