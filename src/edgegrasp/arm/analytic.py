@@ -27,7 +27,7 @@ _EMPTY = np.zeros((0, 6))
 _EMPTY.setflags(write=False)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3-vector cross product (np.cross is slow on tiny vectors)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -55,9 +55,9 @@ def _subproblem1(w: np.ndarray, p: np.ndarray, q: np.ndarray) -> float:
     """Angle t with exp([w] t) p = q (components along w ignored); 0 when p or q lies on the axis."""
     pp = p - w * (w @ p)
     qq = q - w * (w @ q)
-    if np.linalg.norm(pp) < _TOL or np.linalg.norm(qq) < _TOL:
+    if pp @ pp < _TOL * _TOL or qq @ qq < _TOL * _TOL:  # |pp| or |qq| below _TOL
         return 0.0
-    return math.atan2(float(w @ _cross(pp, qq)), float(pp @ qq))
+    return math.atan2(float(w @ cross3(pp, qq)), float(pp @ qq))
 
 
 def _subproblem2(w1: np.ndarray, w2: np.ndarray, p: np.ndarray, q: np.ndarray) -> list[tuple[float, float]]:
@@ -66,7 +66,7 @@ def _subproblem2(w1: np.ndarray, w2: np.ndarray, p: np.ndarray, q: np.ndarray) -
     den = c12 * c12 - 1.0
     alpha = (c12 * float(w2 @ p) - float(w1 @ q)) / den
     beta = (c12 * float(w1 @ q) - float(w2 @ p)) / den
-    w12 = _cross(w1, w2)
+    w12 = cross3(w1, w2)
     n2 = float(w12 @ w12)
     g2 = (float(p @ p) - alpha * alpha - beta * beta - 2 * alpha * beta * c12) / n2
     scale = max(float(p @ p), 1e-30)
@@ -112,7 +112,7 @@ class ClosedFormIK:
         u_perp, v_perp = self._u - u_par, v - v_par
         # |R4 u - v|^2 = |u|^2 + |v|^2 - 2 (u_par.v_par + C cos t + D sin t)
         self._C = float(u_perp @ v_perp)
-        self._D = float(_cross(w4, u_perp) @ v_perp)
+        self._D = float(cross3(w4, u_perp) @ v_perp)
         self._E0 = 0.5 * (float(self._u @ self._u) + float(v @ v)) - float(u_par @ v_par)
         self._e3 = _perpendicular(w[2])
         self._lo, self._hi = spec.lower_rad, spec.upper_rad

@@ -21,6 +21,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
+from edgegrasp.arm.analytic import cross3
 from edgegrasp.arm.model import ArmModel
 from edgegrasp.frames import inv_X, make_X, pin_from_X, pose_error
 
@@ -96,9 +97,23 @@ def _check_target(X_target: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(X)):
         raise ValueError("target pose contains NaN or inf")
     R = X[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+    det = R[0] @ cross3(R[1], R[2])  # the triple product (np.linalg.det costs ~10x on a 3 x 3)
+    if np.abs(R.T @ R - _I3).max() > 1e-6 or det < 0:
         raise ValueError("target pose rotation is not a proper rotation matrix")
     return X
+
+
+_I3 = np.eye(3)
+_P_GF: dict[int, np.ndarray] = {}
+
+
+def _p_GF(spec) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The wrist centre F in G (3,) m: constant for an arm (M_G^-1 p_BF_home), computed once per spec."""
+    key = id(spec)
+    if key not in _P_GF:
+        M_inv = inv_X(spec.M_G)
+        _P_GF[key] = M_inv[:3, :3] @ spec.p_BF_home_m + M_inv[:3, 3]
+    return _P_GF[key]
 
 
 def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None:
@@ -110,10 +125,9 @@ def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None
     spec = arm.spec
     shoulder = spec.q_points_m[0]
     if mode == "pose":
-        M_inv = inv_X(spec.M_G)
-        p_GF = M_inv[:3, :3] @ spec.p_BF_home_m + M_inv[:3, 3]  # F in G, constant
-        p_BF = X_target[:3, :3] @ p_GF + X_target[:3, 3]
-        r = float(np.linalg.norm(p_BF - shoulder))
+        p_BF = X_target[:3, :3] @ _p_GF(spec) + X_target[:3, 3]
+        d = p_BF - shoulder
+        r = math.sqrt(float(d @ d))
         if r > spec.reach_m + 1e-9:
             return (
                 f"unreachable: target wrist centre {r:.4f} m from the shoulder, beyond the reach {spec.reach_m:.4f} m"
@@ -332,8 +346,8 @@ def grasp_pose(p_BG: np.ndarray, yaw_rad: float, tilt_rad: float, azimuth_rad: f
     z_G = np.array([st * math.cos(azimuth_rad), st * math.sin(azimuth_rad), -ct])
     c0 = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])  # R_z(yaw) e_y
     y_G = c0 - (c0 @ z_G) * z_G
-    y_G /= np.linalg.norm(y_G)
-    x_G = np.cross(y_G, z_G)
+    y_G /= math.sqrt(float(y_G @ y_G))
+    x_G = cross3(y_G, z_G)
     return make_X(np.column_stack([x_G, y_G, z_G]), p_BG)
 
 
