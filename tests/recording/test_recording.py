@@ -2,6 +2,7 @@
 
 import json
 import shutil
+import time
 
 import numpy as np
 import pytest
@@ -31,12 +32,12 @@ def test_run_dir_contract(tmp_path):
         RunDir.open(tmp_path / "nothing")
 
 
-def _write_all(path, flush_interval_s=1.0):
+def _write_all(path, flush_every=64):
     rgb = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
     depth = np.linspace(0.5, 1.5, 48 * 64, dtype=np.float32).reshape(48, 64)
     K = np.array([[60.0, 0, 32], [0, 60.0, 24], [0, 0, 1]])
     X = make_X(rpy_to_R(np.array([0.1, 0.2, 0.3])), np.array([1.0, 2.0, 3.0]))
-    with Recorder(path, flush_interval_s) as rec:
+    with Recorder(path, flush_every) as rec:
         for i in range(3):
             t = i * 100
             rec.image_rgb("/camera/image", rgb, "camera", t)
@@ -92,7 +93,7 @@ def test_every_message_type_round_trips(tmp_path):
 
 def test_crash_leaves_only_a_recoverable_temp_file(tmp_path):
     path = tmp_path / "crash.mcap"
-    with pytest.raises(RuntimeError), Recorder(path, flush_interval_s=0.0) as rec:
+    with pytest.raises(RuntimeError), Recorder(path, flush_every=1) as rec:
         for i in range(4):
             rec.record("/r", {"i": i}, i)
         raise RuntimeError("simulated crash")
@@ -103,7 +104,7 @@ def test_crash_leaves_only_a_recoverable_temp_file(tmp_path):
 
 def test_killed_writer_loses_at_most_the_last_flush(tmp_path):
     path = tmp_path / "k.mcap"
-    rec = Recorder(path, flush_interval_s=0.0)  # flush after every message
+    rec = Recorder(path, flush_every=1)  # flush after every message
     for i in range(10):
         rec.record("/r", {"i": i}, i)
     shutil.copy(rec.tmp, tmp_path / "snapshot.mcap")  # the file as a crash would leave it: no summary
@@ -116,7 +117,7 @@ def test_killed_writer_loses_at_most_the_last_flush(tmp_path):
 
 def test_truncated_mid_chunk_recovers_the_prefix(tmp_path):
     path = tmp_path / "t.mcap"
-    _write_all(path, flush_interval_s=0.0)  # a chunk per message: the granularity a crash loses
+    _write_all(path, flush_every=1)  # a chunk per message: the granularity a crash loses
     blob = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(blob[: int(len(blob) * 0.6)])
@@ -135,3 +136,27 @@ def test_parquet_tables_round_trip_with_units(tmp_path):
     back = pq.read_table(p)
     assert back.equals(t) and tables.units_of(back) == {"x_m": "m"}
     assert back.schema.metadata[b"frame"] == b"B" and not list(tmp_path.glob(".*tmp"))
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none", "lz4"])
+def test_the_same_messages_give_the_same_file_byte_for_byte(tmp_path, compression):
+    """Chunks close by message count, not wall time: a rerun writes an identical file."""
+    rgb = np.random.default_rng(1).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    paths = []
+    for k in range(2):
+        path = tmp_path / f"{compression}_{k}.mcap"
+        with Recorder(path, flush_every=5, compression=compression) as rec:
+            for i in range(23):
+                rec.image_rgb("/camera/image", rgb, "camera", i)
+                rec.record("/r", {"i": i}, i)
+                if k == 1 and i == 11 and compression == "zstd":
+                    time.sleep(1.1)  # a pause that a wall-clock flush would turn into a chunk boundary
+        paths.append(path)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    assert summary_counts(paths[0])["/r"] == ("edgegrasp.r", 23)
+
+
+def test_an_unknown_compression_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown MCAP compression 'gzip'"):
+        Recorder(tmp_path / "x.mcap", compression="gzip")
+    assert not list(tmp_path.iterdir())

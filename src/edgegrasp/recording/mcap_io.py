@@ -5,16 +5,19 @@ Measured pitfalls, handled here:
   ``foxglove.Context`` and its channels.
 - ``open_mcap`` refuses to overwrite: we write to a temporary name and rename on close, so a reader
   never sees half a file under the final name.
-- a crash leaves no summary, so the seeking reader fails; the writer flushes at least every
-  ``flush_interval_s`` (a crash loses at most that much), and :func:`recover` reads what reached the
-  disk with a non-seeking pass, CRC checks off, in file order.
+- a crash leaves no summary, so the seeking reader fails; the writer flushes a chunk every
+  ``flush_every`` messages (a crash loses at most that many; by count, not by wall time, so the same
+  messages give the same file, byte for byte), and :func:`recover` reads what reached the disk with a
+  non-seeking pass, CRC checks off, in file order.
+- zstd on float depth images saves only a third and costs ~4 ms per 640 x 480 RGB-D frame to read
+  back (uncompressed: under 1 ms): ``compression="none"`` for recordings that are replayed frame by
+  frame (a trial's capture), zstd (the default) for the rest.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -30,11 +33,13 @@ from foxglove.channels import (
     RawImageChannel,
     SceneUpdateChannel,
 )
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import NonSeekingReader, make_reader
 
 from edgegrasp.frames import R_to_quat_xyzw
 
+_COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
 _CHANNEL_TYPES = {
     "raw_image": RawImageChannel,
     "camera_calibration": CameraCalibrationChannel,
@@ -67,16 +72,22 @@ def pose_msg(X: np.ndarray) -> fm.Pose:
 class Recorder:
     """One MCAP file, written to ``<name>.tmp`` and renamed to its final name by :meth:`close`."""
 
-    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
+    def __init__(self, path: str | Path, flush_every: int = 64, compression: str = "zstd") -> None:
+        if compression not in _COMPRESSION:
+            raise ValueError(f"unknown MCAP compression {compression!r}; expected one of {sorted(_COMPRESSION)}")
+        if flush_every < 1:
+            raise ValueError(f"flush_every must be >= 1 message, got {flush_every}")
         self.path = Path(path)
         self.tmp = self.path.with_name(self.path.name + ".tmp")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if self.tmp.exists():
             self.tmp.unlink()
         self.ctx = foxglove.Context()
-        self.writer = foxglove.open_mcap(str(self.tmp), context=self.ctx)
-        self.flush_interval_s = flush_interval_s
-        self._last_flush = time.monotonic()
+        # single-threaded compression: the same bytes on every machine
+        options = MCAPWriteOptions(compression=_COMPRESSION[compression], compression_threads=0)
+        self.writer = foxglove.open_mcap(str(self.tmp), context=self.ctx, writer_options=options)
+        self.flush_every = flush_every
+        self._since_flush = 0
         self._channels: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
@@ -107,10 +118,10 @@ class Recorder:
     def _log(self, topic: str, kind: str, msg: object, t_ns: int, schema: dict | None = None) -> None:
         self._channel(topic, kind, schema).log(msg, log_time=int(t_ns))  # type: ignore[attr-defined]
         self.counts[topic] = self.counts.get(topic, 0) + 1
-        now = time.monotonic()
-        if now - self._last_flush >= self.flush_interval_s:
+        self._since_flush += 1
+        if self._since_flush >= self.flush_every:
             self.writer.flush()
-            self._last_flush = now
+            self._since_flush = 0
 
     # --- message helpers ------------------------------------------------------------------------
     def image_rgb(self, topic: str, rgb: np.ndarray, frame_id: str, t_ns: int) -> None:
