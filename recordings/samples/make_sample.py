@@ -34,7 +34,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         scen = Path(tmp) / "scenario.json"
         scen.write_text(json.dumps(sc.to_json_dict()))
-        run, _ = run_online(Path(tmp) / "run", 0, OnlineConfig(trials=1), scenario_file=scen)
+        # the trial's capture compressed: replay speed does not matter here, the 5 MB limit does
+        cfg = OnlineConfig(trials=1, trial_capture_compression="zstd")
+        run, _ = run_online(Path(tmp) / "run", 0, cfg, scenario_file=scen)
         keep = [*KEEP, "trials/trial_000/capture.mcap", "trials/trial_000/result.json"]
         shutil.rmtree(dest, ignore_errors=True)
         for rel in ["meta/info.json", *keep]:

@@ -26,6 +26,10 @@ from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.scenario import Scenario, grasp_reachable, place_objects
 
+JOINT_STATE_SCHEMA = {
+    "title": "edgegrasp.JointState", "type": "object",
+    "description": "the right arm's joints (rad, rad/s), gripper opening (m) and every torso joint by name",
+}  # fmt: skip
 SUMMARY_UNITS = {
     "intrinsics_fx_rel": "1", "intrinsics_cx_px": "px", "handeye_rot_deg": "deg", "handeye_trans_mm": "mm",
     "pos_err_mm": "mm", "yaw_err_deg": "deg", "lift_m": "m", "perceive_ms": "ms", "plan_ms": "ms",
@@ -40,8 +44,14 @@ class OnlineConfig:
     workspace_samples: int = 500_000  # TCP-point Monte Carlo samples per arm for the workspace gate
     grip_force_N: float = 20.0
     record_hz: float = 30.0
+    # a trial's capture.mcap: uncompressed, so a replay reads a 640 x 480 frame in under 1 ms (zstd ~4 ms,
+    # for a third less space); "zstd" or "lz4" where space matters more
+    trial_capture_compression: str = "none"
 
     def __post_init__(self) -> None:
+        if self.trial_capture_compression not in ("none", "zstd", "lz4"):
+            got = self.trial_capture_compression
+            raise ValueError(f"trial_capture_compression must be none, zstd or lz4, got {got!r}")
         if self.trials < 0:
             raise ValueError(f"trials must be >= 0, got {self.trials}")
         if not 1 <= self.objects_per_trial <= 5:
@@ -174,6 +184,103 @@ def run_trial(run: RunDir, trial: int, cfg: OnlineConfig) -> dict:
     return row
 
 
+@dataclass(frozen=True)
+class TrialInputs:
+    """What every trial of a run shares, read once from the run directory: the estimated intrinsics,
+    table model and X_BC, the saved workspace models (or None), the right arm and its ready pose."""
+
+    intr: object  # CameraIntrinsics
+    table: object  # TableModel
+    X_BC: np.ndarray
+    workspace: object  # WorkspaceModel | None
+    cooperative: object  # CooperativeModel | None
+    arm: object  # ArmModel
+    q_ready_rad: np.ndarray
+
+    @staticmethod
+    def load(run: RunDir) -> TrialInputs:
+        from edgegrasp.arm.model import ArmModel
+        from edgegrasp.arm.spec import default_arm
+        from edgegrasp.camera.calibration import CameraIntrinsics
+        from edgegrasp.perception.segment import TableModel
+        from edgegrasp.planning.grasp import ready_configuration
+        from edgegrasp.workspace.query import CooperativeModel, WorkspaceModel
+
+        intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
+        table = TableModel.from_json_dict(json.loads(run.path("table/table.json").read_text()), intr)
+        X_BC = np.array(json.loads(run.path("handeye/handeye.json").read_text())["X_BC"])
+        ws_dir = run.path("workspace/right")
+        workspace = WorkspaceModel.load(ws_dir) if ws_dir.is_dir() else None
+        coop = CooperativeModel.load(run.path("workspace")) if workspace is not None else None
+        arm = ArmModel(default_arm("right"))
+        return TrialInputs(intr, table, X_BC, workspace, coop, arm, ready_configuration(arm))
+
+
+def empty_row() -> dict:
+    """A trial's result fields before anything ran (NaN: not measured)."""
+    return {"target": "", "success": False, "failure_stage": "", "reason": "", "pos_err_mm": math.nan,
+            "yaw_err_deg": math.nan, "lift_m": math.nan, "perceive_ms": math.nan, "plan_ms": math.nan,
+            "execute_s": math.nan, "render_s": math.nan, "candidates_tried": 0, "planned": False,
+            "q_grasp_rad": []}  # fmt: skip
+
+
+def perceive_and_plan(
+    inp: TrialInputs,
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    truth: dict[str, tuple[np.ndarray, float]],
+    objects: tuple,  # type: ignore[type-arg]  # the scene's ObjectSpecs (for the yaw symmetry)
+    world: tuple[object, dict[str, int], int],  # (CollisionChecker, {object name: body}, table body)
+    q_start_rad: np.ndarray,
+    seg_cfg=None,  # type: ignore[no-untyped-def]
+    plan_cfg=None,  # type: ignore[no-untyped-def]
+) -> tuple[dict, list, object]:  # type: ignore[type-arg]
+    """Perceive one frame and plan the grasp of one detection: (row fields, detections, plan or None).
+
+    The target is the graspable detection nearest the arm's preferred zone centre (0.25, -0.10) in B;
+    when its plan fails the next one is tried. Errors are measured against ``truth`` ({object: (p_BO,
+    yaw)}), the detection matched to the nearest true object."""
+    from edgegrasp.perception.evaluate import yaw_error_rad
+    from edgegrasp.perception.pose import locate
+    from edgegrasp.perception.segment import segment
+    from edgegrasp.planning.grasp import PlanConfig, plan_grasp
+
+    row: dict = {}
+    t0 = time.perf_counter()
+    dets = locate(segment(rgb, depth_m, inp.intr, inp.table, seg_cfg), inp.intr, inp.X_BC)  # type: ignore[arg-type]
+    row["perceive_ms"] = (time.perf_counter() - t0) * 1e3
+    if not dets:
+        return row | {"failure_stage": "perceive", "reason": "no object detected"}, dets, None
+    order = sorted(range(len(dets)), key=lambda i: (bool(dets[i].flags), float(np.hypot(
+        dets[i].p_BO_m[0] - 0.25, dets[i].p_BO_m[1] + 0.10))))  # fmt: skip
+    checker, bodies, table_body = world
+    pcfg = plan_cfg or PlanConfig()
+    t0 = time.perf_counter()
+    plan, target_i, target_name = None, -1, ""
+    for i in order:
+        name = _nearest(truth, dets[i].p_BO_m)
+        obstacles = {"table": table_body} | {n: b for n, b in bodies.items() if n != name}
+        plan = plan_grasp(inp.arm, dets[i], q_start_rad, checker, obstacles, pcfg, inp.workspace, inp.cooperative)  # type: ignore[arg-type]
+        target_i, target_name = i, name
+        if plan.ok:
+            break
+    row["plan_ms"] = (time.perf_counter() - t0) * 1e3
+    det = dets[target_i]
+    row["target"] = target_name
+    p_true, yaw_obj = truth[target_name]
+    row["pos_err_mm"] = 1000 * float(np.linalg.norm(det.p_BO_m - p_true))
+    obj = next(o for o in objects if o.name == target_name)
+    ye = yaw_error_rad(replace(obj, yaw_rad=yaw_obj), det.yaw_rad)
+    row["yaw_err_deg"] = math.degrees(ye) if ye is not None else math.nan
+    assert plan is not None
+    row["candidates_tried"] = plan.candidates_tried
+    if not plan.ok:
+        return row | {"failure_stage": "plan", "reason": plan.reason}, dets, plan
+    row["planned"] = True
+    row["q_grasp_rad"] = plan.grasp.q_rad.tolist() if plan.grasp is not None and plan.grasp.q_rad is not None else []
+    return row, dets, plan
+
+
 def _execute_trial(
     run: RunDir,
     sc: Scenario,
@@ -189,31 +296,15 @@ def _execute_trial(
     import cv2
     import pybullet as pb
 
-    from edgegrasp.arm.model import ArmModel
-    from edgegrasp.arm.spec import default_arm
-    from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.frames import X_from_pybullet
-    from edgegrasp.perception.evaluate import yaw_error_rad
-    from edgegrasp.perception.pose import locate
-    from edgegrasp.perception.segment import TableModel, segment
-    from edgegrasp.planning.grasp import CollisionChecker, PlanConfig, plan_grasp, ready_configuration
+    from edgegrasp.planning.grasp import CollisionChecker, PlanConfig
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.robot.sim import PyBulletArm
     from edgegrasp.sim.cell import Cell, add_noise
     from edgegrasp.stages.perceive import overlay
-    from edgegrasp.workspace.query import CooperativeModel, WorkspaceModel
 
-    intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
-    table = TableModel.from_json_dict(json.loads(run.path("table/table.json").read_text()), intr)
-    X_BC = np.array(json.loads(run.path("handeye/handeye.json").read_text())["X_BC"])
-    ws_dir = run.path("workspace/right")
-    workspace = WorkspaceModel.load(ws_dir) if ws_dir.is_dir() else None
-    coop = CooperativeModel.load(run.path("workspace")) if workspace is not None else None
-    arm = ArmModel(default_arm("right"))
-    row: dict = {"target": "", "success": False, "failure_stage": "", "reason": "", "pos_err_mm": math.nan,
-                 "yaw_err_deg": math.nan, "lift_m": math.nan, "perceive_ms": math.nan, "plan_ms": math.nan,
-                 "execute_s": math.nan, "render_s": math.nan, "candidates_tried": 0, "planned": False,
-                 "q_grasp_rad": []}  # fmt: skip
+    inp = TrialInputs.load(run)
+    row = empty_row()
     rng = np.random.default_rng([sc.seed, 17])
     with Cell(sc) as cell, Recorder(out / "execution.mcap") as rec:
         X_WB = sc.X_WB
@@ -230,7 +321,7 @@ def _execute_trial(
                 rec.transform("world", name, X_from_pybullet(pos, quat), t_ns)
 
         every = max(1, round(240 / cfg.record_hz))
-        robot = PyBulletArm(cell, "right", observer=observe, observe_every=every, home_rad=ready_configuration(arm))
+        robot = PyBulletArm(cell, "right", observer=observe, observe_every=every, home_rad=inp.q_ready_rad)
         robot.connect()
         robot.enable()
         robot.reset()
@@ -240,58 +331,30 @@ def _execute_trial(
             t0 = time.perf_counter()
             f = add_noise(cell.render(), sc, rng)
             row["render_s"] = time.perf_counter() - t0
-            _write_trial_capture(out / "capture.mcap", sc, f, cell)
+            _write_trial_capture(out / "capture.mcap", sc, f, cell, robot, cfg.trial_capture_compression)
             rgb, depth = f.rgb, f.depth_m
         else:
             rgb, depth = frame
-        t0 = time.perf_counter()
-        dets = locate(segment(rgb, depth, intr, table, seg_cfg), intr, X_BC)
-        row["perceive_ms"] = (time.perf_counter() - t0) * 1e3
-        atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(rgb, dets))[1].tobytes())
-        if not dets:
-            return row | {"failure_stage": "perceive", "reason": "no object detected"}
-        # target: the graspable detection nearest the arm's preferred zone centre (0.25, -0.10) in B
-        order = sorted(range(len(dets)), key=lambda i: (bool(dets[i].flags), float(np.hypot(
-            dets[i].p_BO_m[0] - 0.25, dets[i].p_BO_m[1] + 0.10))))  # fmt: skip
-        t0 = time.perf_counter()
         link_ids = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
         pcfg = plan_cfg or PlanConfig(grip_force_N=cfg.grip_force_N)
         checker = CollisionChecker(cell.client, cell.robot, robot.joints, link_ids, pcfg.collision_margin_m)
-        plan, target_i, target_name = None, -1, ""
-        for i in order:
-            name = _nearest(truth, dets[i].p_BO_m)
-            obstacles = {"table": cell.table} | {n: b for n, b in cell.objects.items() if n != name}
-            plan = plan_grasp(arm, dets[i], robot.joint_state().q_rad, checker, obstacles, pcfg, workspace, coop)
-            target_i, target_name = i, name
-            if plan.ok:
-                break
-        row["plan_ms"] = (time.perf_counter() - t0) * 1e3
-        det = dets[target_i]
-        row["target"] = target_name
-        p_true, yaw_obj = truth[target_name]
-        row["pos_err_mm"] = 1000 * float(np.linalg.norm(det.p_BO_m - p_true))
-        obj = next(o for o in sc.objects if o.name == target_name)
-        ye = yaw_error_rad(replace(obj, yaw_rad=yaw_obj), det.yaw_rad)
-        row["yaw_err_deg"] = math.degrees(ye) if ye is not None else math.nan
-        assert plan is not None
-        row["candidates_tried"] = plan.candidates_tried
-        if not plan.ok:
-            return row | {"failure_stage": "plan", "reason": plan.reason}
-        row["planned"] = True
-        row["q_grasp_rad"] = (
-            plan.grasp.q_rad.tolist() if plan.grasp is not None and plan.grasp.q_rad is not None else []
-        )
+        fields, dets, plan = perceive_and_plan(inp, rgb, depth, truth, sc.objects, (checker, cell.objects, cell.table),
+                                               robot.joint_state().q_rad, seg_cfg, pcfg)  # fmt: skip
+        row |= fields
+        atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(rgb, dets))[1].tobytes())
+        if not row["planned"]:
+            return row
         if not execute:
             _write_joint_curves(out, plan)
             return row
         t0 = time.perf_counter()
-        body = cell.objects[target_name]
+        body = cell.objects[row["target"]]
         z0 = _z_W(cell, body)
-        assert plan.approach is not None and plan.lift is not None
+        assert plan.approach is not None and plan.lift is not None  # type: ignore[attr-defined]
         robot.open_gripper()
-        robot.move_joints(plan.approach)
+        robot.move_joints(plan.approach)  # type: ignore[attr-defined]
         opening = robot.close_gripper(pcfg.grip_force_N)
-        robot.move_joints(plan.lift)
+        robot.move_joints(plan.lift)  # type: ignore[attr-defined]
         robot.wait(1.0)
         lift = _z_W(cell, body) - z0
         contacts = robot.finger_contacts(body)
@@ -308,8 +371,28 @@ def _execute_trial(
     return row
 
 
-def _write_trial_capture(path: Path, sc: Scenario, frame, cell) -> None:  # type: ignore[no-untyped-def]
-    """The trial's camera frame and its ground truth, in the capture stage's form (replay reads it)."""
+def torso_joints_rad(cell) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """{joint name: position (rad or m)} of every movable joint of the cell's torso (both arms, fingers)."""
+    import pybullet as pb
+
+    out = {}
+    for name, j in cell.joint_index.items():
+        if pb.getJointInfo(cell.robot, j, physicsClientId=cell.client)[2] != pb.JOINT_FIXED:
+            out[name] = float(pb.getJointState(cell.robot, j, physicsClientId=cell.client)[0])
+    return out
+
+
+def set_torso_joints(cell, joints_rad: dict[str, float]) -> None:  # type: ignore[no-untyped-def]
+    """Set the torso's joints to recorded positions (torso_joints_rad's form)."""
+    import pybullet as pb
+
+    for name, a in joints_rad.items():
+        pb.resetJointState(cell.robot, cell.joint_index[name], float(a), 0.0, physicsClientId=cell.client)
+
+
+def _write_trial_capture(path: Path, sc: Scenario, frame, cell, robot, compression: str) -> None:  # type: ignore[no-untyped-def]
+    """The trial's camera frame, the robot's joint state and the ground truth, in the capture stage's
+    form (replay reads it)."""
     import pybullet as pb
 
     from edgegrasp.frames import X_from_pybullet
@@ -321,9 +404,13 @@ def _write_trial_capture(path: Path, sc: Scenario, frame, cell) -> None:  # type
         pos, quat = pb.getBasePositionAndOrientation(cell.objects[o.name], physicsClientId=cell.client)
         objects.append({"name": o.name, "kind": o.kind, "size_m": list(o.size_m),
                         "X_WO": X_from_pybullet(pos, quat).tolist()})  # fmt: skip
-    with Recorder(path) as rec:
+    js = robot.joint_state()
+    state = {"q_rad": js.q_rad.tolist(), "qd_rad_s": js.qd_rad_s.tolist(), "gripper_opening_m": js.gripper_opening_m,
+             "torso_joints": torso_joints_rad(cell)}  # fmt: skip
+    with Recorder(path, compression=compression) as rec:
         schema = {"title": "edgegrasp.Scenario", "type": "object", "description": "the trial's Scenario"}
         rec.record("/meta/scenario", sc.to_json_dict(), 0, schema)
+        rec.record("/robot/joint_state", state, 0, JOINT_STATE_SCHEMA)
         rec.transform("world", "camera", sc.camera.X_WC, 0)
         rec.image_rgb("/camera/image", frame.rgb, "camera", 0)
         rec.image_depth("/camera/depth", frame.depth_m, "camera", 0)

@@ -97,13 +97,19 @@ def _source_recordings(src: RunDir) -> tuple[list[Path], bool]:
 
 
 def replay(
-    src_dir: str | Path, out: str | Path, sets: dict[str, dict[str, Any]] | None = None, execute: bool = False
+    src_dir: str | Path,
+    out: str | Path,
+    sets: dict[str, dict[str, Any]] | None = None,
+    execute: bool = False,
+    figures: bool = True,
 ) -> dict:
-    """Replay src_dir into out (a new run directory); returns the report (also out/replay.json)."""
+    """Replay src_dir into out (a new run directory); returns the report (also out/replay.json).
+    figures: each trial's perception overlay and joint-curve plot (PNG; ~30 ms of a trial's ~10 ms
+    without them)."""
     from edgegrasp.stages.calibrate import calibrate_run
     from edgegrasp.stages.handeye import handeye_run
-    from edgegrasp.stages.online import OnlineConfig, _execute_trial, stage_table, write_summary
-    from edgegrasp.stages.perceive import perceive_run, scene_frames_in
+    from edgegrasp.stages.online import OnlineConfig, stage_table, write_summary
+    from edgegrasp.stages.perceive import perceive_run
 
     sets = sets or {}
     src = RunDir.open(src_dir)
@@ -116,7 +122,7 @@ def replay(
         shutil.rmtree(out)
     run = RunDir.create(out, scenario.to_json_dict())
     for p in inputs:
-        shutil.copyfile(p, run.path(p.name))
+        _link_or_copy(p, run.path(p.name))
     run.register("capture", [run.path("capture.mcap")])
     run.register("handeye_capture", [run.path("handeye_capture.mcap")])
     timings: dict[str, float] = {}
@@ -140,34 +146,11 @@ def replay(
     seg_cfg = _config("perceive", sets)
     timed("perceive", perceive_run, str(run.root), seg_cfg)
     plan_cfg = _config("plan", sets)
-    rows = []
     t0 = time.perf_counter()
-    for trial_cap in sorted(src.root.glob("trials/trial_*/capture.mcap")):
-        name = trial_cap.parent.name
-        folder = run.path(f"trials/{name}")
-        folder.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(trial_cap, folder / "capture.mcap")
-        src_row = json.loads((trial_cap.parent / "result.json").read_text()) if (
-            trial_cap.parent / "result.json").is_file() else {}  # fmt: skip
-        frames = scene_frames_in(folder / "capture.mcap")
-        if not frames:
-            rows.append({"trial": name, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
-            continue
-        from edgegrasp.recording.mcap_io import read_messages
-
-        sc_t = next(
-            Scenario.from_json_dict(m)  # type: ignore[arg-type]
-            for _, _, _, m in read_messages(folder / "capture.mcap", ["/meta/scenario"])
-        )
-        _, rgb, depth, _ = frames[0]
-        row = {"trial": int(name.split("_")[1])} | _execute_trial(
-            run, sc_t, OnlineConfig(), folder, frame=(rgb, depth), execute=execute, seg_cfg=seg_cfg, plan_cfg=plan_cfg
-        )
-        if not execute:
-            row["success"] = None  # not executed: only the plan is compared
-        row["source_success"] = src_row.get("success")
-        atomic_write_text(folder / "result.json", json.dumps(row, indent=2) + "\n")
-        rows.append(row)
+    if execute:
+        rows = _resimulate_trials(src, run, seg_cfg, plan_cfg)
+    else:
+        rows = _replan_trials(src, run, scenario, seg_cfg, plan_cfg, figures)
     timings["trials"] = time.perf_counter() - t0
     if rows:
         write_summary(run, rows)
@@ -183,6 +166,151 @@ def replay(
     }
     atomic_write_text(run.path("replay.json"), json.dumps(report, indent=2, default=str) + "\n")
     return report
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialCapture:
+    """One recorded trial frame: the trial's scenario, the frame (distorted, as delivered), the capture
+    record (objects with their true X_WO at the frame) and the robot's joint state then (None in
+    recordings made before it was recorded)."""
+
+    scenario: Scenario
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth_m: np.ndarray  # (H, W) float32
+    frame: dict
+    joint_state: dict | None
+
+
+def read_trial_capture(path: Path) -> TrialCapture | None:
+    """The first scene frame of a trial's capture.mcap, in one pass over the file (None: no frame)."""
+    from edgegrasp.recording.mcap_io import read_messages
+
+    topics = ["/meta/scenario", "/robot/joint_state", "/camera/image", "/camera/depth", "/capture/frame"]
+    first: dict[str, Any] = {}
+    for topic, _, _, msg in read_messages(path, topics):
+        first.setdefault(topic, msg)
+    if not {"/meta/scenario", "/camera/image", "/camera/depth", "/capture/frame"} <= set(first):
+        return None
+    if first["/capture/frame"].get("kind") != "scene":
+        return None
+    im, de = first["/camera/image"], first["/camera/depth"]
+    rgb = np.frombuffer(im.data, np.uint8).reshape(im.height, im.width, 3)
+    depth = np.frombuffer(de.data, "<f4").reshape(de.height, de.width)
+    sc = Scenario.from_json_dict(first["/meta/scenario"])
+    return TrialCapture(sc, rgb, depth, first["/capture/frame"], first.get("/robot/joint_state"))
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    """dst becomes the recording src: a hard link (recordings are never modified once closed: written
+    under a temporary name and renamed), or a copy across file systems."""
+    import os
+
+    dst.unlink(missing_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+def _trial_folders(src: RunDir, run: RunDir):  # type: ignore[no-untyped-def]
+    """(trial number, recorded capture, the replay's trial folder with the capture copied, source row)."""
+    for trial_cap in sorted(src.root.glob("trials/trial_*/capture.mcap")):
+        name = trial_cap.parent.name
+        folder = run.path(f"trials/{name}")
+        folder.mkdir(parents=True, exist_ok=True)
+        _link_or_copy(trial_cap, folder / "capture.mcap")
+        res = trial_cap.parent / "result.json"
+        yield int(name.split("_")[1]), folder, json.loads(res.read_text()) if res.is_file() else {}
+
+
+def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_cfg, figures: bool) -> list[dict]:  # type: ignore[no-untyped-def]
+    """Perceive and plan every recorded trial frame again, without simulating: one PyBullet world for
+    the whole replay (torso and table) serves the collision check, each trial's objects placed at their
+    recorded poses and the robot's joints at their recorded state (the ready pose, gripper open, in
+    recordings without one). The truth is the recorded poses."""
+    import cv2
+    import pybullet as pb
+
+    from edgegrasp.atomic import atomic_write_bytes
+    from edgegrasp.frames import X_to_pybullet, inv_X
+    from edgegrasp.planning.grasp import CollisionChecker
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.stages.online import (
+        TrialInputs,
+        _write_joint_curves,
+        empty_row,
+        perceive_and_plan,
+        set_torso_joints,
+    )
+    from edgegrasp.stages.perceive import overlay
+
+    inp = TrialInputs.load(run)
+    rows: list[dict] = []
+    with Cell(dataclasses.replace(scenario, objects=())) as cell:
+        joints = [cell.joint_index[f"right_{n}"] for n in inp.arm.spec.joint_names]  # type: ignore[attr-defined]
+        links = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
+        checker = CollisionChecker(cell.client, cell.robot, joints, links, plan_cfg.collision_margin_m)
+        X_BW = inv_X(scenario.X_WB)
+        for trial, folder, src_row in _trial_folders(src, run):
+            cap = read_trial_capture(folder / "capture.mcap")
+            if cap is None:
+                rows.append({"trial": trial, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
+                continue
+            cell.set_objects(cap.scenario.objects)
+            truth = {}
+            for o in cap.frame["objects"]:
+                X_WO = np.array(o["X_WO"])
+                pos, quat = X_to_pybullet(X_WO)
+                pb.resetBasePositionAndOrientation(cell.objects[o["name"]], pos, quat, physicsClientId=cell.client)
+                X_BO = X_BW @ X_WO  # as the online trial measured it (X_WO is PyBullet's pose at the frame)
+                truth[o["name"]] = (X_BO[:3, 3].copy(), math.atan2(X_BO[1, 0], X_BO[0, 0]))
+            if cap.joint_state is not None:
+                set_torso_joints(cell, cap.joint_state["torso_joints"])
+                q_start = np.array(cap.joint_state["q_rad"])
+            else:
+                set_torso_joints(cell, _ready_torso(cell, inp))
+                q_start = inp.q_ready_rad
+            world = (checker, cell.objects, cell.table)
+            fields, dets, plan = perceive_and_plan(
+                inp, cap.rgb, cap.depth_m, truth, cap.scenario.objects, world, q_start, seg_cfg, plan_cfg
+            )
+            row = {"trial": trial} | empty_row() | fields
+            row["success"] = None  # not executed: only the plan is compared
+            if figures:
+                atomic_write_bytes(folder / "perception.png", cv2.imencode(".png", overlay(cap.rgb, dets))[1].tobytes())
+                if row["planned"]:
+                    _write_joint_curves(folder, plan)
+            row["source_success"] = src_row.get("success")
+            atomic_write_text(folder / "result.json", json.dumps(row, indent=2) + "\n")
+            rows.append(row)
+    return rows
+
+
+def _ready_torso(cell, inp) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """The torso as a trial starts it (PyBulletArm.reset): right arm ready, left arm at zero, fingers open."""
+    out = {n: 0.0 for n in cell.joint_index if n.startswith("left_")}
+    out |= {f"right_{n}": float(a) for n, a in zip(inp.arm.spec.joint_names, inp.q_ready_rad, strict=True)}
+    half = inp.arm.spec.gripper.stroke_m / 2
+    return out | {"right_finger_left_joint": half, "right_finger_right_joint": half}
+
+
+def _resimulate_trials(src: RunDir, run: RunDir, seg_cfg, plan_cfg) -> list[dict]:  # type: ignore[no-untyped-def]
+    """Every recorded trial frame perceived, planned and executed again in a PyBullet cell built from
+    the trial's recorded scene."""
+    from edgegrasp.stages.online import OnlineConfig, _execute_trial
+
+    rows: list[dict] = []
+    for trial, folder, src_row in _trial_folders(src, run):
+        cap = read_trial_capture(folder / "capture.mcap")
+        if cap is None:
+            rows.append({"trial": trial, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
+            continue
+        row = {"trial": trial} | _execute_trial(run, cap.scenario, OnlineConfig(), folder, frame=(cap.rgb, cap.depth_m),
+                                                execute=True, seg_cfg=seg_cfg, plan_cfg=plan_cfg)  # fmt: skip
+        row["source_success"] = src_row.get("success")
+        atomic_write_text(folder / "result.json", json.dumps(row, indent=2) + "\n")
+        rows.append(row)
+    return rows
 
 
 def _num(a: Any) -> np.ndarray:
