@@ -472,42 +472,52 @@ def _dataset(root: Path, n: int, trials: int) -> Path:
 
 
 def bench_replay(quick: bool) -> dict[str, object]:
-    """Replay of perception + planning on recorded frames: one recording with 30 trial frames (3
-    objects each); frames/s of (read the frame from MCAP + perceive + plan) per trial, single process,
-    beside MCAP reading alone; plus the whole replay's stage times."""
+    """Replay of perception + planning on recorded frames: one recording of 30 trial frames (640 x 480,
+    3 objects each), replayed without figures. Per frame (median): the whole trial replay (read the
+    trial's capture.mcap, perceive, plan with the collision check, write result.json) and perceive +
+    plan alone; the trials stage's frames/s including its set-up (one collision world, the run's
+    calibration); the same with figures (overlay and joint-curve PNGs); reading the MCAP alone."""
     import tempfile
 
-    from edgegrasp.recording.mcap_io import read_messages
-    from edgegrasp.stages.replay import replay
+    from edgegrasp.stages.replay import read_trial_capture, replay
 
     trials = 5 if quick else 30
     with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp:
         d = _dataset(Path(tmp), 1, trials)
         src = d / "seed_0"
         caps = sorted(src.glob("trials/*/capture.mcap"))
-        t0 = time.perf_counter()
+        reads = []
         for _ in range(3):
             for c in caps:
-                for _msg in read_messages(c, ["/camera/image", "/camera/depth"]):
-                    pass
-        read_fps = 3 * len(caps) / (time.perf_counter() - t0)
-        rep = replay(src, Path(tmp) / "replayed")
+                t0 = time.perf_counter()
+                read_trial_capture(c)
+                reads.append(time.perf_counter() - t0)
+        rep = replay(src, Path(tmp) / "replayed", figures=False)
         rows = [json.loads(p.read_text()) for p in sorted((Path(tmp) / "replayed").glob("trials/*/result.json"))]
-    per_frame_ms = [r["perceive_ms"] + r["plan_ms"] for r in rows]
+        rep_fig = replay(src, Path(tmp) / "replayed_figures", figures=True)
+    trial_ms = [1e3 * r["trial_s"] for r in rows]
+    compute_ms = [r["perceive_ms"] + r["plan_ms"] for r in rows]
     res = {
         "frames": len(rows),
-        "perceive_plus_plan_median_ms": float(np.median(per_frame_ms)),
-        "perceive_plus_plan_fps": float(1e3 / np.median(per_frame_ms)),
+        "replay_per_frame_median_ms": float(np.median(trial_ms)),
+        "replay_fps": float(1e3 / np.median(trial_ms)),
+        "perceive_plus_plan_median_ms": float(np.median(compute_ms)),
+        "perceive_plus_plan_fps": float(1e3 / np.median(compute_ms)),
+        "perceive_median_ms": float(np.median([r["perceive_ms"] for r in rows])),
+        "plan_median_ms": float(np.median([r["plan_ms"] for r in rows])),
         "trials_stage_fps": float(len(rows) / rep["seconds"]["trials"]),
-        "mcap_read_fps": float(read_fps),
+        "trials_stage_fps_with_figures": float(len(rows) / rep_fig["seconds"]["trials"]),
+        "mcap_read_median_ms": float(1e3 * np.median(reads)),
+        "mcap_read_fps": float(1.0 / np.median(reads)),
         "stage_seconds": rep["seconds"],
         "identical": all(d.get("identical", False) for d in rep["diff"].values()),
-        "targets": {"perceive_plus_plan_fps_min": 100.0},
+        "targets": {"replay_fps_min": 100.0},
     }
     print(
-        f"  replay: perception + planning {res['perceive_plus_plan_fps']:.0f} frames/s (median "
-        f"{res['perceive_plus_plan_median_ms']:.1f} ms); trials stage incl. collision world and MCAP "
-        f"{res['trials_stage_fps']:.1f} frames/s; MCAP read {read_fps:.0f} frames/s"
+        f"  replay: {res['replay_fps']:.0f} frames/s per frame (median {res['replay_per_frame_median_ms']:.1f} ms: "
+        f"read + perceive {res['perceive_median_ms']:.1f} + plan {res['plan_median_ms']:.1f} + write); trials stage "
+        f"{res['trials_stage_fps']:.0f} frames/s incl. set-up, {res['trials_stage_fps_with_figures']:.1f} with "
+        f"figures; MCAP read {res['mcap_read_fps']:.0f} frames/s; identical to the recording: {res['identical']}"
     )
     return res
 

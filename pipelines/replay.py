@@ -18,9 +18,11 @@ from edgegrasp.stages.replay import parse_sets, replay
 
 
 @flow(name="replay")
-def replay_flow(run_dir: str, out: str, sets: list[str] | None = None, execute: bool = False) -> dict:
+def replay_flow(
+    run_dir: str, out: str, sets: list[str] | None = None, execute: bool = False, figures: bool = True
+) -> dict:
     """Replay run_dir into out with settings like ["perceive.min_height_m=0.01"]."""
-    rep = replay(run_dir, out, parse_sets(sets or []), execute)
+    rep = replay(run_dir, out, parse_sets(sets or []), execute, figures)
     changed = [s for s, d in rep["diff"].items() if not d.get("identical", False)]
     create_markdown_artifact(
         f"# replay of `{run_dir}`\n\nout: `{out}`\n\nsettings: `{rep['settings']}`\n\n"
@@ -32,23 +34,27 @@ def replay_flow(run_dir: str, out: str, sets: list[str] | None = None, execute: 
 
 
 @task(cache_policy=NO_CACHE, task_run_name="replay-{name}")
-def replay_task(src: str, out: str, sets: dict, execute: bool, name: str) -> dict:
-    return replay_one(src, out, sets, execute)
+def replay_task(src: str, out: str, sets: dict, execute: bool, figures: bool, name: str) -> dict:
+    return replay_one(src, out, sets, execute, figures)
 
 
-def batch_rows(dataset: str, out: str, sets: list[str] | None = None, execute: bool = False) -> list[dict]:
+def batch_rows(
+    dataset: str, out: str, sets: list[str] | None = None, execute: bool = False, figures: bool = True
+) -> list[dict]:
     """Map the replay over the dataset with the flow's task runner; rows in dataset order."""
     runs = list_recordings(dataset)
     parsed = parse_sets(sets or [])
-    futures = [replay_task.submit(str(r), str(Path(out) / r.name), parsed, execute, r.name) for r in runs]
+    futures = [replay_task.submit(str(r), str(Path(out) / r.name), parsed, execute, figures, r.name) for r in runs]
     return [f.result() for f in futures]
 
 
 @flow(name="batch")
-def batch_flow(dataset: str, out: str, sets: list[str] | None = None, execute: bool = False) -> dict:
+def batch_flow(
+    dataset: str, out: str, sets: list[str] | None = None, execute: bool = False, figures: bool = True
+) -> dict:
     """Replay every recording of dataset into out/<name>/ and write out/batch_summary.parquet. Run it
     with_options(task_runner=...) to choose the pool (see edgegrasp.stages.batch / the CLI)."""
-    rows = batch_rows(dataset, out, sets, execute)
+    rows = batch_rows(dataset, out, sets, execute, figures)
     path = write_batch_summary(out, rows)
     failed = [r for r in rows if not r["ok"]]
     lines = [f"# batch `{dataset}`", "", f"{len(rows) - len(failed)}/{len(rows)} recordings replayed", "",
@@ -61,7 +67,7 @@ def batch_flow(dataset: str, out: str, sets: list[str] | None = None, execute: b
 
 
 def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None = None,
-              sets: list[str] | None = None, execute: bool = False) -> dict:  # fmt: skip
+              sets: list[str] | None = None, execute: bool = False, figures: bool = True) -> dict:  # fmt: skip
     """The batch flow on a local process pool of `workers`, or on the Dask cluster at dask_address."""
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
@@ -87,7 +93,7 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
         started.start()
         os.environ["PREFECT_API_URL"] = started.api_url
     try:
-        return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute)  # type: ignore[no-any-return]
+        return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute, figures)  # type: ignore[no-any-return]
     finally:
         if started is not None:
             os.environ.pop("PREFECT_API_URL", None)

@@ -515,6 +515,9 @@ def replay(
     execute: Annotated[
         bool, typer.Option("--execute", help="Re-simulate each trial's grasp from the recorded scene.")
     ] = False,
+    figures: Annotated[
+        bool, typer.Option("--figures/--no-figures", help="Each trial's perception overlay and joint-curve PNG.")
+    ] = True,
     prefect: Annotated[bool, typer.Option("--prefect", help="Run as the Prefect flow `replay` (embedded).")] = False,
 ) -> None:
     """Re-run calibrate, hand-eye, perceive and plan on a recording; a per-stage diff against it."""
@@ -526,12 +529,12 @@ def replay(
         if prefect:
             from pipelines.replay import replay_flow
 
-            replay_flow(str(run), str(out), set_ or [], execute)
+            replay_flow(str(run), str(out), set_ or [], execute, figures)
             import json as _json
 
             rep = _json.loads((Path(out) / "replay.json").read_text())
         else:
-            rep = do_replay(run, out, sets, execute)
+            rep = do_replay(run, out, sets, execute, figures)
     except OSError as exc:
         raise InputError(f"cannot replay {run} into {out}: {exc.strerror or exc}") from None
     changed = {s: d for s, d in rep["diff"].items() if not d.get("identical", False)}
@@ -552,12 +555,15 @@ def batch(
     ] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="stage.param=value for every replay.")] = None,
     execute: Annotated[bool, typer.Option("--execute", help="Re-simulate the grasps too.")] = False,
+    figures: Annotated[
+        bool, typer.Option("--figures/--no-figures", help="Per-trial overlay and joint-curve PNGs.")
+    ] = True,
 ) -> None:
     """Replay every recording of a dataset (Prefect flow `batch`), one row each in batch_summary.parquet."""
     from pipelines.replay import run_batch
 
     t0 = time.perf_counter()
-    res = run_batch(str(dataset), str(out), workers, dask_address, set_ or [], execute)
+    res = run_batch(str(dataset), str(out), workers, dask_address, set_ or [], execute, figures)
     _print(res | {"seconds": time.perf_counter() - t0})
 
 

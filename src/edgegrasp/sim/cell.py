@@ -7,6 +7,7 @@ stay in frames.py and sim/camera.py.
 
 from __future__ import annotations
 
+import functools
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -133,10 +134,20 @@ class Cell:
             physicsClientId=c,
         )
         cam = scenario.camera
-        self.lens: LensModel = lens_model(cam.K, np.array(cam.dist), cam.size_px, cam.supersample)
         self._view = gl_view_matrix(cam.X_WC)
-        self._proj = gl_projection_matrix(self.lens.K_render, self.lens.size_render_px, cam.near_m, cam.far_m)
         self._proj_pinhole = gl_projection_matrix(cam.K, cam.size_px, cam.near_m, cam.far_m)
+
+    @functools.cached_property
+    def lens(self) -> LensModel:
+        """The camera's lens model (distortion maps, ~60 ms to build): made on the first render, so a
+        world used only for collision checks never pays for it."""
+        cam = self.scenario.camera
+        return lens_model(cam.K, np.array(cam.dist), cam.size_px, cam.supersample)
+
+    @functools.cached_property
+    def _proj(self) -> list[float]:
+        cam = self.scenario.camera
+        return gl_projection_matrix(self.lens.K_render, self.lens.size_render_px, cam.near_m, cam.far_m)  # type: ignore[no-any-return]
 
     def pinhole_segmentation(self) -> np.ndarray:
         """Fast (H, W) body-id image through the ideal pinhole K (no lens, no supersampling): for

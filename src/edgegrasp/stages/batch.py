@@ -26,7 +26,7 @@ def list_recordings(dataset: str | Path) -> list[Path]:
     return runs
 
 
-def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: bool) -> dict:
+def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: bool, figures: bool = True) -> dict:
     """One recording's row: replayed, or failed with the reason (never raises)."""
     import json
 
@@ -41,7 +41,7 @@ def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: boo
                            "planned": 0, "calibration_rms_px": float("nan"), "handeye_rms_px": float("nan"),
                            "pos_err_median_mm": float("nan"), "identical_to_source": False, "seconds": 0.0}  # fmt: skip
     try:
-        rep = replay(src, out, sets, execute)
+        rep = replay(src, out, sets, execute, figures)
         run = Path(out)
         cal = json.loads((run / "calibration" / "intrinsics.json").read_text())
         he = json.loads((run / "handeye" / "handeye.json").read_text())

@@ -252,6 +252,7 @@ def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_c
         checker = CollisionChecker(cell.client, cell.robot, joints, links, plan_cfg.collision_margin_m)
         X_BW = inv_X(scenario.X_WB)
         for trial, folder, src_row in _trial_folders(src, run):
+            t_trial = time.perf_counter()
             cap = read_trial_capture(folder / "capture.mcap")
             if cap is None:
                 rows.append({"trial": trial, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
@@ -281,6 +282,7 @@ def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_c
                 if row["planned"]:
                     _write_joint_curves(folder, plan)
             row["source_success"] = src_row.get("success")
+            row["trial_s"] = time.perf_counter() - t_trial  # read, perceive, plan, write (this file last)
             atomic_write_text(folder / "result.json", json.dumps(row, indent=2) + "\n")
             rows.append(row)
     return rows
