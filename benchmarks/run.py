@@ -333,8 +333,10 @@ def bench_capture(quick: bool) -> dict[str, object]:
 def bench_perception(quick: bool) -> dict[str, object]:
     """Per-frame perception (segment + locate, 2D + 3D, single thread) on a rendered 640x480 scene with 3
     objects, beside the issue's baseline in the same run, alternating: a minimal OpenCV chain (HSV,
-    inRange, opening, findContours) on the same frame. The table model is estimated once beforehand (a
-    fixed camera). Medians of repeats (true intrinsics and X_BC: speed, not accuracy)."""
+    inRange, opening, findContours) on the same frame, and the same chain after undistorting the image
+    (cv2.remap with maps precomputed once, the pipeline's step 1 done on pixels; ours undistorts
+    geometry through per-pixel rays instead). The table model is estimated once beforehand (a fixed
+    camera). Medians of repeats (true intrinsics and X_BC: speed, not accuracy)."""
     import cv2
 
     from edgegrasp.camera.calibration import CameraIntrinsics
@@ -352,8 +354,17 @@ def bench_perception(quick: bool) -> dict[str, object]:
     table = table_model(frame.rgb, frame.depth_m, intr)
     table_ms = 1e3 * (time.perf_counter() - t0)
     n = 20 if quick else 300
-    ours, base, found = [], [], 0
+    ours, base, base_u, found = [], [], [], 0
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    w, h = intr.image_size_px
+    map1, map2 = cv2.initUndistortRectifyMap(intr.K, intr.dist, None, intr.K, (w, h), cv2.CV_16SC2)
+
+    def chain(rgb: np.ndarray) -> None:
+        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+        mask = cv2.inRange(hsv, (0, 120, 40), (179, 255, 255))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+        cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+
     X_BC = sc.X_BC  # a calibration result: fixed, not recomputed per frame (Scenario.X_BC builds it)
     for _ in range(n):
         t0 = time.perf_counter()
@@ -361,11 +372,11 @@ def bench_perception(quick: bool) -> dict[str, object]:
         ours.append(time.perf_counter() - t0)
         found = len(dets)
         t0 = time.perf_counter()
-        hsv = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2HSV)
-        mask = cv2.inRange(hsv, (0, 120, 40), (179, 255, 255))
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
-        cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        chain(frame.rgb)
         base.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        chain(cv2.remap(frame.rgb, map1, map2, cv2.INTER_LINEAR))
+        base_u.append(time.perf_counter() - t0)
     res = {
         "frames": n,
         "objects": len(sc.objects),
@@ -375,11 +386,15 @@ def bench_perception(quick: bool) -> dict[str, object]:
         "pipeline_p90_ms": 1e3 * float(np.percentile(ours, 90)),
         "opencv_minimal_chain_median_ms": 1e3 * float(np.median(base)),
         "ratio": float(np.median(ours) / np.median(base)),
+        "opencv_undistort_plus_chain_median_ms": 1e3 * float(np.median(base_u)),
+        "ratio_to_undistort_plus_chain": float(np.median(ours) / np.median(base_u)),
         "targets": {"pipeline_median_ms_max": 3.0},
     }
     print(
         f"  perception: pipeline {res['pipeline_median_ms']:.2f} ms, minimal OpenCV chain "
-        f"{res['opencv_minimal_chain_median_ms']:.2f} ms (x{res['ratio']:.1f}); {found} of {len(sc.objects)} found"
+        f"{res['opencv_minimal_chain_median_ms']:.2f} ms (x{res['ratio']:.1f}), undistort + chain "
+        f"{res['opencv_undistort_plus_chain_median_ms']:.2f} ms (x{res['ratio_to_undistort_plus_chain']:.2f}); "
+        f"{found} of {len(sc.objects)} found"
     )
     return res
 

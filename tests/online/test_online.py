@@ -71,3 +71,24 @@ def test_cli_rejects_bad_parameters_before_any_stage(tmp_path):
         r = subprocess.run([*cli, "--scenario", str(bad)], capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
         assert not (tmp_path / "r").exists()
+
+
+def test_a_trial_capture_holds_the_frame_the_robot_state_and_the_truth_uncompressed(online_run):
+    """What a replay needs, read in one pass: scenario, the frame, the joint state of every torso joint
+    at the frame, and the objects' true poses; chunks uncompressed (fast to read back)."""
+    from mcap.reader import make_reader
+
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.stages.replay import read_trial_capture
+
+    path = online_run["run"].path("trials/trial_000/capture.mcap")
+    cap = read_trial_capture(path)
+    assert cap is not None and cap.rgb.shape == (480, 640, 3) and cap.depth_m.dtype.str == "<f4"
+    js = cap.joint_state
+    assert js is not None and len(js["q_rad"]) == 6 and len(js["torso_joints"]) >= 14
+    names = default_arm("right").joint_names
+    assert [js["torso_joints"][f"right_{n}"] for n in names] == js["q_rad"]
+    assert {o["name"] for o in cap.frame["objects"]} == {o.name for o in cap.scenario.objects}
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes  # type: ignore[union-attr]
+    assert chunks and all(c.compression == "" for c in chunks)

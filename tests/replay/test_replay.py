@@ -33,6 +33,44 @@ def test_replay_with_unchanged_settings_reproduces_the_outputs(tmp_path):
     assert (tmp_path / "r" / "perception" / "detections.parquet").is_file()
 
 
+def test_replay_without_figures_plans_the_same_and_writes_no_pictures(tmp_path):
+    rep = replay(SAMPLE, tmp_path / "r", figures=False)
+    assert all(d["identical"] for d in rep["diff"].values()), rep["diff"]
+    trial = tmp_path / "r" / "trials" / "trial_000"
+    assert not list(trial.glob("*.png"))
+    row = json.loads((trial / "result.json").read_text())
+    assert row["planned"] and row["success"] is None and row["trial_s"] > 0
+    # the recording is linked (or copied), byte for byte
+    src = SAMPLE / "trials" / "trial_000" / "capture.mcap"
+    assert (trial / "capture.mcap").read_bytes() == src.read_bytes()
+
+
+def test_a_trial_capture_without_the_robot_state_replays_from_the_ready_pose(tmp_path):
+    """Recordings made before the joint state was recorded: the planner starts from the ready pose,
+    gripper open (as a trial starts), and plans the same grasp."""
+    from edgegrasp.recording.mcap_io import Recorder, summary_counts
+    from edgegrasp.stages.replay import read_trial_capture
+
+    old = tmp_path / "old"
+    shutil.copytree(SAMPLE, old)
+    cap_path = old / "trials" / "trial_000" / "capture.mcap"
+    cap = read_trial_capture(cap_path)
+    assert cap is not None and cap.joint_state is not None
+    assert set(cap.joint_state) >= {"q_rad", "torso_joints"}
+    assert "right_finger_left_joint" in cap.joint_state["torso_joints"]
+    cap_path.unlink()
+    with Recorder(cap_path) as rec:  # the capture as it was written before: no /robot/joint_state
+        rec.record("/meta/scenario", cap.scenario.to_json_dict(), 0)
+        rec.image_rgb("/camera/image", cap.rgb, "camera", 0)
+        rec.image_depth("/camera/depth", cap.depth_m, "camera", 0)
+        rec.record("/capture/frame", cap.frame, 0)
+    assert "/robot/joint_state" not in summary_counts(cap_path)
+    replay(old, tmp_path / "r", figures=False)
+    a = json.loads((SAMPLE / "trials" / "trial_000" / "result.json").read_text())
+    b = json.loads((tmp_path / "r" / "trials" / "trial_000" / "result.json").read_text())
+    assert b["planned"] and b["target"] == a["target"] and b["q_grasp_rad"] == a["q_grasp_rad"]
+
+
 def test_changed_settings_are_reported_per_stage(tmp_path):
     rep = replay(SAMPLE, tmp_path / "r", parse_sets(["perceive.grow_px=0", "calibrate.max_rounds=1"]))
     assert rep["settings"] == {"perceive": {"grow_px": 0}, "calibrate": {"max_rounds": 1}}

@@ -170,10 +170,16 @@ class Cell:
             self.client = None  # type: ignore[assignment]
             self._tmp.cleanup()
 
-    def _box(self, X_W: np.ndarray, half: list[float], rgba: tuple[float, ...], mass: float = 0.0) -> int:
+    def _box(
+        self, X_W: np.ndarray, half: list[float], rgba: tuple[float, ...], mass: float = 0.0, visual: bool = True
+    ) -> int:
         c = self.client
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=c)
+        vis = (
+            pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=c)
+            if visual
+            else -1
+        )
         pos, quat = X_to_pybullet(X_W)
         return pb.createMultiBody(mass, col, vis, pos, quat, physicsClientId=c)
 
@@ -182,28 +188,34 @@ class Cell:
         z = self.scenario.table.top_z_B_m + o.size_m[2] / 2
         return self.X_WB @ make_X(rot_z(o.yaw_rad), np.array([o.xy_B_m[0], o.xy_B_m[1], z]))
 
-    def add_object(self, o) -> int:  # type: ignore[no-untyped-def]
+    def add_object(self, o, visual: bool = True) -> int:  # type: ignore[no-untyped-def]
+        """Add an ObjectSpec resting on the table; visual False: collision geometry only (a world for
+        collision checks: the renderer's copy of each shape costs ~0.2 ms)."""
         c = self.client
         X = self.object_pose_W(o)
         if o.kind == "box":
-            body = self._box(X, [s / 2 for s in o.size_m], o.rgba, mass=0.1)
+            body = self._box(X, [s / 2 for s in o.size_m], o.rgba, mass=0.1, visual=visual)
         else:
             r, h = o.size_m[0] / 2, o.size_m[2]
             col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=h, physicsClientId=c)
-            vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=h, rgbaColor=list(o.rgba), physicsClientId=c)
+            vis = (
+                pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=h, rgbaColor=list(o.rgba), physicsClientId=c)
+                if visual
+                else -1
+            )
             pos, quat = X_to_pybullet(X)
             body = pb.createMultiBody(0.1, col, vis, pos, quat, physicsClientId=c)
         self.objects[o.name] = body
         return body
 
-    def set_objects(self, objects) -> None:  # type: ignore[no-untyped-def]
+    def set_objects(self, objects, visual: bool = True) -> None:  # type: ignore[no-untyped-def]
         """Replace every object on the table by these ObjectSpecs (one world, many scenes)."""
         for body in self.objects.values():
             pb.removeBody(body, physicsClientId=self.client)
         self.objects = {}
         self.scenario = replace(self.scenario, objects=tuple(objects))
         for o in objects:
-            self.add_object(o)
+            self.add_object(o, visual)
 
     def set_lighting(self, lighting) -> None:  # type: ignore[no-untyped-def]
         """Change the lights (robustness sweeps); the camera and the world stay."""

@@ -257,7 +257,7 @@ def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_c
             if cap is None:
                 rows.append({"trial": trial, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
                 continue
-            cell.set_objects(cap.scenario.objects)
+            cell.set_objects(cap.scenario.objects, visual=False)  # collision checks only
             truth = {}
             for o in cap.frame["objects"]:
                 X_WO = np.array(o["X_WO"])
