@@ -40,7 +40,7 @@ def deployments() -> list[RunnerDeployment]:
             name="default",
             description="Monte Carlo workspace analysis of the arm (boundaries, fits, areas, dual arm, reachability).",
             parameters={"samples": 500_000, "seed": 0, "out": "recordings/workspace", "arm": "right"},
-        )
+        ),
     ]
 
 

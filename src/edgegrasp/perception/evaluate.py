@@ -173,9 +173,7 @@ def summarise(obj_rows: list[dict], scene_rows: list[dict]) -> list[dict]:
                 "yaw_err_median_deg": float(np.median(yaw)) if len(yaw) else math.nan,
                 "yaw_err_p95_deg": float(np.percentile(yaw, 95)) if len(yaw) else math.nan,
                 "false_positives": int(sum(r["false_positives"] for r in scenes)),
-                "false_positives_empty_table": int(
-                    sum(r["false_positives"] for r in scenes if r["n_objects"] == 0)
-                ),
+                "false_positives_empty_table": int(sum(r["false_positives"] for r in scenes if r["n_objects"] == 0)),
                 "empty_scenes": int(sum(r["n_objects"] == 0 for r in scenes)),
                 "pipeline_median_ms": float(np.median([r["pipeline_ms"] for r in scenes])),
             }

@@ -117,6 +117,11 @@ class TableModel:
         cv2.patchNaNs(h, 0.0)
         return h  # type: ignore[no-any-return]
 
+    def warm(self, cfg: SegmentConfig) -> None:
+        """Build the per-pixel maps segment() uses with cfg now (each is made once, on first use)."""
+        self.depth_limit_m(cfg.min_height_m)
+        _ = self.outside
+
     @functools.cached_property
     def outside(self) -> np.ndarray:
         """(H, W) uint8, 255 outside the table's image region."""
