@@ -20,6 +20,7 @@ import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import ClassVar
 
 import foxglove
 import numpy as np
@@ -196,14 +197,31 @@ class JsonDecoderFactory(McapDecoderFactory):
         return None
 
 
+class CachedProtobufDecoderFactory(McapDecoderFactory):
+    """mcap_protobuf's decoders, built once per schema (name and bytes) for the whole process: its own
+    factory caches by schema id, which only holds within one file, and building a schema's message
+    classes costs more than decoding a 640 x 480 RGB-D frame."""
+
+    _decoders: ClassVar[dict[tuple[str, str, bytes], object]] = {}
+
+    def decoder_for(self, message_encoding: str, schema):  # type: ignore[no-untyped-def]
+        from mcap_protobuf.decoder import DecoderFactory
+
+        if schema is None:
+            return None
+        key = (message_encoding, schema.name, bytes(schema.data))
+        if key not in self._decoders:
+            self._decoders[key] = DecoderFactory().decoder_for(message_encoding, schema)
+        return self._decoders[key]
+
+
 def read_messages(
     path: str | Path, topics: list[str] | None = None, decode: bool = True
 ) -> Iterator[tuple[str, str, int, object]]:
     """(topic, schema name, log_time ns, decoded message or JSON dict) of a complete recording."""
-    from mcap_protobuf.decoder import DecoderFactory
-
     with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()] if decode else [])
+        factories = [CachedProtobufDecoderFactory(), JsonDecoderFactory()] if decode else []
+        reader = make_reader(f, decoder_factories=factories)
         if decode:
             for schema, channel, message, obj in reader.iter_decoded_messages(topics=topics):
                 yield channel.topic, schema.name if schema else "", message.log_time, obj
