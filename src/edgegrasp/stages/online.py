@@ -17,6 +17,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,14 @@ from edgegrasp.atomic import atomic_write_bytes, atomic_write_text, output_dir
 from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.scenario import Scenario, grasp_reachable, place_objects
+
+if TYPE_CHECKING:  # for annotations only: the stages import these where they run
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.pose import Detection
+    from edgegrasp.perception.segment import SegmentConfig, TableModel
+    from edgegrasp.planning.grasp import CollisionChecker, GraspPlan, PlanConfig
+    from edgegrasp.workspace.query import CooperativeModel, WorkspaceModel
 
 JOINT_STATE_SCHEMA = {
     "title": "edgegrasp.JointState", "type": "object",
@@ -189,13 +198,13 @@ class TrialInputs:
     """What every trial of a run shares, read once from the run directory: the estimated intrinsics,
     table model and X_BC, the saved workspace models (or None), the right arm and its ready pose."""
 
-    intr: object  # CameraIntrinsics
-    table: object  # TableModel
-    X_BC: np.ndarray
-    workspace: object  # WorkspaceModel | None
-    cooperative: object  # CooperativeModel | None
-    arm: object  # ArmModel
-    q_ready_rad: np.ndarray
+    intr: CameraIntrinsics
+    table: TableModel
+    X_BC: np.ndarray  # (4, 4) the camera in the right arm's base B, from the hand-eye stage
+    workspace: WorkspaceModel | None
+    cooperative: CooperativeModel | None
+    arm: ArmModel
+    q_ready_rad: np.ndarray  # (6,)
 
     @staticmethod
     def load(run: RunDir) -> TrialInputs:
@@ -230,11 +239,11 @@ def perceive_and_plan(
     depth_m: np.ndarray,
     truth: dict[str, tuple[np.ndarray, float]],
     objects: tuple,  # type: ignore[type-arg]  # the scene's ObjectSpecs (for the yaw symmetry)
-    world: tuple[object, dict[str, int], int],  # (CollisionChecker, {object name: body}, table body)
+    world: tuple[CollisionChecker, dict[str, int], int],  # (checker, {object name: body}, table body)
     q_start_rad: np.ndarray,
-    seg_cfg=None,  # type: ignore[no-untyped-def]
-    plan_cfg=None,  # type: ignore[no-untyped-def]
-) -> tuple[dict, list, object]:  # type: ignore[type-arg]
+    seg_cfg: SegmentConfig | None = None,
+    plan_cfg: PlanConfig | None = None,
+) -> tuple[dict, list[Detection], GraspPlan | None]:
     """Perceive one frame and plan the grasp of one detection: (row fields, detections, plan or None).
 
     The target is the graspable detection nearest the arm's preferred zone centre (0.25, -0.10) in B;
@@ -247,9 +256,9 @@ def perceive_and_plan(
 
     row: dict = {}
     seg_cfg = seg_cfg or SegmentConfig()
-    inp.table.warm(seg_cfg)  # type: ignore[attr-defined]  # the fixed camera's per-pixel set-up: once, not per frame
+    inp.table.warm(seg_cfg)  # the fixed camera's per-pixel set-up: once, not per frame
     t0 = time.perf_counter()
-    dets = locate(segment(rgb, depth_m, inp.intr, inp.table, seg_cfg), inp.intr, inp.X_BC)  # type: ignore[arg-type]
+    dets = locate(segment(rgb, depth_m, inp.intr, inp.table, seg_cfg), inp.intr, inp.X_BC)
     row["perceive_ms"] = (time.perf_counter() - t0) * 1e3
     if not dets:
         return row | {"failure_stage": "perceive", "reason": "no object detected"}, dets, None
@@ -262,7 +271,7 @@ def perceive_and_plan(
     for i in order:
         name = _nearest(truth, dets[i].p_BO_m)
         obstacles = {"table": table_body} | {n: b for n, b in bodies.items() if n != name}
-        plan = plan_grasp(inp.arm, dets[i], q_start_rad, checker, obstacles, pcfg, inp.workspace, inp.cooperative)  # type: ignore[arg-type]
+        plan = plan_grasp(inp.arm, dets[i], q_start_rad, checker, obstacles, pcfg, inp.workspace, inp.cooperative)
         target_i, target_name = i, name
         if plan.ok:
             break
@@ -352,11 +361,11 @@ def _execute_trial(
         t0 = time.perf_counter()
         body = cell.objects[row["target"]]
         z0 = _z_W(cell, body)
-        assert plan.approach is not None and plan.lift is not None  # type: ignore[attr-defined]
+        assert plan is not None and plan.approach is not None and plan.lift is not None
         robot.open_gripper()
-        robot.move_joints(plan.approach)  # type: ignore[attr-defined]
+        robot.move_joints(plan.approach)
         opening = robot.close_gripper(pcfg.grip_force_N)
-        robot.move_joints(plan.lift)  # type: ignore[attr-defined]
+        robot.move_joints(plan.lift)
         robot.wait(1.0)
         lift = _z_W(cell, body) - z0
         contacts = robot.finger_contacts(body)
