@@ -111,10 +111,10 @@ class TableModel:
 
     def height_window_m(self, depth_m: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """(y1 - y0, x1 - x0) float32 height above the table of one window of the (unfiltered) depth
-        image, element for element what height_m(depth_m) holds there."""
+        image (height_m is this over the whole image, then filtered)."""
         h = cv2.multiply(depth_m[y0:y1, x0:x1], self.gain[y0:y1, x0:x1])
         np.add(h, np.float32(self.plane_C[3]), out=h)
-        cv2.patchNaNs(h, 0.0)
+        cv2.patchNaNs(h, 0.0)  # missing depth reads as the table: never an object by itself
         return h  # type: ignore[no-any-return]
 
     def warm(self, cfg: SegmentConfig) -> None:
@@ -130,9 +130,8 @@ class TableModel:
     def height_m(self, depth_m: np.ndarray, smooth_px: int = 1) -> np.ndarray:
         """(H, W) float32 height above the table plane (0 where depth is missing), box-filtered over
         smooth_px x smooth_px when smooth_px > 1 (noise std / smooth_px)."""
-        h = cv2.multiply(depth_m.astype(np.float32, copy=False), self.gain)
-        np.add(h, np.float32(self.plane_C[3]), out=h)
-        cv2.patchNaNs(h, 0.0)  # missing depth reads as the table: never an object by itself
+        H, W = self.gain.shape
+        h = self.height_window_m(depth_m.astype(np.float32, copy=False), 0, 0, W, H)
         return cv2.blur(h, (smooth_px, smooth_px)) if smooth_px > 1 else h
 
     def smooth_px(self, cfg: SegmentConfig) -> int:

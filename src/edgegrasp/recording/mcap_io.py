@@ -188,6 +188,16 @@ class Recorder:
         return self.path
 
 
+def image_array(msg) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """A decoded foxglove RawImage as written by Recorder: rgb8 -> (H, W, 3) uint8, 32FC1 -> (H, W)
+    float32 (a view of the message's bytes, read-only)."""
+    if msg.encoding == "rgb8":
+        return np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)
+    if msg.encoding == "32FC1":
+        return np.frombuffer(msg.data, "<f4").reshape(msg.height, msg.width)
+    raise ValueError(f"unsupported image encoding {msg.encoding!r} (expected rgb8 or 32FC1)")
+
+
 class JsonDecoderFactory(McapDecoderFactory):
     """mcap decoder for our JSON channels."""
 

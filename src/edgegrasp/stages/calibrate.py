@@ -24,7 +24,7 @@ from edgegrasp.camera.calibration import (
 )
 from edgegrasp.camera.images import write_report
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import Recorder, read_messages, timestamp
+from edgegrasp.recording.mcap_io import Recorder, image_array, read_messages, timestamp
 from edgegrasp.scenario import Scenario
 
 
@@ -36,8 +36,7 @@ def calibration_frames(run: RunDir) -> dict[str, tuple[int, np.ndarray]]:
         if topic == "/capture/frame":
             kinds[t_ns] = msg["kind"]  # type: ignore[index]
         else:
-            rgb = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)  # type: ignore[attr-defined]
-            images[t_ns] = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+            images[t_ns] = cv2.cvtColor(image_array(msg), cv2.COLOR_RGB2GRAY)
     return {f"frame_{i:04d}": (t, images[t]) for i, t in enumerate(sorted(images)) if kinds.get(t) == "calibration"}
 
 

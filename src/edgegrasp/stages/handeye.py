@@ -21,7 +21,7 @@ from edgegrasp.handeye.report import write_outputs
 from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, pose_difference, solve
 from edgegrasp.handeye.views import fix_corner_order, make_view
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import read_messages
+from edgegrasp.recording.mcap_io import image_array, read_messages
 from edgegrasp.scenario import Scenario
 
 
@@ -38,8 +38,7 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
     qs: dict[int, np.ndarray] = {}
     for topic, _, t, msg in read_messages(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"]):
         if topic == "/camera/image":
-            rgb = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)  # type: ignore[attr-defined]
-            imgs[t] = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+            imgs[t] = cv2.cvtColor(image_array(msg), cv2.COLOR_RGB2GRAY)
         else:
             qs[t] = np.array(msg["q_rad"])  # type: ignore[index]
     views, rejected = [], []

@@ -24,7 +24,7 @@ from edgegrasp.perception.pose import Detection, locate
 from edgegrasp.perception.segment import SegmentConfig, segment, table_model
 from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import Recorder, pose_msg, read_messages, timestamp
+from edgegrasp.recording.mcap_io import Recorder, image_array, pose_msg, read_messages, timestamp
 from edgegrasp.scenario import Scenario
 
 BASE_FRAME = "right_base"
@@ -46,10 +46,7 @@ def scene_frames_in(path: Path) -> list[tuple[int, np.ndarray, np.ndarray, dict]
         f = frames[t]
         if f.get("/capture/frame", {}).get("kind") != "scene" or "/camera/image" not in f or "/camera/depth" not in f:
             continue
-        im, de = f["/camera/image"], f["/camera/depth"]
-        rgb = np.frombuffer(im.data, np.uint8).reshape(im.height, im.width, 3)
-        depth = np.frombuffer(de.data, "<f4").reshape(de.height, de.width)
-        out.append((t, rgb, depth, f["/capture/frame"]))
+        out.append((t, image_array(f["/camera/image"]), image_array(f["/camera/depth"]), f["/capture/frame"]))
     return out
 
 

@@ -104,8 +104,8 @@ def replay(
     figures: bool = True,
 ) -> dict:
     """Replay src_dir into out (a new run directory); returns the report (also out/replay.json).
-    figures: each trial's perception overlay and joint-curve plot (PNG; ~30 ms of a trial's ~10 ms
-    without them)."""
+    figures: each trial's perception overlay and joint-curve plot (PNG; ~140 ms per trial, against
+    ~11 ms for the rest of a replayed trial)."""
     from edgegrasp.stages.calibrate import calibrate_run
     from edgegrasp.stages.handeye import handeye_run
     from edgegrasp.stages.online import OnlineConfig, stage_table, write_summary
@@ -183,7 +183,7 @@ class TrialCapture:
 
 def read_trial_capture(path: Path) -> TrialCapture | None:
     """The first scene frame of a trial's capture.mcap, in one pass over the file (None: no frame)."""
-    from edgegrasp.recording.mcap_io import read_messages
+    from edgegrasp.recording.mcap_io import image_array, read_messages
 
     topics = ["/meta/scenario", "/robot/joint_state", "/camera/image", "/camera/depth", "/capture/frame"]
     first: dict[str, Any] = {}
@@ -193,9 +193,7 @@ def read_trial_capture(path: Path) -> TrialCapture | None:
         return None
     if first["/capture/frame"].get("kind") != "scene":
         return None
-    im, de = first["/camera/image"], first["/camera/depth"]
-    rgb = np.frombuffer(im.data, np.uint8).reshape(im.height, im.width, 3)
-    depth = np.frombuffer(de.data, "<f4").reshape(de.height, de.width)
+    rgb, depth = image_array(first["/camera/image"]), image_array(first["/camera/depth"])
     sc = Scenario.from_json_dict(first["/meta/scenario"])
     return TrialCapture(sc, rgb, depth, first["/capture/frame"], first.get("/robot/joint_state"))
 
