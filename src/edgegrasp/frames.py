@@ -111,8 +111,8 @@ def rotation_angle_rad(R: np.ndarray) -> float:
 
 def pose_error(X_est: np.ndarray, X_true: np.ndarray) -> tuple[float, float]:
     """Pose discrepancy as (rotation angle rad, distance m) of X_est @ inv(X_true)."""
-    D = X_est @ inv_X(X_true)
-    return rotation_angle_rad(D[:3, :3]), float(np.linalg.norm(X_est[:3, 3] - X_true[:3, 3]))
+    d = X_est[:3, 3] - X_true[:3, 3]
+    return rotation_angle_rad(X_est[:3, :3] @ X_true[:3, :3].T), math.sqrt(float(d @ d))
 
 
 # --- PyBullet -----------------------------------------------------------------------------------

@@ -94,16 +94,24 @@ def _check_target(X_target: np.ndarray) -> np.ndarray:
     X = np.asarray(X_target, dtype=float)
     if X.shape != (4, 4):
         raise ValueError(f"target pose must be a (4, 4) transform, got shape {X.shape}")
-    if not np.all(np.isfinite(X)):
+    if not np.isfinite(X).all():
         raise ValueError("target pose contains NaN or inf")
-    R = X[:3, :3]
-    det = R[0] @ cross3(R[1], R[2])  # the triple product (np.linalg.det costs ~10x on a 3 x 3)
-    if np.abs(R.T @ R - _I3).max() > 1e-6 or det < 0:
+    # on Python floats: numpy's per-call cost dominates on a 3 x 3
+    (a, b, c, _), (d, e, f, _), (g, h, i, _) = X[:3].tolist()
+    cols = ((a, d, g), (b, e, h), (c, f, i))
+    gram_err = max(
+        abs(sum(u[k] * v[k] for k in range(3)) - (1.0 if m == n else 0.0))
+        for m, u in enumerate(cols)
+        for n, v in enumerate(cols)
+        if n >= m
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if gram_err > 1e-6 or det < 0:
         raise ValueError("target pose rotation is not a proper rotation matrix")
     return X
 
 
-_I3 = np.eye(3)
+_I6 = np.eye(6)
 _P_GF: dict[int, np.ndarray] = {}
 
 
@@ -169,8 +177,8 @@ def solve_ik(
     q = np.clip(q0, lo, hi)
 
     def finish(q_best: np.ndarray, err: float, success: bool, iters: int, attempts: int, reason: str) -> IkResult:
-        X = arm.fk(q_best)
-        rot, dist = pose_error(X, X_t)
+        pin.forwardKinematics(model, data, q_best)
+        rot, dist = pose_error(pin.updateFramePlacement(model, data, fid).homogeneous, X_t)
         return IkResult(
             q_rad=q_best.copy(),
             success=success,
@@ -200,7 +208,6 @@ def solve_ik(
         n_branches = len(branches)
     oMdes = pin_from_X(X_t)
     p_t = X_t[:3, 3].copy()
-    eye = np.eye(6)
     rng = rng if rng is not None else np.random.default_rng(cfg.seed)
     best_q, best_err = q.copy(), math.inf
     iters = 0
@@ -230,7 +237,7 @@ def solve_ik(
             else:
                 J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
             lam = cfg.damping * err * err + cfg.min_damping
-            dq = np.linalg.solve(J.T @ J + lam * eye, J.T @ e)
+            dq = np.linalg.solve(J.T @ J + lam * _I6, J.T @ e)
             step = float(np.sqrt(dq @ dq))
             if step > cfg.max_step_rad:
                 dq *= cfg.max_step_rad / step
