@@ -11,7 +11,16 @@ from foxglove import messages as fm
 from edgegrasp.frames import make_X, rpy_to_R
 from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import Recorder, read_messages, recover, summary_counts
+from edgegrasp.recording.mcap_io import (
+    Recorder,
+    decode,
+    image_array,
+    image_view,
+    read_messages,
+    recover,
+    scan,
+    summary_counts,
+)
 
 
 def test_run_dir_contract(tmp_path):
@@ -32,12 +41,12 @@ def test_run_dir_contract(tmp_path):
         RunDir.open(tmp_path / "nothing")
 
 
-def _write_all(path, flush_every=64):
+def _write_all(path, flush_every=64, compression="zstd"):
     rgb = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
     depth = np.linspace(0.5, 1.5, 48 * 64, dtype=np.float32).reshape(48, 64)
     K = np.array([[60.0, 0, 32], [0, 60.0, 24], [0, 0, 1]])
     X = make_X(rpy_to_R(np.array([0.1, 0.2, 0.3])), np.array([1.0, 2.0, 3.0]))
-    with Recorder(path, flush_every) as rec:
+    with Recorder(path, flush_every, compression=compression) as rec:
         for i in range(3):
             t = i * 100
             rec.image_rgb("/camera/image", rgb, "camera", t)
@@ -89,6 +98,29 @@ def test_every_message_type_round_trips(tmp_path):
     assert np.frombuffer(seen["/cloud"].data, "<f4").size == 15
     assert seen["/scene"].entities[0].id == "c" and seen["/camera/annotations"].circles[0].diameter == 5
     assert seen["/capture/frame"] == {"index": 0, "kind": "scene"}
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_the_lean_scan_reads_what_the_mcap_library_reads(tmp_path, compression):
+    """scan (one read, views into the file) gives the library reader's messages, in order, byte for
+    byte; decode gives its decoded messages; image_view gives the arrays without decoding."""
+    path = tmp_path / "a.mcap"
+    rgb, depth, _, _ = _write_all(path, flush_every=5, compression=compression)
+    msgs, complete = scan(path)
+    lib = list(read_messages(path, decode=False))
+    assert complete and len(msgs) == len(lib) == 24
+    assert [(m.topic, m.schema.name if m.schema else "", m.log_time_ns, bytes(m.data)) for m in msgs] == lib
+    for m, (_, _, _, ref) in zip(msgs, read_messages(path), strict=True):
+        got = decode(m)
+        assert got == ref if isinstance(ref, dict) else got.SerializeToString() == ref.SerializeToString()
+    images = {m.topic: image_view(m) for m in msgs if m.topic in ("/camera/image", "/camera/depth")}
+    assert np.array_equal(images["/camera/image"], rgb) and np.array_equal(images["/camera/depth"], depth)
+    assert np.array_equal(images["/camera/depth"], image_array(decode(msgs[1])))
+    with pytest.raises(ValueError, match=r"not a foxglove\.RawImage"):
+        image_view(next(m for m in msgs if m.topic == "/tf"))
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(ValueError, match="not an MCAP file"):
+        scan(tmp_path / "junk.mcap")
 
 
 def test_crash_leaves_only_a_recoverable_temp_file(tmp_path):

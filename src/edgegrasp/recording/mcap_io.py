@@ -18,12 +18,16 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
 import foxglove
+import lz4.frame
 import numpy as np
+import zstandard
 from foxglove import messages as fm
 from foxglove.channels import (
     CameraCalibrationChannel,
@@ -36,7 +40,8 @@ from foxglove.channels import (
 )
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.decoder import DecoderFactory as McapDecoderFactory
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.reader import make_reader
+from mcap.records import Schema
 
 from edgegrasp.frames import R_to_quat_xyzw
 
@@ -256,17 +261,155 @@ def summary_counts(path: str | Path) -> dict[str, tuple[str, int]]:
     return out
 
 
+@dataclass(frozen=True)
+class RawMessage:
+    """One message as stored: its channel's topic, schema (None for schemaless JSON) and message
+    encoding, log time (ns) and payload (a view into the file's bytes: no copy)."""
+
+    topic: str
+    schema: Schema | None
+    encoding: str
+    log_time_ns: int
+    data: memoryview
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x03, 0x04, 0x05, 0x06, 0x0F
+
+
+class _Truncated(Exception):
+    """A record runs past the end of the bytes holding it."""
+
+
+def _string(buf: memoryview, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    if pos + 4 + n > len(buf):
+        raise _Truncated
+    return str(buf[pos + 4 : pos + 4 + n], "utf-8"), pos + 4 + n
+
+
+def scan(path: str | Path) -> tuple[list[RawMessage], bool]:
+    """Every message of a recording in file order, from one read of the file, and whether the file
+    is complete (False: it ends early, mid-record or before its footer; the messages are the complete
+    prefix). Walks the data section record by record (MCAP spec: opcode u8, length u64 LE, content),
+    decompressing chunks (zstd, lz4); needs no summary, checks no CRCs.
+
+    Why not the mcap library's readers: on a 2 MB frame they cost ~2 ms of Python-level record
+    reading and copies, where one ``read`` and views cost ~0.5 ms. ValueError when the file is not an
+    MCAP recording."""
+    buf = memoryview(Path(path).read_bytes())
+    if bytes(buf[:8]) != _MAGIC:
+        raise ValueError(f"{path}: not an MCAP file (bad magic)")
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
+    out: list[RawMessage] = []
+
+    def walk(data: memoryview, nested: bool) -> bool:  # True at the data section's end
+        pos = 0 if nested else 8
+        while pos < len(data):
+            if pos + 9 > len(data):
+                raise _Truncated
+            op, n = struct.unpack_from("<BQ", data, pos)
+            body = pos + 9
+            if body + n > len(data):
+                raise _Truncated
+            rec = data[body : body + n]
+            pos = body + n
+            if op == _OP_MESSAGE:
+                cid, _, log_time, _ = struct.unpack_from("<HIQQ", rec, 0)
+                topic, sid, enc = channels[cid]
+                out.append(RawMessage(topic, schemas.get(sid), enc, log_time, rec[22:]))
+            elif op == _OP_CHUNK:
+                size = struct.unpack_from("<Q", rec, 16)[0]
+                compression, q = _string(rec, 28)
+                (m,) = struct.unpack_from("<Q", rec, q)
+                payload = rec[q + 8 : q + 8 + m]
+                if compression == "zstd":
+                    payload = memoryview(zstandard.ZstdDecompressor().decompress(payload, max_output_size=size))
+                elif compression == "lz4":
+                    payload = memoryview(lz4.frame.decompress(payload))
+                elif compression:
+                    raise ValueError(f"{path}: unsupported chunk compression {compression!r}")
+                walk(payload, True)
+            elif op == _OP_SCHEMA:
+                (sid,) = struct.unpack_from("<H", rec, 0)
+                name, q = _string(rec, 2)
+                encoding, q = _string(rec, q)
+                (m,) = struct.unpack_from("<I", rec, q)
+                schemas[sid] = Schema(id=sid, name=name, encoding=encoding, data=bytes(rec[q + 4 : q + 4 + m]))
+            elif op == _OP_CHANNEL:
+                cid, sid = struct.unpack_from("<HH", rec, 0)
+                topic, q = _string(rec, 4)
+                enc, _ = _string(rec, q)
+                channels[cid] = (topic, sid, enc)
+            elif op in (_OP_DATA_END, _OP_FOOTER) and not nested:
+                return True
+        return False
+
+    try:
+        complete = walk(buf, False)
+    except (_Truncated, struct.error, KeyError, zstandard.ZstdError, RuntimeError):
+        complete = False  # a record cut short (or a message before its channel): keep the prefix
+    return out, complete
+
+
+def decode(msg: RawMessage) -> object:
+    """A scanned message decoded: JSON -> dict, protobuf -> the message (decoders cached per schema)."""
+    if msg.encoding == "json":
+        return json.loads(bytes(msg.data))
+    decoder = CachedProtobufDecoderFactory().decoder_for(msg.encoding, msg.schema)
+    if decoder is None:
+        raise ValueError(f"{msg.topic}: no decoder for message encoding {msg.encoding!r}")
+    return decoder(msg.data)
+
+
+def _varint(buf: memoryview, pos: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        b = buf[pos]
+        pos += 1
+        value |= (b & 0x7F) << shift
+        if b < 0x80:
+            return value, pos
+        shift += 7
+
+
+def image_view(msg: RawMessage) -> np.ndarray:
+    """A scanned foxglove RawImage as an array viewing the file's bytes (read-only, no copy; the same
+    array :func:`image_array` gives from the decoded message). Reads the protobuf wire format of its
+    top-level fields: width 2, height 3 (fixed32), encoding 4 (string), data 6 (bytes)."""
+    if msg.schema is None or msg.schema.name != "foxglove.RawImage" or msg.encoding != "protobuf":
+        raise ValueError(f"{msg.topic}: not a foxglove.RawImage message")
+    buf, pos = msg.data, 0
+    ints: dict[int, int] = {}
+    blobs: dict[int, memoryview] = {}
+    while pos < len(buf):
+        key, pos = _varint(buf, pos)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            ints[number], pos = _varint(buf, pos)
+        elif wire == 5:
+            ints[number] = struct.unpack_from("<I", buf, pos)[0]
+            pos += 4
+        elif wire == 1:
+            pos += 8
+        elif wire == 2:
+            n, pos = _varint(buf, pos)
+            blobs[number] = buf[pos : pos + n]
+            pos += n
+        else:
+            raise ValueError(f"{msg.topic}: malformed RawImage (wire type {wire})")
+    width, height, data = ints.get(2, 0), ints.get(3, 0), blobs.get(6, memoryview(b""))
+    encoding = str(blobs.get(4, memoryview(b"")), "utf-8")
+    if encoding == "rgb8":
+        return np.frombuffer(data, np.uint8).reshape(height, width, 3)
+    if encoding == "32FC1":
+        return np.frombuffer(data, "<f4").reshape(height, width)
+    raise ValueError(f"unsupported image encoding {encoding!r} (expected rgb8 or 32FC1)")
+
+
 def recover(path: str | Path) -> tuple[list[tuple[str, str, int, bytes]], bool]:
     """Messages of an interrupted (or truncated) recording, in file order: ([(topic, schema, time,
     data)], complete). ``complete`` is False when the file ended early."""
-    out: list[tuple[str, str, int, bytes]] = []
-    complete = True
-    with open(path, "rb") as f:
-        try:
-            for schema, channel, message in NonSeekingReader(f, validate_crcs=False).iter_messages(
-                log_time_order=False
-            ):
-                out.append((channel.topic, schema.name if schema else "", message.log_time, message.data))
-        except Exception:  # the end of a truncated file: whatever kind of record was cut
-            complete = False
-    return out, complete
+    msgs, complete = scan(path)
+    return [(m.topic, m.schema.name if m.schema else "", m.log_time_ns, bytes(m.data)) for m in msgs], complete
