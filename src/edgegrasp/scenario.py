@@ -90,6 +90,15 @@ class TableSpec:
     thickness_m: float = 0.04
     rgba: tuple[float, float, float, float] = (0.62, 0.52, 0.40, 1.0)
 
+    @property
+    def box_centre_B_m(self) -> tuple[float, float, float]:
+        """The centre of the table top's box (axes along B's) in B."""
+        return (self.centre_xy_B_m[0], self.centre_xy_B_m[1], self.top_z_B_m - self.thickness_m / 2)
+
+    @property
+    def box_size_m(self) -> tuple[float, float, float]:
+        return (self.size_xy_m[0], self.size_xy_m[1], self.thickness_m)
+
 
 @dataclass(frozen=True)
 class ObjectSpec:

@@ -115,3 +115,43 @@ def _ray_W(sc, xy_B):  # type: ignore[no-untyped-def]
     top = sc.X_WB @ np.array([xy_B[0], xy_B[1], 1.0, 1.0])
     bottom = sc.X_WB @ np.array([xy_B[0], xy_B[1], -1.0, 1.0])
     return top[:3], bottom[:3]
+
+
+def test_primitive_obstacles_are_found_where_the_bodies_are(arm):
+    """The table given as a primitive (ShapeAt, no body) collides at the same sample as the table
+    body; with several primitives (screened through their union) the hit is still named, in the
+    mapping's order; a primitive out of reach never collides; the arm's joints are restored."""
+    import pybullet as pb
+
+    from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.grasp import CollisionChecker, ShapeAt
+    from edgegrasp.scenario import default_scenario
+    from edgegrasp.sim.cell import Cell
+
+    sc = default_scenario(0, 0)
+    q_ready = ready_configuration(arm)
+    t = sc.table
+    table = ShapeAt.at("box", t.box_size_m, sc.X_WB @ make_X(np.eye(3), np.array(t.box_centre_B_m)))
+    far = ShapeAt.at("cylinder", (0.04, 0.04, 0.05), make_X(np.eye(3), np.array([5.0, 5.0, 0.0])))
+    with Cell(sc) as cell:
+        joints = [cell.joint_index[f"right_{n}"] for n in arm.spec.joint_names]
+        links = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
+        checker = CollisionChecker(cell.client, cell.robot, joints, links, 0.003)
+        below = solve_ik(arm, grasp_pose(np.array([0.25, -0.10, t.top_z_B_m - 0.03]), 0.0, 0.0, 0.0), q_ready,
+                         IkConfig(timeout_ms=50.0, max_attempts=20), np.random.default_rng(0))  # fmt: skip
+        assert below.success
+        path = np.linspace(q_ready, below.q_rad, 200)
+        before = [pb.getJointState(cell.robot, j, physicsClientId=cell.client)[0] for j in joints]
+        by_body = checker.first_collision(path, {"table": cell.table})
+        assert by_body is not None and 0 < by_body[0] < len(path) - 1
+        assert checker.first_collision(path, {"table": table}) == by_body
+        assert checker.first_collision(path, {"far": far, "table": table}) == by_body
+        assert checker.first_collision(path, {"table": table, "also the table": table}) == by_body
+        assert checker.first_collision(path, {"also the table": table, "table": cell.table}) == (
+            by_body[0],
+            "also the table",
+        )
+        assert checker.first_collision(path, {"far": far}) is None
+        after = [pb.getJointState(cell.robot, j, physicsClientId=cell.client)[0] for j in joints]
+        assert after == before

@@ -7,8 +7,8 @@ Measured pitfalls, handled here:
   never sees half a file under the final name.
 - a crash leaves no summary, so the seeking reader fails; the writer flushes a chunk every
   ``flush_every`` messages (a crash loses at most that many; by count, not by wall time, so the same
-  messages give the same file, byte for byte), and :func:`recover` reads what reached the disk with a
-  non-seeking pass, CRC checks off, in file order.
+  messages give the same file, byte for byte), and :func:`recover` reads what reached the disk with
+  :func:`scan` (one sequential pass, no summary needed, CRC checks off, in file order).
 - zstd on float depth images saves only a third and costs ~4 ms per 640 x 480 RGB-D frame to read
   back (uncompressed: under 1 ms): ``compression="none"`` for recordings that are replayed frame by
   frame (a trial's capture), zstd (the default) for the rest.

@@ -111,9 +111,8 @@ class Cell:
         }
         self.X_WB = scenario.X_WB
         t = scenario.table
-        centre_B = np.array([t.centre_xy_B_m[0], t.centre_xy_B_m[1], t.top_z_B_m - t.thickness_m / 2])
-        half = [t.size_xy_m[0] / 2, t.size_xy_m[1] / 2, t.thickness_m / 2]
-        self.table = self._box(self.X_WB @ make_X(np.eye(3), centre_B), half, t.rgba)
+        X_W_box = self.X_WB @ make_X(np.eye(3), np.array(t.box_centre_B_m))
+        self.table = self._box(X_W_box, [v / 2 for v in t.box_size_m], t.rgba)
         self.objects: dict[str, int] = {}
         for o in scenario.objects:
             self.add_object(o)
@@ -170,52 +169,42 @@ class Cell:
             self.client = None  # type: ignore[assignment]
             self._tmp.cleanup()
 
-    def _box(
-        self, X_W: np.ndarray, half: list[float], rgba: tuple[float, ...], mass: float = 0.0, visual: bool = True
-    ) -> int:
+    def _box(self, X_W: np.ndarray, half: list[float], rgba: tuple[float, ...]) -> int:
         c = self.client
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = (
-            pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=c)
-            if visual
-            else -1
-        )
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=c)
         pos, quat = X_to_pybullet(X_W)
-        return pb.createMultiBody(mass, col, vis, pos, quat, physicsClientId=c)
+        return pb.createMultiBody(0.0, col, vis, pos, quat, physicsClientId=c)
 
     def object_pose_W(self, o) -> np.ndarray:  # type: ignore[no-untyped-def]
         """X_WO of an ObjectSpec resting on the table (O at the object's centre)."""
         z = self.scenario.table.top_z_B_m + o.size_m[2] / 2
         return self.X_WB @ make_X(rot_z(o.yaw_rad), np.array([o.xy_B_m[0], o.xy_B_m[1], z]))
 
-    def add_object(self, o, visual: bool = True) -> int:  # type: ignore[no-untyped-def]
-        """Add an ObjectSpec resting on the table; visual False: collision geometry only (a world for
-        collision checks: the renderer's copy of each shape costs ~0.2 ms)."""
+    def add_object(self, o) -> int:  # type: ignore[no-untyped-def]
+        """Add an ObjectSpec resting on the table (0.1 kg)."""
         c = self.client
-        X = self.object_pose_W(o)
         if o.kind == "box":
-            body = self._box(X, [s / 2 for s in o.size_m], o.rgba, mass=0.1, visual=visual)
+            half = [s / 2 for s in o.size_m]
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+            vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(o.rgba), physicsClientId=c)
         else:
             r, h = o.size_m[0] / 2, o.size_m[2]
             col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=h, physicsClientId=c)
-            vis = (
-                pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=h, rgbaColor=list(o.rgba), physicsClientId=c)
-                if visual
-                else -1
-            )
-            pos, quat = X_to_pybullet(X)
-            body = pb.createMultiBody(0.1, col, vis, pos, quat, physicsClientId=c)
+            vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=h, rgbaColor=list(o.rgba), physicsClientId=c)
+        pos, quat = X_to_pybullet(self.object_pose_W(o))
+        body = pb.createMultiBody(0.1, col, vis, pos, quat, physicsClientId=c)
         self.objects[o.name] = body
         return body
 
-    def set_objects(self, objects, visual: bool = True) -> None:  # type: ignore[no-untyped-def]
+    def set_objects(self, objects) -> None:  # type: ignore[no-untyped-def]
         """Replace every object on the table by these ObjectSpecs (one world, many scenes)."""
         for body in self.objects.values():
             pb.removeBody(body, physicsClientId=self.client)
         self.objects = {}
         self.scenario = replace(self.scenario, objects=tuple(objects))
         for o in objects:
-            self.add_object(o, visual)
+            self.add_object(o)
 
     def set_lighting(self, lighting) -> None:  # type: ignore[no-untyped-def]
         """Change the lights (robustness sweeps); the camera and the world stay."""

@@ -15,6 +15,7 @@ import hashlib
 import json
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -32,7 +33,7 @@ if TYPE_CHECKING:  # for annotations only: the stages import these where they ru
     from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.perception.pose import Detection
     from edgegrasp.perception.segment import SegmentConfig, TableModel
-    from edgegrasp.planning.grasp import CollisionChecker, GraspPlan, PlanConfig
+    from edgegrasp.planning.grasp import CollisionChecker, GraspPlan, Obstacle, PlanConfig
     from edgegrasp.workspace.query import CooperativeModel, WorkspaceModel
 
 JOINT_STATE_SCHEMA = {
@@ -239,7 +240,7 @@ def perceive_and_plan(
     depth_m: np.ndarray,
     truth: dict[str, tuple[np.ndarray, float]],
     objects: tuple,  # type: ignore[type-arg]  # the scene's ObjectSpecs (for the yaw symmetry)
-    world: tuple[CollisionChecker, dict[str, int], int],  # (checker, {object name: body}, table body)
+    world: tuple[CollisionChecker, Mapping[str, Obstacle], Obstacle],  # (checker, {object: obstacle}, table)
     q_start_rad: np.ndarray,
     seg_cfg: SegmentConfig | None = None,
     plan_cfg: PlanConfig | None = None,

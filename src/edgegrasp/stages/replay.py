@@ -182,18 +182,21 @@ class TrialCapture:
 
 
 def read_trial_capture(path: Path) -> TrialCapture | None:
-    """The first scene frame of a trial's capture.mcap, in one pass over the file (None: no frame)."""
-    from edgegrasp.recording.mcap_io import image_array, read_messages
+    """The first scene frame of a trial's capture.mcap, from one read of the file (None: no frame;
+    a truncated capture gives what its complete prefix holds)."""
+    from edgegrasp.recording.mcap_io import decode, image_view, scan
 
-    topics = ["/meta/scenario", "/robot/joint_state", "/camera/image", "/camera/depth", "/capture/frame"]
+    images = {"/camera/image", "/camera/depth"}  # viewed in the file's bytes, not decoded (a copy)
+    topics = {"/meta/scenario", "/robot/joint_state", "/capture/frame"} | images
     first: dict[str, Any] = {}
-    for topic, _, _, msg in read_messages(path, topics):
-        first.setdefault(topic, msg)
+    for m in scan(path)[0]:
+        if m.topic in topics and m.topic not in first:
+            first[m.topic] = image_view(m) if m.topic in images else decode(m)
     if not {"/meta/scenario", "/camera/image", "/camera/depth", "/capture/frame"} <= set(first):
         return None
     if first["/capture/frame"].get("kind") != "scene":
         return None
-    rgb, depth = image_array(first["/camera/image"]), image_array(first["/camera/depth"])
+    rgb, depth = first["/camera/image"], first["/camera/depth"]
     sc = Scenario.from_json_dict(first["/meta/scenario"])
     return TrialCapture(sc, rgb, depth, first["/capture/frame"], first.get("/robot/joint_state"))
 
@@ -223,15 +226,14 @@ def _trial_folders(src: RunDir, run: RunDir):  # type: ignore[no-untyped-def]
 
 def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_cfg, figures: bool) -> list[dict]:  # type: ignore[no-untyped-def]
     """Perceive and plan every recorded trial frame again, without simulating: one PyBullet world for
-    the whole replay (torso and table) serves the collision check, each trial's objects placed at their
-    recorded poses and the robot's joints at their recorded state (the ready pose, gripper open, in
-    recordings without one). The truth is the recorded poses."""
+    the whole replay (torso and table) serves the collision check, with each trial's objects as
+    collision shapes at their recorded poses (no bodies) and the robot's joints at their recorded
+    state (the ready pose, gripper open, in recordings without one). The truth is the recorded poses."""
     import cv2
-    import pybullet as pb
 
     from edgegrasp.atomic import atomic_write_bytes
-    from edgegrasp.frames import X_to_pybullet, inv_X
-    from edgegrasp.planning.grasp import CollisionChecker
+    from edgegrasp.frames import inv_X, make_X
+    from edgegrasp.planning.grasp import CollisionChecker, ShapeAt
     from edgegrasp.sim.cell import Cell
     from edgegrasp.stages.online import (
         TrialInputs,
@@ -249,18 +251,20 @@ def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_c
         links = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
         checker = CollisionChecker(cell.client, cell.robot, joints, links, plan_cfg.collision_margin_m)
         X_BW = inv_X(scenario.X_WB)
+        t = scenario.table  # the table as a primitive, like the objects: no body is queried
+        table = ShapeAt.at("box", t.box_size_m, scenario.X_WB @ make_X(np.eye(3), np.array(t.box_centre_B_m)))
         for trial, folder, src_row in _trial_folders(src, run):
             t_trial = time.perf_counter()
             cap = read_trial_capture(folder / "capture.mcap")
             if cap is None:
                 rows.append({"trial": trial, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
                 continue
-            cell.set_objects(cap.scenario.objects, visual=False)  # collision checks only
-            truth = {}
+            specs = {o.name: o for o in cap.scenario.objects}
+            truth, placed = {}, {}
             for o in cap.frame["objects"]:
                 X_WO = np.array(o["X_WO"])
-                pos, quat = X_to_pybullet(X_WO)
-                pb.resetBasePositionAndOrientation(cell.objects[o["name"]], pos, quat, physicsClientId=cell.client)
+                spec = specs[o["name"]]
+                placed[o["name"]] = ShapeAt.at("box" if spec.kind == "box" else "cylinder", spec.size_m, X_WO)
                 X_BO = X_BW @ X_WO  # as the online trial measured it (X_WO is PyBullet's pose at the frame)
                 truth[o["name"]] = (X_BO[:3, 3].copy(), math.atan2(X_BO[1, 0], X_BO[0, 0]))
             if cap.joint_state is not None:
@@ -269,7 +273,7 @@ def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_c
             else:
                 set_torso_joints(cell, _ready_torso(cell, inp))
                 q_start = inp.q_ready_rad
-            world = (checker, cell.objects, cell.table)
+            world = (checker, placed, table)
             fields, dets, plan = perceive_and_plan(
                 inp, cap.rgb, cap.depth_m, truth, cap.scenario.objects, world, q_start, seg_cfg, plan_cfg
             )
