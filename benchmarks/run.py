@@ -10,13 +10,14 @@ machines (these are noisy, 2-core machines).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -486,30 +487,53 @@ def _dataset(root: Path, n: int, trials: int) -> Path:
     return d
 
 
+@contextlib.contextmanager
+def _one_core() -> Iterator[int]:
+    """Run the block on one core: the process pinned to one CPU (os.sched_setaffinity) and OpenCV
+    single-threaded; both restored afterwards. Yields the CPU."""
+    import cv2
+
+    cpus, threads = os.sched_getaffinity(0), cv2.getNumThreads()
+    cpu = min(cpus)
+    os.sched_setaffinity(0, {cpu})
+    cv2.setNumThreads(1)
+    try:
+        yield cpu
+    finally:
+        os.sched_setaffinity(0, cpus)
+        cv2.setNumThreads(threads)
+
+
 def bench_replay(quick: bool) -> dict[str, object]:
-    """Replay of perception + planning on recorded frames: one recording of 30 trial frames (640 x 480,
-    3 objects each), replayed without figures. Per frame (median): the whole trial replay (read the
-    trial's capture.mcap, perceive, plan with the collision check, write result.json) and perceive +
-    plan alone; the trials stage's frames/s including its set-up (one collision world, the run's
-    calibration); the same with figures (overlay and joint-curve PNGs); reading the MCAP alone."""
+    """Replay of perception + planning on recorded frames, on one core (the process pinned to one CPU):
+    one recording of 30 trial frames (640 x 480, 3 objects each), replayed without figures. Per frame
+    (median): the whole trial replay (read the trial's capture.mcap, perceive, plan with the collision
+    check, write result.json) and perceive + plan alone; the trials stage's frames/s including its
+    set-up (one collision world, the run's calibration); the same with figures (overlay and joint-curve
+    PNGs); reading the MCAP alone, with our scan and with the mcap library's reader (a baseline)."""
     import tempfile
 
+    from edgegrasp.recording.mcap_io import read_messages
     from edgegrasp.stages.replay import read_trial_capture, replay
 
     trials = 5 if quick else 30
     with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp:
-        d = _dataset(Path(tmp), 1, trials)
-        src = d / "seed_0"
+        src = _dataset(Path(tmp), 1, trials) / "seed_0"
         caps = sorted(src.glob("trials/*/capture.mcap"))
-        reads = []
-        for _ in range(3):
-            for c in caps:
-                t0 = time.perf_counter()
-                read_trial_capture(c)
-                reads.append(time.perf_counter() - t0)
-        rep = replay(src, Path(tmp) / "replayed", figures=False)
-        rows = [json.loads(p.read_text()) for p in sorted((Path(tmp) / "replayed").glob("trials/*/result.json"))]
-        rep_fig = replay(src, Path(tmp) / "replayed_figures", figures=True)
+        reads, lib_reads = [], []
+        topics = ["/meta/scenario", "/robot/joint_state", "/camera/image", "/camera/depth", "/capture/frame"]
+        with _one_core():
+            for _ in range(3):  # alternating, so both see the same host
+                for c in caps:
+                    t0 = time.perf_counter()
+                    read_trial_capture(c)
+                    reads.append(time.perf_counter() - t0)
+                    t0 = time.perf_counter()
+                    list(read_messages(c, topics))  # the same five topics, decoded
+                    lib_reads.append(time.perf_counter() - t0)
+            rep = replay(src, Path(tmp) / "replayed", figures=False)
+            rows = [json.loads(p.read_text()) for p in sorted((Path(tmp) / "replayed").glob("trials/*/result.json"))]
+            rep_fig = replay(src, Path(tmp) / "replayed_figures", figures=True)
     trial_ms = [1e3 * r["trial_s"] for r in rows]
     compute_ms = [r["perceive_ms"] + r["plan_ms"] for r in rows]
     res = {
@@ -524,6 +548,9 @@ def bench_replay(quick: bool) -> dict[str, object]:
         "trials_stage_fps_with_figures": float(len(rows) / rep_fig["seconds"]["trials"]),
         "mcap_read_median_ms": float(1e3 * np.median(reads)),
         "mcap_read_fps": float(1.0 / np.median(reads)),
+        "mcap_library_read_median_ms": float(1e3 * np.median(lib_reads)),
+        "mcap_read_speedup_vs_library": float(np.median(lib_reads) / np.median(reads)),
+        "cores": 1,
         "stage_seconds": rep["seconds"],
         "identical": all(d.get("identical", False) for d in rep["diff"].values()),
         "targets": {"replay_fps_min": 100.0},
@@ -532,7 +559,8 @@ def bench_replay(quick: bool) -> dict[str, object]:
         f"  replay: {res['replay_fps']:.0f} frames/s per frame (median {res['replay_per_frame_median_ms']:.1f} ms: "
         f"read + perceive {res['perceive_median_ms']:.1f} + plan {res['plan_median_ms']:.1f} + write); trials stage "
         f"{res['trials_stage_fps']:.0f} frames/s incl. set-up, {res['trials_stage_fps_with_figures']:.1f} with "
-        f"figures; MCAP read {res['mcap_read_fps']:.0f} frames/s; identical to the recording: {res['identical']}"
+        f"figures; MCAP read {res['mcap_read_fps']:.0f} frames/s (x{res['mcap_read_speedup_vs_library']:.2f} the mcap "
+        f"library's reader); identical to the recording: {res['identical']}"
     )
     return res
 
