@@ -538,8 +538,8 @@ def replay(
     except OSError as exc:
         raise InputError(f"cannot replay {run} into {out}: {exc.strerror or exc}") from None
     changed = {s: d for s, d in rep["diff"].items() if not d.get("identical", False)}
-    _print({"out": rep["out"], "settings": rep["settings"], "partial": rep["partial"], "trials": rep["trials"],
-            "identical_stages": sorted(set(rep["diff"]) - set(changed)), "changed": changed,
+    _print({"out": rep["out"], "settings": rep["settings"], "partial": rep["partial"], "damaged": rep["damaged"],
+            "trials": rep["trials"], "identical_stages": sorted(set(rep["diff"]) - set(changed)), "changed": changed,
             "seconds": rep["seconds"]})  # fmt: skip
 
 

@@ -108,6 +108,58 @@ def test_bad_settings_and_recordings_are_one_line_errors(tmp_path):
     assert r.returncode == 2 and "no recordings" in r.stderr and r.stderr.count("\n") == 1
 
 
+def test_damaged_recordings_replay_their_recoverable_messages_as_a_partial_run(tmp_path):
+    """capture.mcap cut inside its summary (every message intact): repaired into the replay, the
+    calibration reproduced; a trial capture cut in half (nothing recoverable): that trial alone
+    fails, named in the report and the diff; the run is marked partial."""
+    from edgegrasp.recording.mcap_io import summary_counts
+
+    cut = tmp_path / "cut"
+    shutil.copytree(SAMPLE, cut)
+    blob = (SAMPLE / "capture.mcap").read_bytes()
+    (cut / "capture.mcap").write_bytes(blob[: len(blob) - 2000])
+    trial = (SAMPLE / "trials" / "trial_000" / "capture.mcap").read_bytes()
+    (cut / "trials" / "trial_000" / "capture.mcap").write_bytes(trial[: len(trial) // 2])
+    rep = replay(cut, tmp_path / "r", figures=False)
+    assert rep["partial"] and set(rep["damaged"]) == {"capture.mcap", "trials/trial_000/capture.mcap"}
+    n = sum(c for _, c in summary_counts(SAMPLE / "capture.mcap").values())
+    assert rep["damaged"]["capture.mcap"] == f"{n} messages recovered"
+    assert summary_counts(tmp_path / "r" / "capture.mcap") == summary_counts(SAMPLE / "capture.mcap")
+    assert rep["diff"]["calibrate"]["identical"] and rep["diff"]["handeye"]["identical"]
+    assert rep["diff"]["plan"]["trial_0"]["replayed"]["note"].startswith("the trial's capture is unreadable")
+    assert not rep["diff"]["plan"]["identical"]
+    row = pq.read_table(tmp_path / "r" / "summary.parquet").to_pylist()[0]
+    assert row["failure_stage"] == "replay"
+
+
+def test_a_failed_replay_leaves_nothing_and_a_foreign_out_is_never_replaced(tmp_path):
+    """A capture cut before its scene frame: a one-line error naming the source's file, exit 2, no
+    output directory (and none of its temporary name); a previous replay at --out survives a failed
+    one; an --out that is not an edgegrasp run is refused and left as it was."""
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120)
+
+    cut = tmp_path / "cut"
+    shutil.copytree(SAMPLE, cut)
+    blob = (SAMPLE / "capture.mcap").read_bytes()
+    (cut / "capture.mcap").write_bytes(blob[: int(len(blob) * 0.7)])  # calibration views, no scene frame
+    r = run("replay", str(cut), "--out", str(tmp_path / "o"), "--no-figures")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert str(cut / "capture.mcap") in r.stderr and "no scene frame" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut"]
+    assert run("replay", str(SAMPLE), "--out", str(tmp_path / "o"), "--no-figures").returncode == 0
+    before = (tmp_path / "o" / "replay.json").read_bytes()
+    assert run("replay", str(cut), "--out", str(tmp_path / "o"), "--no-figures").returncode == 2
+    assert (tmp_path / "o" / "replay.json").read_bytes() == before
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    r = run("replay", str(SAMPLE), "--out", str(mine))
+    assert r.returncode == 2 and "not an edgegrasp run" in r.stderr and r.stderr.count("\n") == 1
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+
+
 @pytest.fixture()
 def dataset(tmp_path):
     d = tmp_path / "dataset"

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -274,7 +275,7 @@ class RawMessage:
 
 
 _MAGIC = b"\x89MCAP0\r\n"
-_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x03, 0x04, 0x05, 0x06, 0x0F
+_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
 
 
 class _Truncated(Exception):
@@ -288,11 +289,12 @@ def _string(buf: memoryview, pos: int) -> tuple[str, int]:
     return str(buf[pos + 4 : pos + 4 + n], "utf-8"), pos + 4 + n
 
 
-def scan(path: str | Path) -> tuple[list[RawMessage], bool]:
+def scan(path: str | Path, check_crcs: bool = False) -> tuple[list[RawMessage], bool]:
     """Every message of a recording in file order, from one read of the file, and whether the file
-    is complete (False: it ends early, mid-record or before its footer; the messages are the complete
-    prefix). Walks the data section record by record (MCAP spec: opcode u8, length u64 LE, content),
-    decompressing chunks (zstd, lz4); needs no summary, checks no CRCs.
+    is complete (False: it ends early, mid-record or before its footer and closing magic, e.g. in the
+    summary section, or, with check_crcs, a chunk's CRC does not match; the messages are those before
+    the damage). Walks the records (MCAP spec: opcode u8, length u64 LE, content) from the header to
+    the footer, decompressing chunks (zstd, lz4); does not need the summary.
 
     Why not the mcap library's readers: on a 2 MB frame they cost ~2 ms of Python-level record
     reading and copies, where one ``read`` and views cost ~0.5 ms. ValueError when the file is not an
@@ -304,7 +306,7 @@ def scan(path: str | Path) -> tuple[list[RawMessage], bool]:
     channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
     out: list[RawMessage] = []
 
-    def walk(data: memoryview, nested: bool) -> bool:  # True at the data section's end
+    def walk(data: memoryview, nested: bool) -> bool:  # True at the footer, the file's magic after it
         pos = 0 if nested else 8
         while pos < len(data):
             if pos + 9 > len(data):
@@ -330,6 +332,9 @@ def scan(path: str | Path) -> tuple[list[RawMessage], bool]:
                     payload = memoryview(lz4.frame.decompress(payload))
                 elif compression:
                     raise ValueError(f"{path}: unsupported chunk compression {compression!r}")
+                crc = struct.unpack_from("<I", rec, 24)[0]
+                if check_crcs and crc and zlib.crc32(payload) != crc:
+                    raise _Truncated  # damaged: keep what came before it
                 walk(payload, True)
             elif op == _OP_SCHEMA:
                 (sid,) = struct.unpack_from("<H", rec, 0)
@@ -342,8 +347,8 @@ def scan(path: str | Path) -> tuple[list[RawMessage], bool]:
                 topic, q = _string(rec, 4)
                 enc, _ = _string(rec, q)
                 channels[cid] = (topic, sid, enc)
-            elif op in (_OP_DATA_END, _OP_FOOTER) and not nested:
-                return True
+            elif op == _OP_FOOTER and not nested:
+                return bytes(data[pos:]) == _MAGIC
         return False
 
     try:
@@ -406,6 +411,38 @@ def image_view(msg: RawMessage) -> np.ndarray:
     if encoding == "32FC1":
         return np.frombuffer(data, "<f4").reshape(height, width)
     raise ValueError(f"unsupported image encoding {encoding!r} (expected rgb8 or 32FC1)")
+
+
+def repair(src: str | Path, dst: str | Path) -> int:
+    """Write the messages of a damaged recording src that :func:`scan` recovers (CRCs checked) as a
+    complete recording dst (same topics, schemas, message encodings and times; zstd chunks; written
+    under a temporary name, then renamed). Returns the number of messages; ValueError when nothing is
+    recoverable."""
+    from mcap.writer import CompressionType, Writer
+
+    msgs, _ = scan(src, check_crcs=True)
+    if not msgs:
+        raise ValueError(f"{src}: not a readable MCAP recording (nothing recoverable)")
+    dst = Path(dst)
+    tmp = dst.with_name(dst.name + ".tmp")
+    schemas: dict[tuple[str, str, bytes], int] = {}
+    channels: dict[tuple[str, str, int], int] = {}
+    with open(tmp, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(library="edgegrasp repair")
+        for m in msgs:
+            sid = 0
+            if m.schema is not None:
+                key = (m.schema.name, m.schema.encoding, m.schema.data)
+                if key not in schemas:
+                    schemas[key] = w.register_schema(m.schema.name, m.schema.encoding, m.schema.data)
+                sid = schemas[key]
+            if (m.topic, m.encoding, sid) not in channels:
+                channels[(m.topic, m.encoding, sid)] = w.register_channel(m.topic, m.encoding, sid)
+            w.add_message(channels[(m.topic, m.encoding, sid)], m.log_time_ns, bytes(m.data), m.log_time_ns)
+        w.finish()
+    os.replace(tmp, dst)
+    return len(msgs)
 
 
 def recover(path: str | Path) -> tuple[list[tuple[str, str, int, bytes]], bool]:

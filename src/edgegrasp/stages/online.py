@@ -138,7 +138,10 @@ def stage_table(run: RunDir) -> bool:
     if run.is_done("table", key):
         return False
     intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
-    _, rgb, depth, _ = scene_frames(run)[0]
+    frames = scene_frames(run)
+    if not frames:
+        raise ValueError(f"{run.path('capture.mcap')}: no scene frame to model the table from (a recording cut short?)")
+    _, rgb, depth, _ = frames[0]
     path = atomic_write_text(
         run.path("table/table.json"), json.dumps(table_model(rgb, depth, intr).to_json_dict()) + "\n"
     )

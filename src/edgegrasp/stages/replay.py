@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import shutil
 import time
 from pathlib import Path
@@ -76,24 +77,47 @@ def _config(stage: str, sets: dict[str, dict[str, Any]], **base: Any) -> Any:
     return cls(**(base | sets.get(stage, {})))
 
 
-def _source_recordings(src: RunDir) -> tuple[list[Path], bool]:
-    """The recordings to replay and whether any was truncated (then its readable prefix is used)."""
-    from edgegrasp.recording.mcap_io import recover, summary_counts
+def _damaged_recordings(src: RunDir) -> dict[Path, int]:
+    """The run's damaged recordings -> how many messages are recoverable from each (then that prefix is
+    replayed and the run is partial). capture.mcap and handeye_capture.mcap are read whole with their
+    chunk CRCs checked (a stage reads them whole anyway) and must keep something; a trial's capture is
+    judged by its summary (its frame is read once, later; an unreadable one fails only its trial).
+    ValueError naming a missing or wholly unreadable capture."""
+    from edgegrasp.recording.mcap_io import scan, summary_counts
 
-    needed = [src.path("capture.mcap"), src.path("handeye_capture.mcap")]
-    for p in needed:
+    def recoverable(p: Path, check_crcs: bool) -> tuple[int, bool]:
+        try:
+            msgs, complete = scan(p, check_crcs)
+        except ValueError:  # not MCAP at all
+            return 0, False
+        return len(msgs), complete
+
+    damaged: dict[Path, int] = {}
+    for p in (src.path("capture.mcap"), src.path("handeye_capture.mcap")):
         if not p.is_file():
             raise ValueError(f"{src.root}: {p.name} is missing; nothing to replay")
-    partial = False
-    for p in [*needed, *sorted(src.root.glob("trials/trial_*/capture.mcap"))]:
+        n, complete = recoverable(p, True)
+        if n == 0:
+            raise ValueError(f"{p}: not a readable MCAP recording (nothing recoverable)")
+        if not complete:
+            damaged[p] = n
+    for p in sorted(src.root.glob("trials/trial_*/capture.mcap")):
         try:
             summary_counts(p)
         except Exception:  # any unreadable summary means a damaged file
-            msgs, _ = recover(p)
-            if not msgs:
-                raise ValueError(f"{p}: not a readable MCAP recording (nothing recoverable)") from None
-            partial = True
-    return needed, partial
+            damaged[p] = recoverable(p, True)[0]
+    return damaged
+
+
+def _place(src: Path, dst: Path, damaged: dict[Path, int]) -> None:
+    """dst becomes the recording src: linked (or copied), or, when damaged, its recoverable messages
+    re-written as a complete recording; nothing when none is recoverable."""
+    from edgegrasp.recording.mcap_io import repair
+
+    if src not in damaged:
+        _link_or_copy(src, dst)
+    elif damaged[src] > 0:
+        repair(src, dst)
 
 
 def replay(
@@ -105,24 +129,52 @@ def replay(
 ) -> dict:
     """Replay src_dir into out (a new run directory); returns the report (also out/replay.json).
     figures: each trial's perception overlay and joint-curve plot (PNG; ~140 ms per trial, against
-    ~11 ms for the rest of a replayed trial)."""
+    ~7 ms for the rest of a replayed trial).
+
+    The run is built under a temporary name beside out and renamed when complete: a failed replay
+    leaves nothing, and a previous replay at out stays until the new one replaces it. An existing out
+    that is not an edgegrasp run is refused, never deleted."""
+    src = RunDir.open(src_dir)
+    out = Path(out)
+    if out.resolve() == src.root.resolve():
+        raise ValueError("--out must differ from the run being replayed")
+    if out.exists() and not (out / "meta" / "info.json").is_file() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"--out {out} exists and is not an edgegrasp run; refusing to replace it")
+    damaged = _damaged_recordings(src)
+    tmp = out.parent / f".{out.name}.replaying"
+    if tmp.exists():  # left by a replay that was killed
+        shutil.rmtree(tmp)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        report = _replay_into(src, tmp, damaged, sets or {}, execute, figures) | {"out": str(out)}
+        atomic_write_text(tmp / "replay.json", json.dumps(report, indent=2, default=str) + "\n")
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except ValueError as exc:  # bad input: named by the source run's files, not the temporary copy's
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise ValueError(str(exc).replace(str(tmp), str(src.root))) from None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return report
+
+
+def _replay_into(
+    src: RunDir, out: Path, damaged: dict[Path, int], sets: dict[str, dict[str, Any]], execute: bool, figures: bool
+) -> dict:
+    """Every replayed stage into the new run directory out; the report (without "out")."""
+    from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.stages.calibrate import calibrate_run
     from edgegrasp.stages.handeye import handeye_run
-    from edgegrasp.stages.online import OnlineConfig, stage_table, write_summary
+    from edgegrasp.stages.online import OnlineConfig, stage_table, stage_workspace, write_summary
     from edgegrasp.stages.perceive import perceive_run
 
-    sets = sets or {}
-    src = RunDir.open(src_dir)
-    if Path(out).resolve() == src.root.resolve():
-        raise ValueError("--out must differ from the run being replayed")
-    inputs, partial = _source_recordings(src)
     scenario = Scenario.from_json_dict(src.info["scenario"])
     t_start = time.perf_counter()
-    if Path(out).exists():
-        shutil.rmtree(out)
     run = RunDir.create(out, scenario.to_json_dict())
-    for p in inputs:
-        _link_or_copy(p, run.path(p.name))
+    for name in ("capture.mcap", "handeye_capture.mcap"):
+        _place(src.path(name), run.path(name), damaged)
     run.register("capture", [run.path("capture.mcap")])
     run.register("handeye_capture", [run.path("handeye_capture.mcap")])
     timings: dict[str, float] = {}
@@ -135,37 +187,31 @@ def replay(
 
     timed("calibrate", calibrate_run, run.root, _config("calibrate", sets))
     timed("table", stage_table, run)
-    from edgegrasp.camera.calibration import CameraIntrinsics
-
     intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
     timed("handeye", handeye_run, str(run.root), _config("handeye", sets, setup="eye-to-hand",
                                                           intrinsics_std=intr.pinhole_std()))  # fmt: skip
-    from edgegrasp.stages.online import stage_workspace
-
     timed("workspace", stage_workspace, run, OnlineConfig().workspace_samples)
     seg_cfg = _config("perceive", sets)
     timed("perceive", perceive_run, str(run.root), seg_cfg)
     plan_cfg = _config("plan", sets)
     t0 = time.perf_counter()
     if execute:
-        rows = _resimulate_trials(src, run, seg_cfg, plan_cfg)
+        rows = _resimulate_trials(src, run, damaged, seg_cfg, plan_cfg)
     else:
-        rows = _replan_trials(src, run, scenario, seg_cfg, plan_cfg, figures)
+        rows = _replan_trials(src, run, damaged, scenario, seg_cfg, plan_cfg, figures)
     timings["trials"] = time.perf_counter() - t0
     if rows:
         write_summary(run, rows)
-    report = {
+    return {
         "source": str(src.root),
-        "out": str(run.root),
         "settings": sets,
         "execute": execute,
-        "partial": partial,
+        "partial": bool(damaged),
+        "damaged": {str(p.relative_to(src.root)): f"{n} messages recovered" for p, n in damaged.items()},
         "trials": len(rows),
         "seconds": timings | {"total": time.perf_counter() - t_start},
         "diff": diff_runs(src, run),
     }
-    atomic_write_text(run.path("replay.json"), json.dumps(report, indent=2, default=str) + "\n")
-    return report
 
 
 @dataclasses.dataclass(frozen=True)
@@ -201,11 +247,20 @@ def read_trial_capture(path: Path) -> TrialCapture | None:
     return TrialCapture(sc, rgb, depth, first["/capture/frame"], first.get("/robot/joint_state"))
 
 
+def _trial_frame(path: Path) -> tuple[TrialCapture | None, str]:
+    """(the trial's recorded frame, "") or (None, why there is none): a bad trial fails alone."""
+    if not path.is_file():
+        return None, "the trial's capture is unreadable (nothing recoverable)"
+    try:
+        cap = read_trial_capture(path)
+    except Exception as exc:  # a damaged payload: whatever the decoders raise
+        return None, f"the trial's capture is unreadable: {type(exc).__name__}: {exc}"
+    return (cap, "") if cap is not None else (None, "no frame in the trial's capture")
+
+
 def _link_or_copy(src: Path, dst: Path) -> None:
     """dst becomes the recording src: a hard link (recordings are never modified once closed: written
     under a temporary name and renamed), or a copy across file systems."""
-    import os
-
     dst.unlink(missing_ok=True)
     try:
         os.link(src, dst)
@@ -213,18 +268,19 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         shutil.copyfile(src, dst)
 
 
-def _trial_folders(src: RunDir, run: RunDir):  # type: ignore[no-untyped-def]
-    """(trial number, recorded capture, the replay's trial folder with the capture copied, source row)."""
+def _trial_folders(src: RunDir, run: RunDir, damaged: dict[Path, int]):  # type: ignore[no-untyped-def]
+    """(trial number, the replay's trial folder with the capture placed, source row)."""
     for trial_cap in sorted(src.root.glob("trials/trial_*/capture.mcap")):
         name = trial_cap.parent.name
         folder = run.path(f"trials/{name}")
         folder.mkdir(parents=True, exist_ok=True)
-        _link_or_copy(trial_cap, folder / "capture.mcap")
+        _place(trial_cap, folder / "capture.mcap", damaged)
         res = trial_cap.parent / "result.json"
         yield int(name.split("_")[1]), folder, json.loads(res.read_text()) if res.is_file() else {}
 
 
-def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_cfg, figures: bool) -> list[dict]:  # type: ignore[no-untyped-def]
+def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario: Scenario, seg_cfg, plan_cfg,  # type: ignore[no-untyped-def]
+                   figures: bool) -> list[dict]:  # fmt: skip
     """Perceive and plan every recorded trial frame again, without simulating: one PyBullet world for
     the whole replay (torso and table) serves the collision check, with each trial's objects as
     collision shapes at their recorded poses (no bodies) and the robot's joints at their recorded
@@ -253,11 +309,11 @@ def _replan_trials(src: RunDir, run: RunDir, scenario: Scenario, seg_cfg, plan_c
         X_BW = inv_X(scenario.X_WB)
         t = scenario.table  # the table as a primitive, like the objects: no body is queried
         table = ShapeAt.at("box", t.box_size_m, scenario.X_WB @ make_X(np.eye(3), np.array(t.box_centre_B_m)))
-        for trial, folder, src_row in _trial_folders(src, run):
+        for trial, folder, src_row in _trial_folders(src, run, damaged):
             t_trial = time.perf_counter()
-            cap = read_trial_capture(folder / "capture.mcap")
+            cap, why = _trial_frame(folder / "capture.mcap")
             if cap is None:
-                rows.append({"trial": trial, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
+                rows.append({"trial": trial, "failure_stage": "replay", "reason": why})
                 continue
             specs = {o.name: o for o in cap.scenario.objects}
             truth, placed = {}, {}
@@ -298,16 +354,16 @@ def _ready_torso(cell, inp) -> dict[str, float]:  # type: ignore[no-untyped-def]
     return out | {"right_finger_left_joint": half, "right_finger_right_joint": half}
 
 
-def _resimulate_trials(src: RunDir, run: RunDir, seg_cfg, plan_cfg) -> list[dict]:  # type: ignore[no-untyped-def]
+def _resimulate_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], seg_cfg, plan_cfg) -> list[dict]:  # type: ignore[no-untyped-def]
     """Every recorded trial frame perceived, planned and executed again in a PyBullet cell built from
     the trial's recorded scene."""
     from edgegrasp.stages.online import OnlineConfig, _execute_trial
 
     rows: list[dict] = []
-    for trial, folder, src_row in _trial_folders(src, run):
-        cap = read_trial_capture(folder / "capture.mcap")
+    for trial, folder, src_row in _trial_folders(src, run, damaged):
+        cap, why = _trial_frame(folder / "capture.mcap")
         if cap is None:
-            rows.append({"trial": trial, "failure_stage": "replay", "reason": "no frame in the trial's capture"})
+            rows.append({"trial": trial, "failure_stage": "replay", "reason": why})
             continue
         row = {"trial": trial} | _execute_trial(run, cap.scenario, OnlineConfig(), folder, frame=(cap.rgb, cap.depth_m),
                                                 execute=True, seg_cfg=seg_cfg, plan_cfg=plan_cfg)  # fmt: skip
@@ -376,6 +432,9 @@ def diff_runs(a: RunDir, b: RunDir) -> dict:
         rep["plan"] = {}
         for t in sorted(set(ra) & set(rb)):
             d: dict = {}
+            if rb[t].get("failure_stage") == "replay":  # its frame could not be read: nothing to compare
+                rep["plan"][f"trial_{t}"] = {"replayed": {"changed": True, "note": rb[t].get("reason", "")}}
+                continue
             for k in ("target", "pos_err_mm", "yaw_err_deg", "planned", "q_grasp_rad", "candidates_tried", "success"):
                 if k in ra[t] and k in rb[t] and ra[t][k] is not None and rb[t][k] is not None:
                     _cmp(d, k, ra[t][k], rb[t][k])
