@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from edgegrasp.atomic import atomic_write_text
+from edgegrasp.atomic import atomic_write_text, output_dir
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.scenario import Scenario
 
@@ -141,22 +141,14 @@ def replay(
     if out.exists() and not (out / "meta" / "info.json").is_file() and (not out.is_dir() or any(out.iterdir())):
         raise ValueError(f"--out {out} exists and is not an edgegrasp run; refusing to replace it")
     damaged = _damaged_recordings(src)
-    tmp = out.parent / f".{out.name}.replaying"
-    if tmp.exists():  # left by a replay that was killed
-        shutil.rmtree(tmp)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_name = ""
     try:
-        report = _replay_into(src, tmp, damaged, sets or {}, execute, figures) | {"out": str(out)}
-        atomic_write_text(tmp / "replay.json", json.dumps(report, indent=2, default=str) + "\n")
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
+        with output_dir(out) as tmp:
+            tmp_name = str(tmp)
+            report = _replay_into(src, tmp, damaged, sets or {}, execute, figures) | {"out": str(out)}
+            atomic_write_text(tmp / "replay.json", json.dumps(report, indent=2, default=str) + "\n")
     except ValueError as exc:  # bad input: named by the source run's files, not the temporary copy's
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise ValueError(str(exc).replace(str(tmp), str(src.root))) from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        raise ValueError(str(exc).replace(tmp_name, str(src.root)) if tmp_name else str(exc)) from None
     return report
 
 
