@@ -296,9 +296,9 @@ def scan(path: str | Path, check_crcs: bool = False) -> tuple[list[RawMessage], 
     the damage). Walks the records (MCAP spec: opcode u8, length u64 LE, content) from the header to
     the footer, decompressing chunks (zstd, lz4); does not need the summary.
 
-    Why not the mcap library's readers: on a 2 MB frame they cost ~2 ms of Python-level record
-    reading and copies, where one ``read`` and views cost ~0.5 ms. ValueError when the file is not an
-    MCAP recording."""
+    Why not the mcap library's readers: their Python-level record reading and payload copies make a
+    640 x 480 RGB-D trial capture ~1.9x slower to read (`benchmarks/run.py --only replay`), and they
+    need the summary. ValueError when the file is not an MCAP recording."""
     buf = memoryview(Path(path).read_bytes())
     if bytes(buf[:8]) != _MAGIC:
         raise ValueError(f"{path}: not an MCAP file (bad magic)")
@@ -353,8 +353,8 @@ def scan(path: str | Path, check_crcs: bool = False) -> tuple[list[RawMessage], 
 
     try:
         complete = walk(buf, False)
-    except (_Truncated, struct.error, KeyError, zstandard.ZstdError, RuntimeError):
-        complete = False  # a record cut short (or a message before its channel): keep the prefix
+    except (_Truncated, struct.error, KeyError, UnicodeDecodeError, zstandard.ZstdError, RuntimeError):
+        complete = False  # a record cut short or garbled (or a message before its channel): keep the prefix
     return out, complete
 
 
