@@ -6,7 +6,6 @@ listed with its reason and does not stop the others.
 from __future__ import annotations
 
 import time
-import traceback
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +49,7 @@ def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: boo
         row |= {
             "ok": True,
             "partial": bool(rep["partial"]),
-            "trials": len(trials),
+            "trials": int(rep["trials"]),  # every recorded trial, replayed or failed (a damaged capture)
             "planned": sum(bool(t.get("planned")) for t in trials),
             "calibration_rms_px": float(cal["rms_px"]),
             "handeye_rms_px": float(he["reprojection_rms_px"]),
@@ -61,9 +60,7 @@ def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: boo
         row["reason"] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     except Exception as exc:  # a bug on one recording must not stop the batch: listed with its reason
         row["reason"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
-        row["traceback"] = traceback.format_exc(limit=3)
     row["seconds"] = time.perf_counter() - t0
-    row.pop("traceback", None)
     return row
 
 
