@@ -195,3 +195,15 @@ def test_batch_cli_on_a_process_pool(dataset, tmp_path):
                        capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     _check(tmp_path / "out")
+
+
+def test_replay_with_execute_resimulates_the_grasp_as_recorded(tmp_path):
+    """--execute: the trial is planned and executed again in a cell built from its recorded scene;
+    the plan and the outcome are the recording's."""
+    rep = replay(SAMPLE, tmp_path / "r", execute=True, figures=False)
+    assert rep["execute"] and rep["diff"]["plan"]["identical"], rep["diff"]["plan"]
+    a = json.loads((SAMPLE / "trials" / "trial_000" / "result.json").read_text())
+    b = json.loads((tmp_path / "r" / "trials" / "trial_000" / "result.json").read_text())
+    assert b["success"] is True and b["success"] == a["success"] and b["source_success"] == a["success"]
+    assert b["q_grasp_rad"] == a["q_grasp_rad"] and b["lift_m"] == a["lift_m"]
+    assert (tmp_path / "r" / "trials" / "trial_000" / "execution.mcap").is_file()
