@@ -38,6 +38,19 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     return path
 
 
+def atomic_write_png(path: str | Path, fig, dpi: int = 100) -> Path:  # type: ignore[no-untyped-def]
+    """A matplotlib figure as a PNG at path, written atomically, then closed. No software or date in
+    the file's metadata: the same figure gives the same bytes."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
 def new_output_dir(final: Path) -> Path:
     """A fresh temporary folder beside ``final`` (same file system, so the final rename is atomic)."""
     final = Path(final)

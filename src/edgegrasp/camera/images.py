@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from edgegrasp.atomic import atomic_write_bytes, output_dir
+from edgegrasp.atomic import atomic_write_bytes, atomic_write_png, output_dir
 from edgegrasp.camera.board import BoardSpec, detect
 from edgegrasp.camera.calibration import CalibrationConfig, CameraIntrinsics, View, calibrate
 
@@ -121,12 +121,7 @@ def write_report(
     a2.set_title("reprojection residuals")
     a2.grid(alpha=0.3)
     fig.tight_layout()
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    plt.close(fig)
-    atomic_write_bytes(folder / "reprojection_errors.png", buf.getvalue())
+    atomic_write_png(folder / "reprojection_errors.png", fig)
     rejected = dict(intr.views_rejected)
     names_all = sorted({*greys, *rejected})
     table = pa.table(

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from edgegrasp.atomic import atomic_write_png
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.perception.pose import locate
 from edgegrasp.perception.segment import SegmentConfig, segment, table_model
@@ -262,5 +263,4 @@ def plot_sweep(summary: list[dict], path) -> None:  # type: ignore[no-untyped-de
         a.grid(alpha=0.3)
     fig.suptitle("perception robustness (simulation, estimated calibration)")
     fig.tight_layout()
-    fig.savefig(path, dpi=100, metadata={"Software": None})
-    plt.close(fig)
+    atomic_write_png(path, fig)

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from edgegrasp import __version__
-from edgegrasp.atomic import atomic_write_bytes, atomic_write_text, output_dir
+from edgegrasp.atomic import atomic_write_bytes, atomic_write_png, atomic_write_text, output_dir
 from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.scenario import Scenario, grasp_reachable, place_objects
@@ -478,8 +478,7 @@ def _write_joint_curves(out: Path, plan) -> None:  # type: ignore[no-untyped-def
     ax.legend(ncol=3, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "joint_curves.png", dpi=100, metadata={"Software": None})
-    plt.close(fig)
+    atomic_write_png(out / "joint_curves.png", fig)
 
 
 def write_summary(run: RunDir, rows: list[dict]) -> Path:

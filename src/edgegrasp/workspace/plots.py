@@ -6,7 +6,6 @@ curves, the dual-arm overlap with the torso, and the grasp-reachability map.
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import matplotlib
@@ -16,17 +15,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
 
-from edgegrasp.atomic import atomic_write_bytes
+from edgegrasp.atomic import atomic_write_png
 from edgegrasp.workspace.analysis import WorkspaceAnalysis
-
-_PNG_META = {"Software": None}  # no version or date in the file: same inputs, same bytes
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, metadata=_PNG_META)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_png(path, fig, dpi=110)
 
 
 def _circle(ax: plt.Axes, r: float, cx: float = 0.0, cy: float = 0.0, **kw: object) -> None:
