@@ -5,12 +5,14 @@ Dask cluster through prefect-dask; one failing recording is listed, not fatal)."
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
+from prefect.futures import PrefectFuture
 from prefect.task_runners import ProcessPoolTaskRunner
 
 from edgegrasp.stages.batch import list_recordings, replay_one, write_batch_summary
@@ -38,23 +40,53 @@ def replay_task(src: str, out: str, sets: dict, execute: bool, figures: bool, na
     return replay_one(src, out, sets, execute, figures)
 
 
+def bounded_map(submit: Callable[[Any], PrefectFuture], items: list[Any], limit: int | None) -> list[Any]:
+    """submit(item) for every item with at most `limit` futures in flight (None: no limit), results in
+    the items' order. The window advances in order: item k + limit is submitted once item k is done."""
+    if limit is not None and limit < 1:
+        raise ValueError(f"the concurrency limit must be at least 1, got {limit}")
+    window = len(items) if limit is None else limit
+    futures = [submit(x) for x in items[:window]]
+    results = []
+    for k in range(len(items)):
+        results.append(futures[k].result())
+        if k + window < len(items):
+            futures.append(submit(items[k + window]))
+    return results
+
+
 def batch_rows(
-    dataset: str, out: str, sets: list[str] | None = None, execute: bool = False, figures: bool = True
+    dataset: str,
+    out: str,
+    sets: list[str] | None = None,
+    execute: bool = False,
+    figures: bool = True,
+    limit: int | None = None,
 ) -> list[dict]:
-    """Map the replay over the dataset with the flow's task runner; rows in dataset order."""
+    """Map the replay over the dataset with the flow's task runner, at most `limit` recordings at once;
+    rows in dataset order."""
     runs = list_recordings(dataset)
     parsed = parse_sets(sets or [])
-    futures = [replay_task.submit(str(r), str(Path(out) / r.name), parsed, execute, figures, r.name) for r in runs]
-    return [f.result() for f in futures]
+
+    def submit(r: Path) -> PrefectFuture:
+        return replay_task.submit(str(r), str(Path(out) / r.name), parsed, execute, figures, r.name)
+
+    return bounded_map(submit, runs, limit)
 
 
 @flow(name="batch")
 def batch_flow(
-    dataset: str, out: str, sets: list[str] | None = None, execute: bool = False, figures: bool = True
+    dataset: str,
+    out: str,
+    sets: list[str] | None = None,
+    execute: bool = False,
+    figures: bool = True,
+    limit: int | None = None,
 ) -> dict:
-    """Replay every recording of dataset into out/<name>/ and write out/batch_summary.parquet. Run it
-    with_options(task_runner=...) to choose the pool (see edgegrasp.stages.batch / the CLI)."""
-    rows = batch_rows(dataset, out, sets, execute, figures)
+    """Replay every recording of dataset into out/<name>/ (at most `limit` at once; None: as many as
+    the task runner takes) and write out/batch_summary.parquet. Run it with_options(task_runner=...)
+    to choose the pool (see edgegrasp.stages.batch / the CLI)."""
+    rows = batch_rows(dataset, out, sets, execute, figures, limit)
     path = write_batch_summary(out, rows)
     failed = [r for r in rows if not r["ok"]]
     lines = [f"# batch `{dataset}`", "", f"{len(rows) - len(failed)}/{len(rows)} recordings replayed", "",
@@ -68,7 +100,8 @@ def batch_flow(
 
 def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None = None,
               sets: list[str] | None = None, execute: bool = False, figures: bool = True) -> dict:  # fmt: skip
-    """The batch flow on a local process pool of `workers`, or on the Dask cluster at dask_address."""
+    """The batch flow on a local process pool of `workers`, or on the Dask cluster at dask_address with
+    at most `workers` recordings in flight."""
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
     list_recordings(dataset)  # a clear error before Prefect starts
@@ -93,7 +126,10 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
         started.start()
         os.environ["PREFECT_API_URL"] = started.api_url
     try:
-        return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute, figures)  # type: ignore[no-any-return]
+        # a local pool of `workers` is the limit itself; on a Dask cluster (shared, its size not ours)
+        # --workers bounds the recordings in flight
+        limit = workers if dask_address else None
+        return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute, figures, limit)  # type: ignore[no-any-return]
     finally:
         if started is not None:
             os.environ.pop("PREFECT_API_URL", None)

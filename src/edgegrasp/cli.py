@@ -549,7 +549,9 @@ def batch(
     out: Annotated[
         Path, typer.Option("--out", help="Output folder: one replayed run per recording + batch_summary.parquet.")
     ],
-    workers: Annotated[int, typer.Option(help="Local worker processes (also the concurrency limit).")] = 2,
+    workers: Annotated[
+        int, typer.Option(help="Local worker processes; with --dask-address, the most recordings in flight.")
+    ] = 2,
     dask_address: Annotated[
         str | None, typer.Option("--dask-address", help="Run on an existing Dask cluster, e.g. tcp://host:8786.")
     ] = None,

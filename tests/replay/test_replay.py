@@ -207,3 +207,36 @@ def test_replay_with_execute_resimulates_the_grasp_as_recorded(tmp_path):
     assert b["success"] is True and b["success"] == a["success"] and b["source_success"] == a["success"]
     assert b["q_grasp_rad"] == a["q_grasp_rad"] and b["lift_m"] == a["lift_m"]
     assert (tmp_path / "r" / "trials" / "trial_000" / "execution.mcap").is_file()
+
+
+def test_the_batch_concurrency_limit_bounds_the_tasks_in_flight(prefect_harness):
+    """bounded_map on a real Prefect thread pool of 4: with a limit of 2, never more than 2 tasks run
+    at once (and 2 do), results in the items' order; a limit below 1 is refused."""
+    import threading
+    import time
+
+    from prefect import flow, task
+    from prefect.cache_policies import NO_CACHE
+    from prefect.task_runners import ThreadPoolTaskRunner
+
+    from pipelines.replay import bounded_map
+
+    lock, state = threading.Lock(), {"now": 0, "most": 0}
+
+    @task(cache_policy=NO_CACHE)
+    def work(x: int) -> int:
+        with lock:
+            state["now"] += 1
+            state["most"] = max(state["most"], state["now"])
+        time.sleep(0.3)
+        with lock:
+            state["now"] -= 1
+        return x * x
+
+    @flow(task_runner=ThreadPoolTaskRunner(max_workers=4))
+    def mapped(limit: int) -> list[int]:
+        return bounded_map(work.submit, list(range(6)), limit)
+
+    assert mapped(2) == [0, 1, 4, 9, 16, 25] and state["most"] == 2
+    with pytest.raises(ValueError, match="at least 1"):
+        bounded_map(work.submit, [1], 0)
