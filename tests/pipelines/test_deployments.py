@@ -64,9 +64,10 @@ def prefect_server(tmp_path_factory):
 
 
 def test_workspace_and_grasp_deployments_run(prefect_server, online_run, tmp_path):
-    """Both deployments served by pipelines/serve.py, run with `prefect deployment run ... --watch`. The
-    grasp run reuses the online fixture's run directory: its calibrated stages and two trials are
-    skipped, the third trial is computed (perceive, plan, execute) under the deployment."""
+    """The four deployments served by pipelines/serve.py (workspace, grasp, replay, batch), run with
+    `prefect deployment run ... --watch`. The grasp run reuses the online fixture's run directory: its
+    calibrated stages and two trials are skipped, the third trial is computed (perceive, plan,
+    execute) under the deployment."""
     env = prefect_server
     serve_log = open(tmp_path / "serve.log", "w")
     serving = subprocess.Popen(
@@ -78,7 +79,7 @@ def test_workspace_and_grasp_deployments_run(prefect_server, online_run, tmp_pat
         deadline = time.time() + 120
         while True:  # wait until the deployment is registered
             ls = subprocess.run([PREFECT, "deployment", "ls"], env=env, capture_output=True, text=True)
-            if ("workspace/default" in ls.stdout and "replay/default" in ls.stdout) or time.time() > deadline:
+            if all(f"{d}/default" in ls.stdout for d in ("workspace", "replay", "batch")) or time.time() > deadline:
                 break
             time.sleep(1)
         run = subprocess.run(
@@ -107,6 +108,15 @@ def test_workspace_and_grasp_deployments_run(prefect_server, online_run, tmp_pat
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         report = json.loads((replay_out / "replay.json").read_text())
         assert all(d["identical"] for d in report["diff"].values())
+        batch_out = tmp_path / "batch"
+        run = subprocess.run(
+            [PREFECT, "deployment", "run", "batch/default", "--param", f"out={batch_out}",
+             "--param", f"dataset={REPO / 'recordings' / 'samples'}", "--param", "figures=false", "--watch"],
+            env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+        rows = pq.read_table(batch_out / "batch_summary.parquet").to_pylist()
+        assert [r["recording"] for r in rows] == ["sim_320x240"] and rows[0]["ok"] and rows[0]["identical_to_source"]
     finally:
         _stop(serving)
         serve_log.close()
