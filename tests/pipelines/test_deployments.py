@@ -63,7 +63,7 @@ def prefect_server(tmp_path_factory):
         log.close()
 
 
-def test_workspace_and_grasp_deployments_run(prefect_server, online_run, tmp_path):
+def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
     """The four deployments served by pipelines/serve.py (workspace, grasp, replay, batch), run with
     `prefect deployment run ... --watch`. The grasp run reuses the online fixture's run directory: its
     calibrated stages and two trials are skipped, the third trial is computed (perceive, plan,
