@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -24,6 +24,7 @@ from edgegrasp.frames import make_X
 from edgegrasp.perception.pose import Detection
 from edgegrasp.planning.trajectory import quintic
 from edgegrasp.robot.interface import JointTrajectory
+from edgegrasp.scenario import ObjectSpec, TableSpec
 
 
 @dataclass(frozen=True)
@@ -107,6 +108,22 @@ class ShapeAt:
 
 
 Obstacle = int | ShapeAt  # a body id, or a primitive at a pose
+
+
+def scene_obstacles(
+    objects: Sequence[ObjectSpec], X_WO: Mapping[str, np.ndarray], table: TableSpec, X_WB: np.ndarray
+) -> tuple[dict[str, ShapeAt], ShapeAt]:
+    """A scene's collision primitives in W: each ObjectSpec (box or cylinder) at its pose X_WO (4, 4)
+    by name, and the TableSpec's top as a box (axes along B). The online trial (poses read from the
+    simulation) and its replay (the same poses, recorded) check against the same primitives."""
+    from edgegrasp.frames import make_X
+
+    placed = {
+        o.name: ShapeAt.at("box" if o.kind == "box" else "cylinder", o.size_m, X_WO[o.name])
+        for o in objects
+        if o.name in X_WO
+    }
+    return placed, ShapeAt.at("box", table.box_size_m, X_WB @ make_X(np.eye(3), np.array(table.box_centre_B_m)))
 
 
 class CollisionChecker:

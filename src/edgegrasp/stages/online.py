@@ -312,7 +312,7 @@ def _execute_trial(
     import pybullet as pb
 
     from edgegrasp.frames import X_from_pybullet
-    from edgegrasp.planning.grasp import CollisionChecker, PlanConfig
+    from edgegrasp.planning.grasp import CollisionChecker, PlanConfig, scene_obstacles
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.robot.sim import PyBulletArm
     from edgegrasp.sim.cell import Cell, add_noise
@@ -353,7 +353,10 @@ def _execute_trial(
         link_ids = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
         pcfg = plan_cfg or PlanConfig(grip_force_N=cfg.grip_force_N)
         checker = CollisionChecker(cell.client, cell.robot, robot.joints, link_ids, pcfg.collision_margin_m)
-        fields, dets, plan = perceive_and_plan(inp, rgb, depth, truth, sc.objects, (checker, cell.objects, cell.table),
+        X_WO = {n: X_from_pybullet(*pb.getBasePositionAndOrientation(b, physicsClientId=cell.client))
+                for n, b in cell.objects.items()}  # fmt: skip
+        placed, table = scene_obstacles(sc.objects, X_WO, sc.table, X_WB)  # as its replay will check them
+        fields, dets, plan = perceive_and_plan(inp, rgb, depth, truth, sc.objects, (checker, placed, table),
                                                robot.joint_state().q_rad, seg_cfg, pcfg)  # fmt: skip
         row |= fields
         atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(rgb, dets))[1].tobytes())

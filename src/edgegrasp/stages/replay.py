@@ -280,8 +280,8 @@ def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario:
     import cv2
 
     from edgegrasp.atomic import atomic_write_bytes
-    from edgegrasp.frames import inv_X, make_X
-    from edgegrasp.planning.grasp import CollisionChecker, ShapeAt
+    from edgegrasp.frames import inv_X
+    from edgegrasp.planning.grasp import CollisionChecker, scene_obstacles
     from edgegrasp.sim.cell import Cell
     from edgegrasp.stages.online import (
         TrialInputs,
@@ -299,22 +299,18 @@ def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario:
         links = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
         checker = CollisionChecker(cell.client, cell.robot, joints, links, plan_cfg.collision_margin_m)
         X_BW = inv_X(scenario.X_WB)
-        t = scenario.table  # the table as a primitive, like the objects: no body is queried
-        table = ShapeAt.at("box", t.box_size_m, scenario.X_WB @ make_X(np.eye(3), np.array(t.box_centre_B_m)))
         for trial, folder, src_row in _trial_folders(src, run, damaged):
             t_trial = time.perf_counter()
             cap, why = _trial_frame(folder / "capture.mcap")
             if cap is None:
                 rows.append({"trial": trial, "failure_stage": "replay", "reason": why})
                 continue
-            specs = {o.name: o for o in cap.scenario.objects}
-            truth, placed = {}, {}
-            for o in cap.frame["objects"]:
-                X_WO = np.array(o["X_WO"])
-                spec = specs[o["name"]]
-                placed[o["name"]] = ShapeAt.at("box" if spec.kind == "box" else "cylinder", spec.size_m, X_WO)
-                X_BO = X_BW @ X_WO  # as the online trial measured it (X_WO is PyBullet's pose at the frame)
-                truth[o["name"]] = (X_BO[:3, 3].copy(), math.atan2(X_BO[1, 0], X_BO[0, 0]))
+            X_WO = {o["name"]: np.array(o["X_WO"]) for o in cap.frame["objects"]}  # PyBullet's, at the frame
+            placed, table = scene_obstacles(cap.scenario.objects, X_WO, cap.scenario.table, scenario.X_WB)
+            truth = {}
+            for name, X in X_WO.items():
+                X_BO = X_BW @ X  # as the online trial measured it
+                truth[name] = (X_BO[:3, 3].copy(), math.atan2(X_BO[1, 0], X_BO[0, 0]))
             if cap.joint_state is not None:
                 set_torso_joints(cell, cap.joint_state["torso_joints"])
                 q_start = np.array(cap.joint_state["q_rad"])
