@@ -341,7 +341,8 @@ def _execute_trial(
         robot.enable()
         robot.reset()
         robot.wait(0.3)  # objects settle on the table
-        truth = _object_poses_B(cell, X_WB)
+        X_WO = object_poses_W(cell)  # at rest: the poses the frame shows, the planner avoids, replay reads
+        truth = truth_B(X_WO, X_WB)
         if frame is None:
             t0 = time.perf_counter()
             f = add_noise(cell.render(), sc, rng)
@@ -353,8 +354,6 @@ def _execute_trial(
         link_ids = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
         pcfg = plan_cfg or PlanConfig(grip_force_N=cfg.grip_force_N)
         checker = CollisionChecker(cell.client, cell.robot, robot.joints, link_ids, pcfg.collision_margin_m)
-        X_WO = {n: X_from_pybullet(*pb.getBasePositionAndOrientation(b, physicsClientId=cell.client))
-                for n, b in cell.objects.items()}  # fmt: skip
         placed, table = scene_obstacles(sc.objects, X_WO, sc.table, X_WB)  # as its replay will check them
         fields, dets, plan = perceive_and_plan(inp, rgb, depth, truth, sc.objects, (checker, placed, table),
                                                robot.joint_state().q_rad, seg_cfg, pcfg)  # fmt: skip
@@ -435,17 +434,24 @@ def _write_trial_capture(path: Path, sc: Scenario, frame, cell, robot, compressi
         rec.record("/capture/frame", {"index": 0, "kind": "scene", "X_WK": None, "objects": objects}, 0, FRAME_SCHEMA)
 
 
-def _object_poses_B(cell, X_WB: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:  # type: ignore[no-untyped-def]
-    """{object: (p_BO (3,) m, yaw about z_B rad)} from the simulation (after settling)."""
+def object_poses_W(cell) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    """{object: X_WO (4, 4)} from the simulation (after settling)."""
     import pybullet as pb
 
-    from edgegrasp.frames import X_from_pybullet, inv_X
+    from edgegrasp.frames import X_from_pybullet
 
-    out = {}
+    return {name: X_from_pybullet(*pb.getBasePositionAndOrientation(body, physicsClientId=cell.client))
+            for name, body in cell.objects.items()}  # fmt: skip
+
+
+def truth_B(X_WO: dict[str, np.ndarray], X_WB: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:
+    """{object: (p_BO (3,) m, yaw about z_B rad)} of poses X_WO: what perception is measured against."""
+    from edgegrasp.frames import inv_X
+
     X_BW = inv_X(X_WB)
-    for name, body in cell.objects.items():
-        pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=cell.client)
-        X_BO = X_BW @ X_from_pybullet(pos, quat)
+    out = {}
+    for name, X in X_WO.items():
+        X_BO = X_BW @ X
         out[name] = (X_BO[:3, 3].copy(), math.atan2(X_BO[1, 0], X_BO[0, 0]))
     return out
 

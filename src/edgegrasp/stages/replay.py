@@ -280,7 +280,6 @@ def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario:
     import cv2
 
     from edgegrasp.atomic import atomic_write_bytes
-    from edgegrasp.frames import inv_X
     from edgegrasp.planning.grasp import CollisionChecker, scene_obstacles
     from edgegrasp.sim.cell import Cell
     from edgegrasp.stages.online import (
@@ -289,6 +288,7 @@ def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario:
         empty_row,
         perceive_and_plan,
         set_torso_joints,
+        truth_B,
     )
     from edgegrasp.stages.perceive import overlay
 
@@ -298,7 +298,6 @@ def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario:
         joints = [cell.joint_index[f"right_{n}"] for n in inp.arm.spec.joint_names]  # type: ignore[attr-defined]
         links = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
         checker = CollisionChecker(cell.client, cell.robot, joints, links, plan_cfg.collision_margin_m)
-        X_BW = inv_X(scenario.X_WB)
         for trial, folder, src_row in _trial_folders(src, run, damaged):
             t_trial = time.perf_counter()
             cap, why = _trial_frame(folder / "capture.mcap")
@@ -307,10 +306,7 @@ def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario:
                 continue
             X_WO = {o["name"]: np.array(o["X_WO"]) for o in cap.frame["objects"]}  # PyBullet's, at the frame
             placed, table = scene_obstacles(cap.scenario.objects, X_WO, cap.scenario.table, scenario.X_WB)
-            truth = {}
-            for name, X in X_WO.items():
-                X_BO = X_BW @ X  # as the online trial measured it
-                truth[name] = (X_BO[:3, 3].copy(), math.atan2(X_BO[1, 0], X_BO[0, 0]))
+            truth = truth_B(X_WO, scenario.X_WB)  # as the online trial measured it
             if cap.joint_state is not None:
                 set_torso_joints(cell, cap.joint_state["torso_joints"])
                 q_start = np.array(cap.joint_state["q_rad"])
