@@ -18,7 +18,6 @@ import math
 import numpy as np
 
 from edgegrasp.arm.spec import ArmSpec
-from edgegrasp.frames import inv_X
 
 _TOL = 1e-10
 _I3 = np.eye(3)
@@ -128,8 +127,7 @@ class ClosedFormIK:
         w, qp = spec.omega, spec.q_points_m
         self._w = [_vec(w[j]) for j in range(6)]
         self._s = _vec(qp[0])
-        M_inv = inv_X(spec.M_G)
-        self._p_GF = _vec(M_inv[:3, :3] @ spec.p_BF_home_m + M_inv[:3, 3])
+        self._p_GF = _vec(spec.p_GF_m)
         self._M_rows = [_vec(row) for row in spec.M_G[:3, :3]]
         u = spec.p_BF_home_m - qp[3]
         v = qp[0] - qp[3]

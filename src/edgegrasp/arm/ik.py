@@ -23,7 +23,7 @@ import pinocchio as pin
 
 from edgegrasp.arm.analytic import cross3
 from edgegrasp.arm.model import ArmModel
-from edgegrasp.frames import inv_X, make_X, pin_from_X, pose_error
+from edgegrasp.frames import make_X, pin_from_X, pose_error
 
 IkMode = Literal["pose", "position"]
 IkMethod = Literal["auto", "dls"]
@@ -112,16 +112,6 @@ def _check_target(X_target: np.ndarray) -> np.ndarray:
 
 
 _I6 = np.eye(6)
-_P_GF: dict[int, np.ndarray] = {}
-
-
-def _p_GF(spec) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """The wrist centre F in G (3,) m: constant for an arm (M_G^-1 p_BF_home), computed once per spec."""
-    key = id(spec)
-    if key not in _P_GF:
-        M_inv = inv_X(spec.M_G)
-        _P_GF[key] = M_inv[:3, :3] @ spec.p_BF_home_m + M_inv[:3, 3]
-    return _P_GF[key]
 
 
 def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None:
@@ -133,7 +123,7 @@ def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None
     spec = arm.spec
     shoulder = spec.q_points_m[0]
     if mode == "pose":
-        p_BF = X_target[:3, :3] @ _p_GF(spec) + X_target[:3, 3]
+        p_BF = X_target[:3, :3] @ spec.p_GF_m + X_target[:3, 3]
         d = p_BF - shoulder
         r = math.sqrt(float(d @ d))
         if r > spec.reach_m + 1e-9:

@@ -6,6 +6,7 @@ planner) reads these numbers from an :class:`ArmSpec`; nothing re-types them.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -15,6 +16,7 @@ from typing import Literal
 import numpy as np
 
 from edgegrasp.arm.screw import screw_axis_revolute
+from edgegrasp.frames import inv_X
 
 Side = Literal["right", "left"]
 SIDES: tuple[Side, ...] = ("right", "left")
@@ -112,6 +114,14 @@ class ArmSpec:
             raise ValueError("ArmSpec.omega rows must be unit vectors")
         if np.any(self.limits_rad[:, 0] >= self.limits_rad[:, 1]):
             raise ValueError("ArmSpec.limits_rad: every lower limit must be below its upper limit")
+
+    @functools.cached_property
+    def p_GF_m(self) -> np.ndarray:
+        """The wrist centre F in the TCP frame G, (3,) m: constant, M_G^-1 p_BF_home (read-only)."""
+        M_inv = inv_X(self.M_G)
+        p = M_inv[:3, :3] @ self.p_BF_home_m + M_inv[:3, 3]
+        p.setflags(write=False)
+        return p
 
     @property
     def screws(self) -> np.ndarray:
