@@ -197,11 +197,15 @@ class Recorder:
 def image_array(msg) -> np.ndarray:  # type: ignore[no-untyped-def]
     """A decoded foxglove RawImage as written by Recorder: rgb8 -> (H, W, 3) uint8, 32FC1 -> (H, W)
     float32 (a view of the message's bytes, read-only)."""
-    if msg.encoding == "rgb8":
-        return np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)
-    if msg.encoding == "32FC1":
-        return np.frombuffer(msg.data, "<f4").reshape(msg.height, msg.width)
-    raise ValueError(f"unsupported image encoding {msg.encoding!r} (expected rgb8 or 32FC1)")
+    return _pixels(msg.encoding, msg.data, msg.height, msg.width)
+
+
+def _pixels(encoding: str, data: bytes | memoryview, height: int, width: int) -> np.ndarray:
+    if encoding == "rgb8":
+        return np.frombuffer(data, np.uint8).reshape(height, width, 3)
+    if encoding == "32FC1":
+        return np.frombuffer(data, "<f4").reshape(height, width)
+    raise ValueError(f"unsupported image encoding {encoding!r} (expected rgb8 or 32FC1)")
 
 
 class JsonDecoderFactory(McapDecoderFactory):
@@ -405,12 +409,7 @@ def image_view(msg: RawMessage) -> np.ndarray:
         else:
             raise ValueError(f"{msg.topic}: malformed RawImage (wire type {wire})")
     width, height, data = ints.get(2, 0), ints.get(3, 0), blobs.get(6, memoryview(b""))
-    encoding = str(blobs.get(4, memoryview(b"")), "utf-8")
-    if encoding == "rgb8":
-        return np.frombuffer(data, np.uint8).reshape(height, width, 3)
-    if encoding == "32FC1":
-        return np.frombuffer(data, "<f4").reshape(height, width)
-    raise ValueError(f"unsupported image encoding {encoding!r} (expected rgb8 or 32FC1)")
+    return _pixels(str(blobs.get(4, memoryview(b"")), "utf-8"), data, height, width)
 
 
 def repair(src: str | Path, dst: str | Path) -> int:
