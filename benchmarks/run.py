@@ -514,14 +514,13 @@ def bench_replay(quick: bool) -> dict[str, object]:
     import tempfile
 
     from edgegrasp.recording.mcap_io import read_messages
-    from edgegrasp.stages.replay import read_trial_capture, replay
+    from edgegrasp.stages.replay import TRIAL_TOPICS, read_trial_capture, replay
 
     trials = 5 if quick else 30
     with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp:
         src = _dataset(Path(tmp), 1, trials) / "seed_0"
         caps = sorted(src.glob("trials/*/capture.mcap"))
         reads, lib_reads = [], []
-        topics = ["/meta/scenario", "/robot/joint_state", "/camera/image", "/camera/depth", "/capture/frame"]
         with _one_core():
             for _ in range(3):  # alternating, so both see the same host
                 for c in caps:
@@ -529,7 +528,7 @@ def bench_replay(quick: bool) -> dict[str, object]:
                     read_trial_capture(c)
                     reads.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
-                    list(read_messages(c, topics))  # the same five topics, decoded
+                    list(read_messages(c, list(TRIAL_TOPICS)))  # the same topics, decoded
                     lib_reads.append(time.perf_counter() - t0)
             rep = replay(src, Path(tmp) / "replayed", figures=False)
             rows = [json.loads(p.read_text()) for p in sorted((Path(tmp) / "replayed").glob("trials/*/result.json"))]

@@ -219,13 +219,16 @@ class TrialCapture:
     joint_state: dict | None
 
 
+TRIAL_TOPICS = ("/meta/scenario", "/robot/joint_state", "/camera/image", "/camera/depth", "/capture/frame")
+
+
 def read_trial_capture(path: Path) -> TrialCapture | None:
     """The first scene frame of a trial's capture.mcap, from one read of the file (None: no frame;
     a truncated capture gives what its complete prefix holds)."""
     from edgegrasp.recording.mcap_io import decode, image_view, scan
 
     images = {"/camera/image", "/camera/depth"}  # viewed in the file's bytes, not decoded (a copy)
-    topics = {"/meta/scenario", "/robot/joint_state", "/capture/frame"} | images
+    topics = set(TRIAL_TOPICS)
     first: dict[str, Any] = {}
     for m in scan(path)[0]:
         if m.topic in topics and m.topic not in first:
