@@ -347,7 +347,7 @@ def _execute_trial(
             t0 = time.perf_counter()
             f = add_noise(cell.render(), sc, rng)
             row["render_s"] = time.perf_counter() - t0
-            _write_trial_capture(out / "capture.mcap", sc, f, cell, robot, cfg.trial_capture_compression)
+            _write_trial_capture(out / "capture.mcap", sc, f, X_WO, cell, robot, cfg.trial_capture_compression)
             rgb, depth = f.rgb, f.depth_m
         else:
             rgb, depth = frame
@@ -407,20 +407,15 @@ def set_torso_joints(cell, joints_rad: dict[str, float]) -> None:  # type: ignor
         pb.resetJointState(cell.robot, cell.joint_index[name], float(a), 0.0, physicsClientId=cell.client)
 
 
-def _write_trial_capture(path: Path, sc: Scenario, frame, cell, robot, compression: str) -> None:  # type: ignore[no-untyped-def]
-    """The trial's camera frame, the robot's joint state and the ground truth, in the capture stage's
-    form (replay reads it)."""
-    import pybullet as pb
-
-    from edgegrasp.frames import X_from_pybullet
+def _write_trial_capture(path: Path, sc: Scenario, frame, X_WO: dict[str, np.ndarray], cell, robot,  # type: ignore[no-untyped-def]
+                         compression: str) -> None:  # fmt: skip
+    """The trial's camera frame, the robot's joint state and the ground truth (the objects' poses
+    X_WO at the frame), in the capture stage's form (replay reads it)."""
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.sim.capture import FRAME_SCHEMA
 
-    objects = []
-    for o in sc.objects:
-        pos, quat = pb.getBasePositionAndOrientation(cell.objects[o.name], physicsClientId=cell.client)
-        objects.append({"name": o.name, "kind": o.kind, "size_m": list(o.size_m),
-                        "X_WO": X_from_pybullet(pos, quat).tolist()})  # fmt: skip
+    objects = [{"name": o.name, "kind": o.kind, "size_m": list(o.size_m), "X_WO": X_WO[o.name].tolist()}
+               for o in sc.objects]  # fmt: skip
     js = robot.joint_state()
     state = {"q_rad": js.q_rad.tolist(), "qd_rad_s": js.qd_rad_s.tolist(), "gripper_opening_m": js.gripper_opening_m,
              "torso_joints": torso_joints_rad(cell)}  # fmt: skip
