@@ -58,12 +58,19 @@ def grasp_flow(
     objects_per_trial: int = 3,
     workspace_samples: int = 500_000,
     scenario_file: str | None = None,
+    force: bool = False,
 ) -> dict:
     """Calibrate once, then `trials` seeded placements, each perceived, planned and executed. Bad
-    parameters or a scenario file that does not validate fail the run before any stage."""
+    parameters or a scenario file that does not validate fail the run before any stage. The run
+    directory is held for the whole flow; one of another scenario is refused (``force``: moved aside)."""
     log = get_run_logger()
     cfg = online.OnlineConfig(trials=trials, objects_per_trial=objects_per_trial, workspace_samples=workspace_samples)
-    run = online.open_run(out, online.scenario_for(seed, cfg, scenario_file))
+    with online.claim_run(out, online.scenario_for(seed, cfg, scenario_file), force, log.info) as run:
+        return _stages(run, cfg, trials, workspace_samples)
+
+
+def _stages(run: RunDir, cfg: online.OnlineConfig, trials: int, workspace_samples: int) -> dict:
+    log = get_run_logger()
     root = str(run.root)
     stages = (("capture", capture_task), ("calibrate", calibrate_task), ("table", table_task),
               ("hand-eye", handeye_task))  # fmt: skip
@@ -72,6 +79,7 @@ def grasp_flow(
     workspace_task(root, workspace_samples)
     rows = [trial_task(root, k, asdict(cfg)) for k in range(trials)]
     run = RunDir.open(root)
+    online.drop_extra_trials(run, trials)
     path = online.write_summary(run, rows)
     md = online.summary_markdown(run, rows)
     create_markdown_artifact(md, key="grasp-summary", description="Grasp run: error budget and outcomes")

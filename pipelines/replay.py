@@ -15,6 +15,7 @@ from prefect.cache_policies import NO_CACHE
 from prefect.futures import PrefectFuture
 from prefect.task_runners import ProcessPoolTaskRunner
 
+from edgegrasp.safety import check_output, claim_output, write_marker
 from edgegrasp.stages.batch import list_recordings, replay_one, write_batch_summary
 from edgegrasp.stages.replay import parse_sets, replay
 
@@ -85,9 +86,13 @@ def batch_flow(
 ) -> dict:
     """Replay every recording of dataset into out/<name>/ (at most `limit` at once; None: as many as
     the task runner takes) and write out/batch_summary.parquet. Run it with_options(task_runner=...)
-    to choose the pool (see edgegrasp.stages.batch / the CLI)."""
-    rows = batch_rows(dataset, out, sets, execute, figures, limit)
-    path = write_batch_summary(out, rows)
+    to choose the pool (see edgegrasp.stages.batch / the CLI). ``out`` is held for the whole batch and
+    must be new, empty or an earlier batch's output, outside the dataset (edgegrasp.safety)."""
+    with claim_output(out, "batch", [dataset]):
+        Path(out).mkdir(parents=True, exist_ok=True)
+        write_marker(out, "batch")
+        rows = batch_rows(dataset, out, sets, execute, figures, limit)
+        path = write_batch_summary(out, rows)
     failed = [r for r in rows if not r["ok"]]
     lines = [f"# batch `{dataset}`", "", f"{len(rows) - len(failed)}/{len(rows)} recordings replayed", "",
              "| recording | ok | trials | planned | handeye rms (px) | reason |",
@@ -98,6 +103,25 @@ def batch_flow(
     return {"summary": str(path), "recordings": len(rows), "failed": len(failed)}
 
 
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """ValueError in one line unless a Dask scheduler address (tcp://host:port) accepts a connection."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(address if "://" in address else f"tcp://{address}")
+        scheme, host, port = parts.scheme, parts.hostname, parts.port
+    except ValueError:  # e.g. a port that is not a number
+        scheme, host, port = "", None, None
+    if scheme not in ("tcp", "tls") or not host or not port:
+        raise ValueError(f"--dask-address {address!r}: expected tcp://HOST:PORT")
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise ValueError(f"--dask-address {address}: no Dask scheduler answers there ({why})") from None
+
+
 def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None = None,
               sets: list[str] | None = None, execute: bool = False, figures: bool = True) -> dict:  # fmt: skip
     """The batch flow on a local process pool of `workers`, or on the Dask cluster at dask_address with
@@ -106,9 +130,12 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
         raise ValueError(f"--workers must be at least 1, got {workers}")
     list_recordings(dataset)  # a clear error before Prefect starts
     parse_sets(sets or [])
+    check_output(out, "batch", [dataset])
     runner: Any
     if dask_address:
         from prefect_dask import DaskTaskRunner
+
+        check_reachable(dask_address)
 
         runner = DaskTaskRunner(address=dask_address)
     else:

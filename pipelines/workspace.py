@@ -24,7 +24,7 @@ from prefect.cache_policies import NO_CACHE
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
-from edgegrasp.atomic import output_dir
+from edgegrasp.safety import check_output, output_folder
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import write_dual, write_summary
@@ -161,6 +161,7 @@ def workspace_flow(
     )  # fmt: skip
     specs = arm_specs(arm)
     store = str(Path(cache) if cache else default_store_dir())
+    check_output(out, "workspace", [store])  # before any chunk is submitted
     chunk = chunk_task.with_options(result_storage=Path(store) / "prefect-results")  # a Path: local, no block
     t0 = time.perf_counter()
     futures = {
@@ -168,7 +169,7 @@ def workspace_flow(
     }
     report: dict = {"out": out, "arm": arm, "samples": samples, "seed": seed}
     analyses: dict[str, WorkspaceAnalysis] = {}
-    with output_dir(out) as tmp:
+    with output_folder(out, "workspace", [store]) as tmp:
         for spec in specs:
             records = [f.result() for f in futures[spec.side]]
             reused = sum(1 for f in futures[spec.side] if f.state.name == "Cached")

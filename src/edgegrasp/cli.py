@@ -68,6 +68,13 @@ def _pose_json(X: np.ndarray) -> dict[str, object]:
     }
 
 
+def _run_root(run: Path) -> Path:
+    """A --run directory that exists (checked before its lock is taken beside it)."""
+    from edgegrasp.recording.layout import RunDir
+
+    return RunDir.open(run).root
+
+
 def _print(obj: object) -> None:
     sys.stdout.write(json.dumps(obj, indent=2) + "\n")
 
@@ -150,6 +157,14 @@ def grasp_ik(
     _print({"arm": arm, "symmetry": symmetry, **res.to_json_dict()})
 
 
+def _is_our_urdf(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(64).startswith(b'<robot name="edgegrasp_')
+    except OSError:
+        return False
+
+
 @app.command()
 def urdf(
     out: Annotated[Path, typer.Option("--out", help="Where to write the URDF file.")],
@@ -165,6 +180,8 @@ def urdf(
     if arm not in SIDES:
         raise InputError(f"--arm: unknown arm {arm!r}; expected 'right' or 'left'")
     text = arm_urdf(default_arm(arm)) if variant == "arm" else torso_urdf()
+    if out.is_dir() or (out.exists() and not _is_our_urdf(out)):
+        raise InputError(f"--out {out} exists and is not a URDF written by edgegrasp; refusing to replace it")
     try:
         path = write_urdf(text, out)
     except OSError as exc:
@@ -298,15 +315,17 @@ def capture(
     """Simulate the cell and record calibration views and scene frames (Foxglove-viewable MCAP)."""
     from dataclasses import replace
 
-    from edgegrasp.recording.layout import RunDir
     from edgegrasp.scenario import default_scenario
     from edgegrasp.sim.capture import capture as run_capture
 
     if views < 3 or objects < 0 or scene_frames < 0:
         raise InputError("--views must be at least 3, --objects and --scene-frames non-negative")
+    from edgegrasp.stages.online import claim_run
+
     scenario = replace(default_scenario(seed, objects), calibration_views=views)
     try:
-        s = run_capture(scenario, RunDir.create(out, scenario.to_json_dict()), scene_frames)
+        with claim_run(out, scenario, echo=typer.echo) as r:
+            s = run_capture(scenario, r, scene_frames)
     except OSError as exc:
         raise InputError(f"cannot write the run to {out}: {exc.strerror or exc}") from None
     _print(
@@ -326,10 +345,12 @@ def calibrate(
     run: Annotated[Path, typer.Option("--run", help="Run directory with a capture.mcap.")],
 ) -> None:
     """Calibrate the camera of a recorded run (Zhang); reports the error against simulation truth."""
+    from edgegrasp.safety import output_lock
     from edgegrasp.stages.calibrate import calibrate_run
 
     try:
-        intr, errors = calibrate_run(run)
+        with output_lock(_run_root(run), "calibrate"):
+            intr, errors = calibrate_run(run)
     except OSError as exc:
         raise InputError(f"cannot calibrate {run}: {exc.strerror or exc}") from None
     _print(
@@ -351,11 +372,13 @@ def capture_handeye_cmd(
 ) -> None:
     """Simulate the eye-to-hand views: the board on the gripper at reachable robot poses."""
     from edgegrasp.recording.layout import RunDir
+    from edgegrasp.safety import output_lock
     from edgegrasp.scenario import Scenario
     from edgegrasp.sim.handeye_capture import capture_handeye
 
-    r = RunDir.open(run)
-    occluded = capture_handeye(Scenario.from_json_dict(r.info["scenario"]), r)
+    with output_lock(_run_root(run), "capture-handeye"):
+        r = RunDir.open(run)
+        occluded = capture_handeye(Scenario.from_json_dict(r.info["scenario"]), r)
     _print({"run": str(run), "capture": str(r.path("handeye_capture.mcap")), "occluded_poses_redrawn": occluded})
 
 
@@ -364,9 +387,11 @@ def handeye(
     run: Annotated[Path, typer.Option("--run", help="Run directory with handeye_capture.mcap and calibration/.")],
 ) -> None:
     """Hand-eye calibration of a simulated run (eye-to-hand), with the error against the truth."""
+    from edgegrasp.safety import output_lock
     from edgegrasp.stages.handeye import handeye_run
 
-    rep, errors = handeye_run(str(run))
+    with output_lock(_run_root(run), "handeye"):
+        rep, errors = handeye_run(str(run))
     _print(
         {
             "run": str(run),
@@ -387,9 +412,11 @@ def perceive(
     debug_images: Annotated[bool, typer.Option("--debug-images", help="Save every intermediate mask.")] = False,
 ) -> None:
     """Contours, position and attitude of every object in the run's scene frames (perception/)."""
+    from edgegrasp.safety import output_lock
     from edgegrasp.stages.perceive import perceive_run
 
-    summary = perceive_run(str(run), debug_images=debug_images)
+    with output_lock(_run_root(run), "perceive"):
+        summary = perceive_run(str(run), debug_images=debug_images)
     _print({"run": str(run), "out": str(Path(run) / "perception"), **summary})
 
 
@@ -472,6 +499,9 @@ def run_cmd(
     scenario: Annotated[
         Path | None, typer.Option("--scenario", help="Scenario JSON (a run's meta/info.json works too).")
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="If --out holds a run of another scenario, move it aside (never deleted).")
+    ] = False,
 ) -> None:
     """The online pipeline: capture, calibrate, hand-eye, then trials of perceive, plan and execute."""
     from edgegrasp.stages.online import OnlineConfig, run_online, scenario_for, summary_markdown
@@ -487,14 +517,14 @@ def run_cmd(
             from pipelines.grasp import grasp_flow
 
             grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects,
-                       scenario_file=None if scenario is None else str(scenario))  # fmt: skip
+                       scenario_file=None if scenario is None else str(scenario), force=force)  # fmt: skip
             from edgegrasp.recording.layout import RunDir
             from edgegrasp.recording.tables import pq
 
             run = RunDir.open(out)
             rows = pq.read_table(run.path("summary.parquet")).to_pylist()
         else:
-            run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario)
+            run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario, force=force)
     except OSError as exc:
         raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
     typer.echo("")
@@ -572,7 +602,7 @@ def batch(
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(
-        "recordings/demo"
+        "recordings/arm_demo"
     ),
     samples: Annotated[int, typer.Option(help="Random poses for the IK round trip.")] = 300,
     seed: Annotated[int, typer.Option(help="Seed of the random poses.")] = 0,

@@ -47,9 +47,17 @@ def _ik_round_trips(arm: ArmModel, n: int, seed: int, method: str) -> dict[str, 
 
 
 def run_demo(out: Path, samples: int, seed: int, echo: Callable[[str], None]) -> Path:
-    """Run the three checks, print a short report through echo, write outputs; returns the report path."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    """Run the three checks, print a short report through echo, write outputs; returns the report path.
+    ``out`` must be new, empty or an earlier demo's output (edgegrasp.safety); it is held throughout."""
+    from edgegrasp.safety import claim_output, write_marker
+
+    with claim_output(out, "demo"):
+        Path(out).mkdir(parents=True, exist_ok=True)
+        write_marker(out, "demo")
+        return _run_demo(Path(out), samples, seed, echo)
+
+
+def _run_demo(out: Path, samples: int, seed: int, echo: Callable[[str], None]) -> Path:
     arm = ArmModel(default_arm("right"))
     spec = arm.spec
     echo(f"edgegrasp demo: arm foundation (spec {spec.spec_hash()[:12]}, seed {seed})")

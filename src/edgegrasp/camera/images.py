@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from edgegrasp.atomic import atomic_write_bytes, atomic_write_png, output_dir
+from edgegrasp.atomic import atomic_write_bytes, atomic_write_png
 from edgegrasp.camera.board import BoardSpec, detect
 from edgegrasp.camera.calibration import CalibrationConfig, CameraIntrinsics, View, calibrate
 
@@ -144,11 +144,17 @@ def calibrate_images(
     config: CalibrationConfig | None = None,
     subpix_half_window_px: int = 5,
 ) -> CameraIntrinsics:
-    """The whole stage: detect, calibrate, and (when ``out`` is given) write the report folder."""
+    """The whole stage: detect, calibrate, and (when ``out`` is given) write the report folder. An
+    ``out`` that is not an earlier calibrate-camera output, or that is or holds the images folder, is
+    refused before any work (edgegrasp.safety)."""
+    from edgegrasp.safety import check_output, output_folder
+
+    if out is not None:
+        check_output(out, "calibrate-camera", [images])
     files = list_images(Path(images))
     views, rejected, size, greys = detect_folder(files, board, subpix_half_window_px)
     intr = calibrate(views, board, size, config, rejected)
     if out is not None:
-        with output_dir(out) as tmp:
+        with output_folder(out, "calibrate-camera", [images]) as tmp:
             write_report(intr, views, board, greys, tmp)
     return intr

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edgegrasp.atomic import atomic_write_text, output_dir
+from edgegrasp.atomic import atomic_write_text
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, HandEyeView, reprojection_residuals, solve
@@ -99,14 +99,20 @@ def write_outputs(
 def calibrate_handeye(
     images: Path, poses_csv: Path, intrinsics: Path, board: BoardSpec, setup: str, out: Path | None
 ) -> HandEyeReport:
-    """The CLI's whole stage over real data."""
+    """The CLI's whole stage over real data. An ``out`` that is not an earlier calibrate-handeye
+    output, or that is, lies inside or holds an input, is refused before any work."""
+    from edgegrasp.safety import check_output, output_folder
+
     if setup not in ("eye-in-hand", "eye-to-hand"):
         raise ValueError(f"--setup must be eye-in-hand or eye-to-hand, got {setup!r}")
+    inputs = [images, poses_csv, intrinsics]
+    if out is not None:
+        check_output(out, "calibrate-handeye", inputs)
     intr = CameraIntrinsics.read(intrinsics)
     poses = read_poses(poses_csv)
     views, rejected, fixes = views_from_images(Path(images), poses, intr, board, setup)  # type: ignore[arg-type]
     rep = solve(views, intr.K, intr.dist, HandEyeConfig(setup=setup, intrinsics_std=intr.pinhole_std()), rejected)  # type: ignore[arg-type]
     if out is not None:
-        with output_dir(out) as tmp:
+        with output_folder(out, "calibrate-handeye", inputs) as tmp:
             write_outputs(rep, views, intr, fixes, tmp)
     return rep

@@ -196,11 +196,13 @@ def run_evaluation(
     import json
     from pathlib import Path
 
-    from edgegrasp.atomic import atomic_write_text, output_dir
+    from edgegrasp.atomic import atomic_write_text
     from edgegrasp.recording import tables
     from edgegrasp.recording.layout import RunDir
+    from edgegrasp.safety import check_output, output_folder
 
     run = RunDir.open(run_dir)
+    check_output(out, "eval-perception", [run.root])
     intr_path, he_path = run.path("calibration/intrinsics.json"), run.path("handeye/handeye.json")
     if not intr_path.is_file() or not he_path.is_file():
         raise ValueError(f"{run_dir}: needs calibration/intrinsics.json and handeye/handeye.json (a calibrated run)")
@@ -229,7 +231,7 @@ def run_evaluation(
         "wall_s": time.perf_counter() - t0,
     }
     units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m"}
-    with output_dir(Path(out)) as tmp:
+    with output_folder(Path(out), "eval-perception", [run.root]) as tmp:
         tables.write(tmp / "objects.parquet", tables.table({k: [r[k] for r in objs] for k in objs[0]}, units))
         tables.write(
             tmp / "scenes.parquet",

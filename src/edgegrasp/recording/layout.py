@@ -54,16 +54,26 @@ class RunDir:
         """Open an existing run; ValueError if it is not one or its format is unknown."""
         path = Path(root) / INFO
         try:
-            info = json.loads(path.read_text())
+            info = json.loads(path.read_bytes().decode("utf-8"))
         except FileNotFoundError:
             raise ValueError(f"{root} is not an edgegrasp run (no {INFO})") from None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read {path}: {exc}") from None
+        except IsADirectoryError:
+            raise ValueError(f"{root} is not an edgegrasp run ({INFO} is a folder)") from None
+        except OSError as exc:
+            raise ValueError(f"cannot read {path}: {exc.strerror or exc}") from None
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise ValueError(f"{path} is not a JSON file (damaged or not written by edgegrasp)") from None
+        if not isinstance(info, dict):
+            raise ValueError(f"{path} must hold a JSON object, not a {type(info).__name__}")
         version = info.get("format_version")
         if version != FORMAT_VERSION:
             raise ValueError(
                 f"{root}: recording format version {version!r} is not supported (this edgegrasp reads {FORMAT_VERSION})"
             )
+        if not isinstance(info.get("scenario"), dict):
+            raise ValueError(f"{path} has no scenario object (not a complete edgegrasp run)")
+        if not isinstance(info.setdefault("stages", {}), dict):
+            raise ValueError(f"{path}: 'stages' must be an object")
         return RunDir(Path(root).absolute(), info)
 
     def _write(self) -> None:
@@ -104,6 +114,13 @@ class RunDir:
             p = self.root / f if not Path(f).is_absolute() else Path(f)
             entries.append({"path": str(p.relative_to(self.root)), "bytes": p.stat().st_size, "sha256": sha256_file(p)})
         self.info["stages"][stage] = entries
+        self._write()
+
+    def unregister(self, stage: str) -> None:
+        """Forget a stage (its files and inputs key), e.g. a trial the run no longer holds."""
+        self.info = RunDir.open(self.root).info
+        self.info["stages"].pop(stage, None)
+        self.info.get("stage_keys", {}).pop(stage, None)
         self._write()
 
     def verify(self) -> list[str]:

@@ -10,6 +10,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from edgegrasp.atomic import temp_prefix
+
 
 def table(
     columns: Mapping[str, object], units: dict[str, str] | None = None, metadata: dict[str, str] | None = None
@@ -27,7 +29,7 @@ def write(path: str | Path, t: pa.Table) -> Path:
     """zstd Parquet, via a temporary name and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f"{temp_prefix(path.name)}parquet.tmp")
     try:
         pq.write_table(t, tmp, compression="zstd")
         os.replace(tmp, path)

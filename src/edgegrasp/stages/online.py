@@ -15,7 +15,8 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -75,14 +76,63 @@ def _key(*parts: object) -> str:
 
 
 def open_run(out: str | Path, scenario: Scenario) -> RunDir:
-    """The run directory for this scenario: reopened when it holds the same scenario, else created."""
+    """The run directory for this scenario: reopened when it holds the same scenario, else created
+    (callers claim it first: see claim_run)."""
     try:
         run = RunDir.open(out)
-        if json.dumps(run.info["scenario"], sort_keys=True) == json.dumps(scenario.to_json_dict(), sort_keys=True):
+        if same_scenario(run, scenario):
             return run
     except ValueError:
         pass
-    return RunDir.create(out, scenario.to_json_dict())
+    run = RunDir.create(out, scenario.to_json_dict())
+    from edgegrasp.safety import write_marker
+
+    write_marker(run.root, "run")
+    return run
+
+
+def same_scenario(run: RunDir, scenario: Scenario) -> bool:
+    return json.dumps(run.info["scenario"], sort_keys=True) == json.dumps(scenario.to_json_dict(), sort_keys=True)
+
+
+@contextmanager
+def claim_run(out: str | Path, scenario: Scenario, force: bool = False, echo=print) -> Iterator[RunDir]:  # type: ignore[no-untyped-def]
+    """The run directory for this scenario, held by this process for the block (edgegrasp.safety):
+    a new or empty folder, or a run of the same scenario (reused). A run of another scenario is
+    refused, or with ``force`` moved aside to ``<out>.replaced-<time>`` (never deleted); anything
+    else (a file, a user's folder, a replay) is refused and left untouched."""
+    from edgegrasp.safety import OutputRefused, claim_output, move_aside
+
+    with claim_output(out, "run"):
+        problem = ""
+        if (Path(out) / "meta" / "info.json").exists():
+            try:
+                old = RunDir.open(out)
+                if not same_scenario(old, scenario):
+                    problem = f"holds a run of another scenario (seed {old.info['scenario'].get('seed')})"
+            except ValueError as exc:
+                problem = f"holds a run that cannot be read ({exc})"
+        if problem and not force:
+            raise OutputRefused(f"--out {out} {problem}; use another --out, or --force to move that run aside")
+        if problem:
+            echo(f"moved the run aside to {move_aside(out)} (it {problem})")
+        yield open_run(out, scenario)
+
+
+def drop_extra_trials(run: RunDir, trials: int) -> list[str]:
+    """Remove the run's trials numbered ``trials`` and above (left by an earlier run of the same
+    scenario with more trials: seeded, so a run asking for them again makes the same bytes), so the
+    run holds exactly the trials it reports and a replay replays; returns their names."""
+    import shutil
+
+    dropped = []
+    for folder in sorted(run.path("trials").glob("trial_*")):
+        suffix = folder.name.removeprefix("trial_")
+        if folder.is_dir() and suffix.isdigit() and int(suffix) >= trials:
+            shutil.rmtree(folder)
+            run.unregister(folder.name)
+            dropped.append(folder.name)
+    return dropped
 
 
 def stage_capture(run: RunDir) -> bool:
@@ -531,11 +581,21 @@ def scenario_for(seed: int, cfg: OnlineConfig, scenario_file: str | Path | None 
 
 
 def run_online(
-    out: str | Path, seed: int, cfg: OnlineConfig, echo=print, scenario_file: str | Path | None = None
-) -> tuple[RunDir, list[dict]]:  # type: ignore[no-untyped-def]
-    """The whole pipeline without Prefect (the CLI and `make demo`)."""
+    out: str | Path,
+    seed: int,
+    cfg: OnlineConfig,
+    echo=print,  # type: ignore[no-untyped-def]
+    scenario_file: str | Path | None = None,
+    force: bool = False,
+) -> tuple[RunDir, list[dict]]:
+    """The whole pipeline without Prefect (the CLI and `make demo`), holding the run directory (see
+    claim_run) throughout."""
     sc = scenario_for(seed, cfg, scenario_file)
-    run = open_run(out, sc)
+    with claim_run(out, sc, force, echo) as run:
+        return _run_stages(run, cfg, echo)
+
+
+def _run_stages(run: RunDir, cfg: OnlineConfig, echo) -> tuple[RunDir, list[dict]]:  # type: ignore[no-untyped-def]
     stages = (("capture", stage_capture), ("calibrate", stage_calibrate), ("table", stage_table),
               ("hand-eye", stage_handeye))  # fmt: skip
     for name, fn in stages:
@@ -550,6 +610,7 @@ def run_online(
         row = run_trial(run, k, cfg)
         rows.append(row)
         echo(f"trial {k}: {'success' if row['success'] else 'FAILED ' + row['failure_stage'] + ': ' + row['reason']}")
+    drop_extra_trials(run, cfg.trials)
     write_summary(run, rows)
     atomic_write_text(run.path("summary.md"), summary_markdown(run, rows))
     return run, rows

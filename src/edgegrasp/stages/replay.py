@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from edgegrasp.atomic import atomic_write_text, output_dir
+from edgegrasp.atomic import atomic_write_text
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.scenario import Scenario
 
@@ -134,21 +134,20 @@ def replay(
     The run is built under a temporary name beside out and renamed when complete: a failed replay
     leaves nothing, and a previous replay at out stays until the new one replaces it. An existing out
     that is not an edgegrasp run is refused, never deleted."""
+    from edgegrasp.safety import check_output, output_folder
+
     src = RunDir.open(src_dir)
     out = Path(out)
-    if out.resolve() == src.root.resolve():
-        raise ValueError("--out must differ from the run being replayed")
-    if out.exists() and not (out / "meta" / "info.json").is_file() and (not out.is_dir() or any(out.iterdir())):
-        raise ValueError(f"--out {out} exists and is not an edgegrasp run; refusing to replace it")
+    check_output(out, "replay", [src.root])  # only an earlier replay is replaced, never a recording
     damaged = _damaged_recordings(src)
     tmp_name = ""
     try:
-        with output_dir(out) as tmp:
+        with output_folder(out, "replay", [src.root]) as tmp:
             tmp_name = str(tmp)
             report = _replay_into(src, tmp, damaged, sets or {}, execute, figures) | {"out": str(out)}
             atomic_write_text(tmp / "replay.json", json.dumps(report, indent=2, default=str) + "\n")
     except ValueError as exc:  # bad input: named by the source run's files, not the temporary copy's
-        raise ValueError(str(exc).replace(tmp_name, str(src.root)) if tmp_name else str(exc)) from None
+        raise type(exc)(str(exc).replace(tmp_name, str(src.root)) if tmp_name else str(exc)) from None
     return report
 
 
@@ -254,13 +253,26 @@ def _trial_frame(path: Path) -> tuple[TrialCapture | None, str]:
 
 
 def _link_or_copy(src: Path, dst: Path) -> None:
-    """dst becomes the recording src: a hard link (recordings are never modified once closed: written
-    under a temporary name and renamed), or a copy across file systems."""
+    """dst becomes a copy of the recording src (a reflink where the file system shares blocks, else
+    bytes copied): never a hard link, which would let anything that opens the replay's file for
+    writing change the original recording."""
+    import fcntl
+
     dst.unlink(missing_ok=True)
+    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.copy.tmp")
     try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copyfile(src, dst)
+        try:
+            with open(src, "rb") as fi, open(tmp, "wb") as fo:
+                fcntl.ioctl(fo.fileno(), _FICLONE, fi.fileno())  # copy-on-write clone (btrfs, xfs)
+        except OSError:
+            shutil.copyfile(src, tmp)  # sendfile: no copy through Python
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+_FICLONE = 0x40049409  # linux/fs.h: _IOW(0x94, 9, int)
 
 
 def _trial_folders(src: RunDir, run: RunDir, damaged: dict[Path, int]):  # type: ignore[no-untyped-def]

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
-from edgegrasp.atomic import output_dir
+from edgegrasp.safety import output_folder
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, run_chunks
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import (
@@ -118,10 +118,12 @@ def run_workspace(
     plots: bool = True,
     progress: Callable[[int], None] | None = None,
 ) -> dict[str, object]:
-    """Analyse ``arm`` (right, left or dual) and write the results to ``out``; returns a short report."""
+    """Analyse ``arm`` (right, left or dual) and write the results to ``out``; returns a short report.
+    ``out`` is claimed first (edgegrasp.safety): an existing folder that is not a workspace output, or
+    one that is or holds the chunk cache, is refused before any work."""
     specs = arm_specs(arm)
     report: dict[str, object] = {"out": str(out), "arm": arm, "samples": cfg.samples, "seed": cfg.seed}
-    with output_dir(out) as tmp:
+    with output_folder(out, "workspace", [store.root] if store is not None else []) as tmp:
         analyses = []
         for spec in specs:
             t0 = time.perf_counter()
