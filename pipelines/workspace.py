@@ -1,9 +1,11 @@
 """Prefect flow ``workspace``: the offline Monte Carlo workspace analysis as cached, resumable tasks.
 
-One task per chunk, cached across runs under the chunk's key (arm spec hash, seed, chunk index and
-size, reference point, grid geometry, code version) with its small result record persisted to
-``<cache>/prefect-results``; the chunk's extrema live in the chunk store next to it. A killed run
-started again reuses every finished chunk and produces the same bytes. Each arm's analysis, the
+One task per chunk; the chunk store (``edgegrasp.workspace.store``, keyed by arm spec hash, seed, chunk
+index and size, reference point, grid geometry, code version) is the cache: a task finds its chunk
+there or computes and stores it, and returns a small record. Nothing is persisted through Prefect's
+result storage (its default serializer is a pickle, and a record file names its own serializer), so no
+file in a shared cache folder is ever unpickled. A killed run started again reuses every finished chunk
+and produces the same bytes. Each arm's analysis, the
 dual-arm intersection and the final atomic rename are thin tasks over ``edgegrasp.workspace``.
 
 Running the chunks elsewhere: the tasks only need the chunk store path, so a Dask cluster can run them
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,62 +28,66 @@ from prefect.task_runners import ThreadPoolTaskRunner
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
 from edgegrasp.safety import check_output, output_folder
-from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse
+from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, merge_chunks
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import write_dual, write_summary
 from edgegrasp.workspace.run import ReachConfig, arm_specs, write_arm_folder
-from edgegrasp.workspace.sampling import ChunkExtrema, WorkspaceConfig, chunk_key, compute_chunk
+from edgegrasp.workspace.sampling import ChunkExtrema, WorkspaceConfig, chunk_key, compute_chunk, make_grids
 from edgegrasp.workspace.store import ChunkStore, default_store_dir
 
 
 @dataclass(frozen=True)
 class ChunkRecord:
-    """What a chunk task returns (and Prefect persists): where the chunk's extrema are, not the arrays."""
+    """What a chunk task returns: where the chunk's extrema are (not the arrays), whether the store
+    already held them. Never persisted by Prefect: the chunk store is the cache (arrays in npz,
+    loaded without pickle), so nothing in a shared folder can make a worker run code."""
 
     key: str
     path: str
     sha256: str
     samples: int
+    reused: bool
 
 
-def _chunk_cache_key(context, parameters) -> str:  # type: ignore[no-untyped-def]
-    return f"edgegrasp-workspace-chunk-{parameters['key']}"
-
-
-@task(cache_key_fn=_chunk_cache_key, persist_result=True, task_run_name="chunk-{side}-{index}")
+@task(cache_policy=NO_CACHE, persist_result=False, task_run_name="chunk-{side}-{index}")
 def chunk_task(side: str, cfg: WorkspaceConfig, index: int, key: str, store: str) -> ChunkRecord:
-    """Compute (or find in the store) one chunk; returns its record."""
+    """Find one chunk in the store (checked: it loads, has the grid's shapes and sample count) or
+    compute and store it; returns its record."""
     st = ChunkStore(store)
+    spec = default_arm(side)
     hit = st.get(key)
-    if hit is not None:
+    if hit is not None and hit.fits(make_grids(spec, cfg)) and hit.samples == cfg.chunk_samples(index):
         blob = st.path(key).read_bytes()
-        return ChunkRecord(key, str(st.path(key)), hashlib.sha256(blob).hexdigest(), hit.samples)
-    ch = compute_chunk(default_arm(side), cfg, index)
+        return ChunkRecord(key, str(st.path(key)), hashlib.sha256(blob).hexdigest(), hit.samples, True)
+    ch = compute_chunk(spec, cfg, index)
     path, sha = st.put(key, ch)
-    return ChunkRecord(key, str(path), sha, ch.samples)
+    return ChunkRecord(key, str(path), sha, ch.samples, False)
 
 
 def _load(record: ChunkRecord, spec: ArmSpec, cfg: WorkspaceConfig, index: int) -> tuple[ChunkExtrema, bool]:
-    """The chunk behind a (possibly cached) record; recomputed if its file vanished or changed."""
+    """The chunk behind a record; recomputed if its file vanished or changed since the task ran."""
     try:
         blob = Path(record.path).read_bytes()
         if hashlib.sha256(blob).hexdigest() == record.sha256:
             return ChunkExtrema.from_bytes(blob), True
-    except (OSError, ValueError):
+    except Exception:  # unreadable in any way: recomputed
         pass
     return compute_chunk(spec, cfg, index), False
 
 
 @task(task_run_name="analyse-{side}", cache_policy=NO_CACHE)
 def analyse_task(side: str, cfg: WorkspaceConfig, records: list[ChunkRecord]) -> WorkspaceAnalysis:
+    """Merge the chunks one at a time (memory flat in N), then analyse."""
     spec = default_arm(side)
-    chunks = []
-    for i, rec in enumerate(records):
-        ch, ok = _load(rec, spec, cfg, i)
-        if not ok:
-            get_run_logger().warning("chunk %d of the %s arm was missing from the store; recomputed it", i, side)
-        chunks.append(ch)
-    return analyse(spec, cfg, chunks)
+
+    def chunks() -> Iterator[ChunkExtrema]:
+        for i, rec in enumerate(records):
+            ch, ok = _load(rec, spec, cfg, i)
+            if not ok:
+                get_run_logger().warning("chunk %d of the %s arm changed in the store; recomputed it", i, side)
+            yield ch
+
+    return analyse(spec, cfg, merge_chunks(cfg, chunks()))
 
 
 @task(task_run_name="write-{side}", cache_policy=NO_CACHE)
@@ -162,7 +169,7 @@ def workspace_flow(
     specs = arm_specs(arm)
     store = str(Path(cache) if cache else default_store_dir())
     check_output(out, "workspace", [store])  # before any chunk is submitted
-    chunk = chunk_task.with_options(result_storage=Path(store) / "prefect-results")  # a Path: local, no block
+    chunk = chunk_task
     t0 = time.perf_counter()
     futures = {
         s.side: [chunk.submit(s.side, cfg, i, chunk_key(s, cfg, i), store) for i in range(cfg.n_chunks)] for s in specs
@@ -172,7 +179,7 @@ def workspace_flow(
     with output_folder(out, "workspace", [store]) as tmp:
         for spec in specs:
             records = [f.result() for f in futures[spec.side]]
-            reused = sum(1 for f in futures[spec.side] if f.state.name == "Cached")
+            reused = sum(1 for r in records if r.reused)
             t1 = time.perf_counter()
             an = analyse_task(spec.side, cfg, records)
             run = {

@@ -294,72 +294,189 @@ def _string(buf: memoryview, pos: int) -> tuple[str, int]:
 
 
 def scan(path: str | Path, check_crcs: bool = False) -> tuple[list[RawMessage], bool]:
-    """Every message of a recording in file order, from one read of the file, and whether the file
-    is complete (False: it ends early, mid-record or before its footer and closing magic, e.g. in the
-    summary section, or, with check_crcs, a chunk's CRC does not match; the messages are those before
-    the damage). Walks the records (MCAP spec: opcode u8, length u64 LE, content) from the header to
-    the footer, decompressing chunks (zstd, lz4); does not need the summary.
+    """Every intact message of a recording in file order, from one read of the file, and whether the
+    file is complete (False: damage was found: it ends early, mid-record or before its footer and
+    closing magic, a record is garbled, or, with check_crcs, a chunk's CRC does not match). Walks the
+    records (MCAP spec: opcode u8, length u64 LE, content) from the header to the footer, decompressing
+    chunks (zstd, lz4); does not need the summary. Damage in one chunk costs that chunk only: the walk
+    resynchronises on the next valid chunk record (its framing and, where written, its CRC), and takes
+    channel definitions lost with a damaged chunk from the summary when that survives.
 
     Why not the mcap library's readers: their Python-level record reading and payload copies make a
-    640 x 480 RGB-D trial capture ~1.9x slower to read (`benchmarks/run.py --only replay`), and they
-    need the summary. ValueError when the file is not an MCAP recording."""
-    buf = memoryview(Path(path).read_bytes())
+    640 x 480 RGB-D trial capture ~1.9x slower to read (`benchmarks/run.py --only replay`), they need
+    the summary, and they stop at the first damage. ValueError when the file is not an MCAP recording."""
+    raw = Path(path).read_bytes()
+    buf = memoryview(raw)
     if bytes(buf[:8]) != _MAGIC:
         raise ValueError(f"{path}: not an MCAP file (bad magic)")
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
+    spare: tuple[dict[int, Schema], dict[int, tuple[str, int, str]]] | None = None  # the summary's, on demand
     out: list[RawMessage] = []
+    damaged = False
 
-    def walk(data: memoryview, nested: bool) -> bool:  # True at the footer, the file's magic after it
-        pos = 0 if nested else 8
+    def channel(cid: int) -> tuple[str, int, str] | None:
+        nonlocal spare, damaged
+        if cid in channels:
+            return channels[cid]
+        if spare is None:
+            spare = _summary_definitions(buf)
+        found = spare[1].get(cid)
+        if found is not None:
+            channels[cid] = found
+            if found[1] in spare[0]:
+                schemas.setdefault(found[1], spare[0][found[1]])
+        else:
+            damaged = True  # a message whose channel went with a damaged chunk: skipped
+        return found
+
+    def walk(data: memoryview) -> None:
+        """The records inside one chunk (_Truncated on garbled framing, after keeping what came before)."""
+        pos = 0
         while pos < len(data):
-            if pos + 9 > len(data):
-                raise _Truncated
-            op, n = struct.unpack_from("<BQ", data, pos)
-            body = pos + 9
-            if body + n > len(data):
-                raise _Truncated
-            rec = data[body : body + n]
-            pos = body + n
+            op, rec, pos = _record(data, pos)
+            _definition(op, rec, schemas, channels)
             if op == _OP_MESSAGE:
                 cid, _, log_time, _ = struct.unpack_from("<HIQQ", rec, 0)
-                topic, sid, enc = channels[cid]
-                out.append(RawMessage(topic, schemas.get(sid), enc, log_time, rec[22:]))
-            elif op == _OP_CHUNK:
-                size = struct.unpack_from("<Q", rec, 16)[0]
-                compression, q = _string(rec, 28)
-                (m,) = struct.unpack_from("<Q", rec, q)
-                payload = rec[q + 8 : q + 8 + m]
-                if compression == "zstd":
-                    payload = memoryview(zstandard.ZstdDecompressor().decompress(payload, max_output_size=size))
-                elif compression == "lz4":
-                    payload = memoryview(lz4.frame.decompress(payload))
-                elif compression:
-                    raise ValueError(f"{path}: unsupported chunk compression {compression!r}")
-                crc = struct.unpack_from("<I", rec, 24)[0]
-                if check_crcs and crc and zlib.crc32(payload) != crc:
-                    raise _Truncated  # damaged: keep what came before it
-                walk(payload, True)
-            elif op == _OP_SCHEMA:
-                (sid,) = struct.unpack_from("<H", rec, 0)
-                name, q = _string(rec, 2)
-                encoding, q = _string(rec, q)
-                (m,) = struct.unpack_from("<I", rec, q)
-                schemas[sid] = Schema(id=sid, name=name, encoding=encoding, data=bytes(rec[q + 4 : q + 4 + m]))
-            elif op == _OP_CHANNEL:
-                cid, sid = struct.unpack_from("<HH", rec, 0)
-                topic, q = _string(rec, 4)
-                enc, _ = _string(rec, q)
-                channels[cid] = (topic, sid, enc)
-            elif op == _OP_FOOTER and not nested:
-                return bytes(data[pos:]) == _MAGIC
+                ch = channel(cid)
+                if ch is not None:
+                    out.append(RawMessage(ch[0], schemas.get(ch[1]), ch[2], log_time, rec[22:]))
+
+    complete = False
+    pos = 8
+    while pos < len(buf):
+        try:
+            op, rec, nxt = _record(buf, pos)
+            if op == _OP_CHUNK:
+                payload = _chunk_payload(rec, check_crcs, str(path))
+                if payload is None:
+                    raise _Truncated  # its CRC does not match
+                walk(payload)
+            elif op == _OP_FOOTER:
+                complete = bytes(buf[nxt:]) == _MAGIC
+                break
+            elif op == _OP_MESSAGE:
+                walk(buf[pos:nxt])
+            else:
+                _definition(op, rec, schemas, channels)
+            pos = nxt
+        except (_Truncated, struct.error, UnicodeDecodeError, zstandard.ZstdError, RuntimeError):
+            damaged = True  # a record cut short or garbled: go on from the next valid chunk
+            found = _next_chunk(raw, pos + 1)
+            if found is None:
+                break
+            pos = found
+    return out, complete and not damaged
+
+
+def _record(data: memoryview, pos: int) -> tuple[int, memoryview, int]:
+    """(opcode, content, position after it) of the record at pos; _Truncated if it runs past the end."""
+    if pos + 9 > len(data):
+        raise _Truncated
+    op, n = struct.unpack_from("<BQ", data, pos)
+    body = pos + 9
+    if body + n > len(data):
+        raise _Truncated
+    return op, data[body : body + n], body + n
+
+
+def _definition(op: int, rec: memoryview, schemas: dict, channels: dict) -> None:
+    """Record a schema or channel definition (other records are ignored)."""
+    if op == _OP_SCHEMA:
+        (sid,) = struct.unpack_from("<H", rec, 0)
+        name, q = _string(rec, 2)
+        encoding, q = _string(rec, q)
+        (m,) = struct.unpack_from("<I", rec, q)
+        if q + 4 + m > len(rec):
+            raise _Truncated
+        schemas[sid] = Schema(id=sid, name=name, encoding=encoding, data=bytes(rec[q + 4 : q + 4 + m]))
+    elif op == _OP_CHANNEL:
+        cid, sid = struct.unpack_from("<HH", rec, 0)
+        topic, q = _string(rec, 4)
+        enc, _ = _string(rec, q)
+        channels[cid] = (topic, sid, enc)
+
+
+_CHUNK_COMPRESSIONS = ("", "zstd", "lz4")
+_MAX_CHUNK_BYTES = 1 << 32  # an uncompressed chunk size beyond this is garbage, not a chunk
+
+
+def _chunk_payload(rec: memoryview, check_crc: bool, path: str) -> memoryview | None:
+    """A chunk record's records, decompressed; None when check_crc and its CRC does not match.
+    Layout (MCAP spec): start u64, end u64, uncompressed size u64, uncompressed crc u32,
+    compression string, records length u64, records."""
+    size = struct.unpack_from("<Q", rec, 16)[0]
+    if size > _MAX_CHUNK_BYTES:
+        raise _Truncated
+    compression, q = _string(rec, 28)
+    (m,) = struct.unpack_from("<Q", rec, q)
+    if q + 8 + m > len(rec):
+        raise _Truncated
+    payload = rec[q + 8 : q + 8 + m]
+    if compression == "zstd":
+        payload = memoryview(zstandard.ZstdDecompressor().decompress(payload, max_output_size=size))
+    elif compression == "lz4":
+        payload = memoryview(lz4.frame.decompress(payload))
+    elif compression:
+        if compression not in _CHUNK_COMPRESSIONS and compression.isprintable() and len(compression) < 16:
+            raise ValueError(f"{path}: unsupported chunk compression {compression!r}")
+        raise _Truncated
+    crc = struct.unpack_from("<I", rec, 24)[0]
+    if check_crc and crc and zlib.crc32(payload) != crc:
+        return None
+    return payload
+
+
+def _next_chunk(raw: bytes, start: int) -> int | None:
+    """The position of the next record at or after start that is framed as a whole chunk (its
+    lengths add up exactly, a known compression, and where written its CRC matches), or None."""
+    p = raw.find(_OP_CHUNK_BYTE, start)
+    while p != -1:
+        if _chunk_at(raw, p):
+            return p
+        p = raw.find(_OP_CHUNK_BYTE, p + 1)
+    return None
+
+
+_OP_CHUNK_BYTE = bytes([_OP_CHUNK])
+
+
+def _chunk_at(raw: bytes, p: int) -> bool:
+    if p + 9 + 40 > len(raw):
+        return False
+    (n,) = struct.unpack_from("<Q", raw, p + 1)
+    body = p + 9
+    if body + n > len(raw) or n < 40:
+        return False
+    (cl,) = struct.unpack_from("<I", raw, body + 28)
+    if cl > 4 or raw[body + 32 : body + 32 + cl].decode("latin-1") not in _CHUNK_COMPRESSIONS:
+        return False
+    (m,) = struct.unpack_from("<Q", raw, body + 32 + cl)
+    if 32 + cl + 8 + m != n:
+        return False
+    try:
+        return _chunk_payload(memoryview(raw)[body : body + n], True, "") is not None
+    except (_Truncated, struct.error, zstandard.ZstdError, RuntimeError, ValueError):
         return False
 
+
+def _summary_definitions(buf: memoryview) -> tuple[dict[int, Schema], dict[int, tuple[str, int, str]]]:
+    """Schemas and channels repeated in the summary section (found from the footer), best effort:
+    empty when the file's end is damaged."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, tuple[str, int, str]] = {}
+    foot = len(buf) - 8 - 29  # footer record: opcode, length 20, summary start, offset start, crc
+    if foot < 8 or bytes(buf[-8:]) != _MAGIC or buf[foot] != _OP_FOOTER:
+        return schemas, channels
+    (start,) = struct.unpack_from("<Q", buf, foot + 9)
+    pos = start
     try:
-        complete = walk(buf, False)
-    except (_Truncated, struct.error, KeyError, UnicodeDecodeError, zstandard.ZstdError, RuntimeError):
-        complete = False  # a record cut short or garbled (or a message before its channel): keep the prefix
-    return out, complete
+        while 8 <= pos < foot:
+            op, rec, pos = _record(buf[:foot], pos)
+            _definition(op, rec, schemas, channels)
+    except (_Truncated, struct.error, UnicodeDecodeError):
+        pass
+    return schemas, channels
 
 
 def decode(msg: RawMessage) -> object:
@@ -370,6 +487,23 @@ def decode(msg: RawMessage) -> object:
     if decoder is None:
         raise ValueError(f"{msg.topic}: no decoder for message encoding {msg.encoding!r}")
     return decoder(msg.data)
+
+
+def read_topics(path: str | Path, topics: list[str]) -> list[tuple[str, int, object]]:
+    """(topic, log time ns, payload) of every intact message on ``topics``, in file order: a
+    foxglove.RawImage as its pixel array (image_view: read-only, no copy), JSON as a dict, other
+    protobuf decoded. A damaged recording gives what is intact (:func:`scan`, CRCs checked);
+    ValueError when the file is missing or not MCAP."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{p} does not exist (a recording the run should hold)")
+    wanted = set(topics)
+    out: list[tuple[str, int, object]] = []
+    for m in scan(p, check_crcs=True)[0]:
+        if m.topic in wanted:
+            raw = m.schema is not None and m.schema.name == "foxglove.RawImage" and m.encoding == "protobuf"
+            out.append((m.topic, m.log_time_ns, image_view(m) if raw else decode(m)))
+    return out
 
 
 def _varint(buf: memoryview, pos: int) -> tuple[int, int]:

@@ -24,19 +24,19 @@ from edgegrasp.camera.calibration import (
 )
 from edgegrasp.camera.images import write_report
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import Recorder, image_array, read_messages, timestamp
+from edgegrasp.recording.mcap_io import Recorder, read_topics, timestamp
 from edgegrasp.scenario import Scenario
 
 
 def calibration_frames(run: RunDir) -> dict[str, tuple[int, np.ndarray]]:
     """{view name: (log time ns, grey image)} of the calibration frames in the run's capture.mcap."""
-    kinds: dict[int, str] = {}
+    kinds: dict[int, str | None] = {}
     images: dict[int, np.ndarray] = {}
-    for topic, _, t_ns, msg in read_messages(run.path("capture.mcap"), ["/capture/frame", "/camera/image"]):
+    for topic, t_ns, msg in read_topics(run.path("capture.mcap"), ["/capture/frame", "/camera/image"]):
         if topic == "/capture/frame":
-            kinds[t_ns] = msg["kind"]  # type: ignore[index]
-        else:
-            images[t_ns] = cv2.cvtColor(image_array(msg), cv2.COLOR_RGB2GRAY)
+            kinds[t_ns] = msg.get("kind") if isinstance(msg, dict) else None
+        elif isinstance(msg, np.ndarray) and msg.ndim == 3:
+            images[t_ns] = cv2.cvtColor(msg, cv2.COLOR_RGB2GRAY)
     return {f"frame_{i:04d}": (t, images[t]) for i, t in enumerate(sorted(images)) if kinds.get(t) == "calibration"}
 
 

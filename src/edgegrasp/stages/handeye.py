@@ -21,7 +21,7 @@ from edgegrasp.handeye.report import write_outputs
 from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, pose_difference, solve
 from edgegrasp.handeye.views import fix_corner_order, make_view
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import image_array, read_messages
+from edgegrasp.recording.mcap_io import read_topics
 from edgegrasp.scenario import Scenario
 
 
@@ -36,14 +36,19 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
     spec = default_arm("right")
     imgs: dict[int, np.ndarray] = {}
     qs: dict[int, np.ndarray] = {}
-    for topic, _, t, msg in read_messages(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"]):
-        if topic == "/camera/image":
-            imgs[t] = cv2.cvtColor(image_array(msg), cv2.COLOR_RGB2GRAY)
-        else:
-            qs[t] = np.array(msg["q_rad"])  # type: ignore[index]
+    for topic, t, msg in read_topics(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"]):
+        if topic == "/camera/image" and isinstance(msg, np.ndarray) and msg.ndim == 3:
+            imgs[t] = cv2.cvtColor(msg, cv2.COLOR_RGB2GRAY)
+        elif topic == "/robot/joint_state" and isinstance(msg, dict):
+            q = np.asarray(msg.get("q_rad", []), dtype=float)
+            if q.shape == (6,) and np.all(np.isfinite(q)):
+                qs[t] = q
     views, rejected = [], []
     for i, t in enumerate(sorted(imgs)):
         name = f"view_{i:03d}"
+        if t not in qs:  # a recording cut short between a view's image and its joint state
+            rejected.append((name, "no joint state recorded with this image (a damaged recording?)"))
+            continue
         view = make_view(name, imgs[t], fk_X_BG(spec, qs[t]), intr, board)
         if isinstance(view, str):
             rejected.append((name, view))

@@ -24,7 +24,7 @@ from edgegrasp.perception.pose import Detection, locate
 from edgegrasp.perception.segment import SegmentConfig, segment, table_model
 from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.recording.mcap_io import Recorder, image_array, pose_msg, read_messages, timestamp
+from edgegrasp.recording.mcap_io import Recorder, pose_msg, read_topics, timestamp
 from edgegrasp.scenario import Scenario
 
 BASE_FRAME = "right_base"
@@ -39,14 +39,14 @@ def scene_frames(run: RunDir) -> list[tuple[int, np.ndarray, np.ndarray, dict]]:
 def scene_frames_in(path: Path) -> list[tuple[int, np.ndarray, np.ndarray, dict]]:
     """The scene frames of one capture MCAP (a run's, or a trial's)."""
     frames: dict[int, dict] = {}
-    for topic, _, t, msg in read_messages(path, ["/camera/image", "/camera/depth", "/capture/frame"]):
+    for topic, t, msg in read_topics(path, ["/camera/image", "/camera/depth", "/capture/frame"]):
         frames.setdefault(t, {})[topic] = msg
     out = []
     for t in sorted(frames):
         f = frames[t]
         if f.get("/capture/frame", {}).get("kind") != "scene" or "/camera/image" not in f or "/camera/depth" not in f:
             continue
-        out.append((t, image_array(f["/camera/image"]), image_array(f["/camera/depth"]), f["/capture/frame"]))
+        out.append((t, f["/camera/image"], f["/camera/depth"], f["/capture/frame"]))
     return out
 
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -177,22 +178,39 @@ def _checks(spec: ArmSpec, cfg: WorkspaceConfig, grids: Grids, ext: ChunkExtrema
     return out
 
 
-def analyse(spec: ArmSpec, cfg: WorkspaceConfig, chunks: list[ChunkExtrema]) -> WorkspaceAnalysis:
-    """Merge chunks in index order and run steps 3-6. ``chunks`` must be all of them, in order."""
-    if len(chunks) != cfg.n_chunks:
-        raise ValueError(f"expected {cfg.n_chunks} chunks, got {len(chunks)}")
+@dataclass(frozen=True)
+class MergedChunks:
+    """The running merge of every chunk in index order, with the merges after the first quarter and
+    half of the chunks (the convergence check): all an analysis keeps, whatever N is."""
+
+    merged: ChunkExtrema
+    snapshots: dict[str, ChunkExtrema]
+    n_chunks: int
+
+
+def merge_chunks(cfg: WorkspaceConfig, chunks: Iterable[ChunkExtrema]) -> MergedChunks:
+    """Merge chunks as they arrive, in index order, holding only the running merge and two snapshots
+    (memory flat in N). ``chunks`` must be all of them, in order."""
+    marks = {max(1, cfg.n_chunks // 4): "quarter", max(1, cfg.n_chunks // 2): "half"}
+    snapshots: dict[str, ChunkExtrema] = {}
+    merged: ChunkExtrema | None = None
+    c = 0
+    for ch in chunks:
+        c += 1
+        merged = ch if merged is None else merged.merge(ch)  # a new record: a snapshot stays as it was
+        if c in marks:
+            snapshots[marks[c]] = merged
+    if c != cfg.n_chunks or merged is None:
+        raise ValueError(f"expected {cfg.n_chunks} chunks, got {c}")
+    return MergedChunks(merged, snapshots, c)
+
+
+def analyse(spec: ArmSpec, cfg: WorkspaceConfig, chunks: Iterable[ChunkExtrema] | MergedChunks) -> WorkspaceAnalysis:
+    """Steps 3-6 on every chunk merged in index order (merged here, streaming, unless already)."""
     t0 = time.perf_counter()
     grids = make_grids(spec, cfg)
-    c = len(chunks)
-    marks = {max(1, c // 4): "quarter", max(1, c // 2): "half"}
-    snapshots: dict[str, ChunkExtrema] = {}
-    merged = chunks[0]
-    if 1 in marks:
-        snapshots[marks[1]] = merged
-    for i, ch in enumerate(chunks[1:], start=2):
-        merged = merged.merge(ch)
-        if i in marks:
-            snapshots[marks[i]] = merged
+    m = chunks if isinstance(chunks, MergedChunks) else merge_chunks(cfg, chunks)
+    merged, snapshots, c = m.merged, m.snapshots, m.n_chunks
     t_merge = time.perf_counter()
     boundary = extract_boundary(merged, grids, cfg.pseudo_factor)
     t_boundary = time.perf_counter()
@@ -247,6 +265,49 @@ def analyse(spec: ArmSpec, cfg: WorkspaceConfig, chunks: list[ChunkExtrema]) -> 
     )
 
 
+def iter_chunks(
+    spec: ArmSpec,
+    cfg: WorkspaceConfig,
+    store: ChunkStore | None = None,
+    workers: int = 2,
+    progress: Callable[[int], None] | None = None,
+    stats: dict[str, int] | None = None,
+) -> Iterator[ChunkExtrema]:
+    """Every chunk, in index order: loaded from the store when present, else computed (in a thread
+    pool; NumPy releases the GIL) and stored. At most 2 x workers chunks are in flight or waiting, so
+    memory does not grow with the number of chunks. ``stats`` counts {computed, reused}."""
+
+    def one(i: int) -> tuple[ChunkExtrema, bool]:
+        key = chunk_key(spec, cfg, i)
+        if store is not None:
+            hit = store.get(key)
+            if hit is not None and hit.fits(grids) and hit.samples == cfg.chunk_samples(i):
+                return hit, True
+        ch = compute_chunk(spec, cfg, i)
+        if store is not None:
+            store.put(key, ch)
+        return ch, False
+
+    grids = make_grids(spec, cfg)
+    if stats is not None:
+        stats.setdefault("computed", 0)
+        stats.setdefault("reused", 0)
+    window = 2 * max(1, workers)
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        pending: deque[Future[tuple[ChunkExtrema, bool]]] = deque()
+        nxt = 0
+        while nxt < cfg.n_chunks or pending:
+            while nxt < cfg.n_chunks and len(pending) < window:
+                pending.append(pool.submit(one, nxt))
+                nxt += 1
+            ch, reused = pending.popleft().result()
+            if stats is not None:
+                stats["reused" if reused else "computed"] += 1
+            if progress is not None:
+                progress(ch.samples)
+            yield ch
+
+
 def run_chunks(
     spec: ArmSpec,
     cfg: WorkspaceConfig,
@@ -254,27 +315,8 @@ def run_chunks(
     workers: int = 2,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[list[ChunkExtrema], dict[str, int]]:
-    """Every chunk, in index order: loaded from the store when present, else computed (in a thread
-    pool; NumPy releases the GIL) and stored. Returns the chunks and {computed, reused}."""
-
-    def one(i: int) -> tuple[ChunkExtrema, bool]:
-        key = chunk_key(spec, cfg, i)
-        if store is not None:
-            hit = store.get(key)
-            if hit is not None:
-                return hit, True
-        ch = compute_chunk(spec, cfg, i)
-        if store is not None:
-            store.put(key, ch)
-        return ch, False
-
-    results: list[ChunkExtrema] = []
-    stats = {"computed": 0, "reused": 0}
-    indices: Iterable[int] = range(cfg.n_chunks)
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        for ch, reused in pool.map(one, indices):
-            results.append(ch)
-            stats["reused" if reused else "computed"] += 1
-            if progress is not None:
-                progress(ch.samples)
-    return results, stats
+    """Every chunk as a list (tests and small N; analyses stream through iter_chunks) and {computed,
+    reused}."""
+    stats: dict[str, int] = {}
+    chunks = list(iter_chunks(spec, cfg, store, workers, progress, stats))
+    return chunks, stats

@@ -17,7 +17,7 @@ import numpy as np
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
 from edgegrasp.safety import output_folder
-from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, run_chunks
+from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, iter_chunks, merge_chunks
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import (
     cloud_chunks_to_files,
@@ -127,9 +127,10 @@ def run_workspace(
         analyses = []
         for spec in specs:
             t0 = time.perf_counter()
-            chunks, stats = run_chunks(spec, cfg, store, workers, progress)
+            stats: dict[str, int] = {}
+            merged = merge_chunks(cfg, iter_chunks(spec, cfg, store, workers, progress, stats))
             t1 = time.perf_counter()
-            an = analyse(spec, cfg, chunks)
+            an = analyse(spec, cfg, merged)
             t2 = time.perf_counter()
             run = {
                 "chunks_computed": stats["computed"],

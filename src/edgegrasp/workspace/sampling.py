@@ -198,6 +198,16 @@ class ChunkExtrema:
             samples=self.samples + later.samples,
         )
 
+    def fits(self, grids: Grids) -> bool:
+        """Whether the arrays have the shapes of this grid geometry (a stored chunk is checked before use)."""
+        k, n, v = grids.layers * grids.sectors, grids.n_cells, grids.n_voxels
+        return (
+            self.outer_rho.shape == self.inner_rho.shape == self.count.shape == (k,)
+            and self.outer_xyz.shape == self.inner_xyz.shape == (k, 3)
+            and self.cells.shape == (grids.layers, n, n)
+            and self.voxels.shape == (v, v, v)
+        )
+
     def to_bytes(self) -> bytes:
         """Compact, deterministic serialisation (npz with bit-packed grids)."""
         buf = io.BytesIO()
@@ -220,7 +230,7 @@ class ChunkExtrema:
 
     @staticmethod
     def from_bytes(blob: bytes) -> ChunkExtrema:
-        with np.load(io.BytesIO(blob)) as z:
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:  # arrays only: never code
             if int(z["format"][0]) != CHUNK_FORMAT:
                 raise ValueError(f"chunk format {int(z['format'][0])} is not {CHUNK_FORMAT}")
             cs, vs = tuple(z["cells_shape"]), tuple(z["voxels_shape"])

@@ -36,7 +36,7 @@ class ChunkStore:
         p = self.path(key)
         try:
             return ChunkExtrema.from_bytes(p.read_bytes())
-        except (OSError, ValueError, KeyError, EOFError):
+        except Exception:  # cut short, garbled (BadZipFile, bad CRC, zlib), wrong shapes: a miss, recomputed
             return None
 
     def put(self, key: str, chunk: ChunkExtrema) -> tuple[Path, str]:
