@@ -27,6 +27,8 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
+MAX_WORKSPACE_SAMPLES = 10_000_000_000
+SEED_MAX = 2**63 - 1  # numpy seeds are taken as 64-bit words; a larger one overflows after minutes of work
 ArmOpt = Annotated[str, typer.Option("--arm", help="Which arm: right or left (each in its own base frame B).")]
 
 
@@ -114,7 +116,7 @@ def ik(
     method: Annotated[str, typer.Option(help="auto (closed form + DLS) or dls (damped least squares only).")] = "auto",
     seed_q: Annotated[str, typer.Option("--seed-q", help="Initial guess, six angles in rad (default mid-range).")] = "",
     timeout_ms: Annotated[float, typer.Option(help="Wall-clock budget in milliseconds.")] = 5.0,
-    seed: Annotated[int, typer.Option(help="Seed of the random restarts.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the random restarts.", min=0, max=SEED_MAX)] = 0,
 ) -> None:
     """Inverse kinematics: joint angles that put the TCP at the pose (xyz, rpy)."""
     from edgegrasp.arm.ik import IkConfig, solve_ik
@@ -192,9 +194,15 @@ def urdf(
 @app.command()
 def workspace(
     samples: Annotated[
-        int, typer.Option(help="Monte Carlo joint samples per arm (the paper: up to 12,000,000).")
+        int,
+        typer.Option(
+            help="Monte Carlo joint samples per arm (the paper: up to 12,000,000; at most 10,000,000,000: memory "
+            "stays flat, time grows with N).",
+            min=1,
+            max=MAX_WORKSPACE_SAMPLES,
+        ),
     ] = 500_000,
-    seed: Annotated[int, typer.Option(help="Seed; chunk i draws from rng([seed, i]).")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed; chunk i draws from rng([seed, i]).", min=0, max=SEED_MAX)] = 0,
     out: Annotated[Path, typer.Option("--out", help="Output folder (replaced atomically when done).")] = Path(
         "recordings/workspace"
     ),
@@ -202,14 +210,22 @@ def workspace(
         str, typer.Option(help="right, left or dual (both arms and their cooperative workspace).")
     ] = "right",
     point: Annotated[str, typer.Option(help="Reference point: wrist (centre F, the paper's) or tcp.")] = "wrist",
-    layers: Annotated[int, typer.Option(help="z layers of equal height.")] = 25,
-    sectors: Annotated[int, typer.Option(help="Fan sectors per layer.")] = 120,
+    layers: Annotated[int, typer.Option(help="z layers of equal height.", min=1, max=1000)] = 25,
+    sectors: Annotated[int, typer.Option(help="Fan sectors per layer.", min=3, max=7200)] = 120,
     fit: Annotated[
         str, typer.Option(help="auto (breakpoints and degrees by held-out error) or paper (3 pieces).")
     ] = "auto",
     pseudo_factor: Annotated[float, typer.Option(help="Pseudo-boundary threshold / median neighbour distance.")] = 3.0,
-    chunk_size: Annotated[int, typer.Option(help="Samples per cached chunk (0: automatic).")] = 0,
-    workers: Annotated[int, typer.Option(help="Threads sampling chunks.")] = 2,
+    chunk_size: Annotated[
+        int,
+        typer.Option(
+            help="Samples per cached chunk (0: automatic; at most 20,000,000: a chunk is in memory at once, "
+            "~100 bytes a sample).",
+            min=0,
+            max=20_000_000,
+        ),
+    ] = 0,
+    workers: Annotated[int, typer.Option(help="Threads sampling chunks.", min=1, max=64)] = 2,
     cache: Annotated[Path | None, typer.Option(help="Chunk cache folder (default: ~/.cache/edgegrasp).")] = None,
     keep_points: Annotated[bool, typer.Option(help="Also write the cloud as Parquet and MCAP (large).")] = False,
     reach: Annotated[bool, typer.Option(help="Compute the grasp-reachability map on the table plane.")] = True,
@@ -307,10 +323,10 @@ def calibrate_camera(
 @app.command()
 def capture(
     out: Annotated[Path, typer.Option("--out", help="Run directory to create (meta/info.json, capture.mcap).")],
-    seed: Annotated[int, typer.Option(help="Scenario seed (objects, board poses, noise).")] = 0,
-    views: Annotated[int, typer.Option(help="Calibration views of the board (>= 3).")] = 20,
-    objects: Annotated[int, typer.Option(help="Objects on the table.")] = 3,
-    scene_frames: Annotated[int, typer.Option(help="Frames of the scene without the board.")] = 1,
+    seed: Annotated[int, typer.Option(help="Scenario seed (objects, board poses, noise).", min=0, max=SEED_MAX)] = 0,
+    views: Annotated[int, typer.Option(help="Calibration views of the board (4-200).", min=4, max=200)] = 20,
+    objects: Annotated[int, typer.Option(help="Objects on the table (0-20).", min=0, max=20)] = 3,
+    scene_frames: Annotated[int, typer.Option(help="Frames of the scene without the board.", min=0, max=100)] = 1,
 ) -> None:
     """Simulate the cell and record calibration views and scene frames (Foxglove-viewable MCAP)."""
     from dataclasses import replace
@@ -345,6 +361,7 @@ def calibrate(
     run: Annotated[Path, typer.Option("--run", help="Run directory with a capture.mcap.")],
 ) -> None:
     """Calibrate the camera of a recorded run (Zhang); reports the error against simulation truth."""
+    from edgegrasp.recording.mcap_io import scan
     from edgegrasp.safety import output_lock
     from edgegrasp.stages.calibrate import calibrate_run
 
@@ -362,6 +379,7 @@ def calibrate(
             "views_used": len(intr.views_used),
             "views_rejected": intr.views_rejected,
             "truth_errors": errors,
+            "capture_complete": scan(Path(run) / "capture.mcap", check_crcs=True)[1],
         }
     )
 
@@ -424,7 +442,7 @@ def perceive(
 def eval_perception(
     run: Annotated[Path, typer.Option("--run", help="A calibrated run (calibration/ and handeye/).")],
     out: Annotated[Path, typer.Option("--out", help="Output folder (report.json, objects/scenes Parquet, PNG).")],
-    scenes: Annotated[int, typer.Option(help="Seeded scenes per condition.")] = 100,
+    scenes: Annotated[int, typer.Option(help="Seeded scenes per condition.", min=1, max=10_000)] = 100,
     sweep: Annotated[bool, typer.Option("--sweep", help="Also the robustness conditions (light, specular, noise).")] = (
         False
     ),
@@ -492,9 +510,18 @@ def run_cmd(
     out: Annotated[Path, typer.Option("--out", help="Run directory (reused when it holds the same scenario).")] = Path(
         "recordings/run"
     ),
-    seed: Annotated[int, typer.Option(help="Scenario seed (camera, calibration poses, object placements).")] = 0,
-    trials: Annotated[int, typer.Option(help="Seeded object placements, each perceived, planned and executed.")] = 3,
-    objects: Annotated[int, typer.Option(help="Objects per trial (1-5).")] = 3,
+    seed: Annotated[
+        int, typer.Option(help="Scenario seed (camera, calibration poses, object placements).", min=0, max=SEED_MAX)
+    ] = 0,
+    trials: Annotated[
+        int,
+        typer.Option(
+            help="Seeded placements, each perceived, planned and executed (0-10,000: each ~1 s, ~2 MB).",
+            min=0,
+            max=10_000,
+        ),
+    ] = 3,
+    objects: Annotated[int, typer.Option(help="Objects per trial (1-5).", min=1, max=5)] = 3,
     prefect: Annotated[bool, typer.Option("--prefect", help="Run as the Prefect flow `grasp` (embedded).")] = False,
     scenario: Annotated[
         Path | None, typer.Option("--scenario", help="Scenario JSON (a run's meta/info.json works too).")
@@ -580,7 +607,8 @@ def batch(
         Path, typer.Option("--out", help="Output folder: one replayed run per recording + batch_summary.parquet.")
     ],
     workers: Annotated[
-        int, typer.Option(help="Local worker processes; with --dask-address, the most recordings in flight.")
+        int,
+        typer.Option(help="Local worker processes; with --dask-address, the most recordings in flight.", min=1, max=64),
     ] = 2,
     dask_address: Annotated[
         str | None, typer.Option("--dask-address", help="Run on an existing Dask cluster, e.g. tcp://host:8786.")
@@ -604,8 +632,8 @@ def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the demo's outputs (URDFs, report).")] = Path(
         "recordings/arm_demo"
     ),
-    samples: Annotated[int, typer.Option(help="Random poses for the IK round trip.")] = 300,
-    seed: Annotated[int, typer.Option(help="Seed of the random poses.")] = 0,
+    samples: Annotated[int, typer.Option(help="Random poses for the IK round trip.", min=1, max=100_000)] = 300,
+    seed: Annotated[int, typer.Option(help="Seed of the random poses.", min=0, max=SEED_MAX)] = 0,
 ) -> None:
     """Small, real run of the foundation: FK against arm.md, IK round trips, grasp reachability."""
     from edgegrasp.demo import run_demo

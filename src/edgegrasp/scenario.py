@@ -7,8 +7,10 @@ zone from X_WC (eye-to-hand). Randomness for a trial comes from ``np.random.defa
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -157,47 +159,178 @@ class Scenario:
 
     @staticmethod
     def from_json_dict(d: dict) -> Scenario:
+        """The scenario a JSON object describes (Scenario.to_json_dict's form). Every field is checked
+        against its type on the way in: ValueError naming the field (``scenario: camera.fx_px must be a
+        number, got 'abc'``); unknown fields are refused, missing ones take their defaults."""
+        if not isinstance(d, dict):
+            raise ValueError(f"scenario must be a JSON object, not a {type(d).__name__}")
         if d.get("format") != SCENARIO_FORMAT:
             raise ValueError(f"unknown scenario format {d.get('format')!r} (expected {SCENARIO_FORMAT})")
         d = {k: v for k, v in d.items() if k != "format"}
-
-        def tup(x):  # type: ignore[no-untyped-def]
-            return tuple(tup(v) for v in x) if isinstance(x, list) else x
-
-        cam = CameraSpec(**{k: tup(v) for k, v in d.pop("camera").items()})
-        light = Lighting(**{k: tup(v) for k, v in d.pop("lighting").items()})
-        table = TableSpec(**{k: tup(v) for k, v in d.pop("table").items()})
-        objs = tuple(ObjectSpec(**{k: tup(v) for k, v in o.items()}) for o in d.pop("objects"))
-        return Scenario(camera=cam, lighting=light, table=table, objects=objs, **{k: tup(v) for k, v in d.items()})
+        parts = {}
+        for name, cls in (("camera", CameraSpec), ("lighting", Lighting), ("table", TableSpec)):
+            if name in d:
+                parts[name] = _typed(cls, d.pop(name), name)
+        objs = d.pop("objects", [])
+        if not isinstance(objs, list | tuple):
+            raise ValueError(f"scenario: objects must be a list, got {type(objs).__name__}")
+        if len(objs) > MAX_OBJECTS:
+            raise ValueError(f"scenario: at most {MAX_OBJECTS} objects (each is a simulated body), got {len(objs)}")
+        objects = tuple(_typed(ObjectSpec, o, f"objects[{i}]") for i, o in enumerate(objs))
+        return _typed(Scenario, d, "scenario", **parts, objects=objects)
 
     def to_json(self) -> str:
         return json.dumps(self.to_json_dict(), sort_keys=True)
 
+    def memory_estimate_bytes(self) -> int:
+        """Peak memory of a run of this scenario, roughly: the supersampled render buffers (colour, depth
+        and segmentation, 4 bytes each per sample), a frame's rgb + depth + noise work arrays, and every
+        calibration view's grey image held for calibration, plus the ~400 MB the libraries take."""
+        c = self.camera
+        pixels = c.width_px * c.height_px
+        render = pixels * c.supersample**2 * 12 * 2  # PyBullet's buffers and our copy of them
+        frame = pixels * (3 + 4) * 6
+        views = pixels * max(self.calibration_views, self.handeye_views)
+        return int(render + frame + views + 400e6)
+
     def validate(self) -> Scenario:
-        """ValueError naming the first field that makes no sense; returns self."""
+        """ValueError naming the first field that makes no sense; returns self. Upper bounds say why."""
         from edgegrasp.camera.board import BoardSpec
 
+        _all_finite(self, "")
         c = self.camera
+        side = MAX_CAMERA_SIDE_PX
         checks = [
-            (c.width_px > 0 and c.height_px > 0, f"camera size must be positive, got {c.width_px}x{c.height_px}"),
+            (0 <= self.seed < 2**63, f"seed must be within 0 .. 2**63 - 1, got {self.seed}"),
+            (16 <= c.width_px <= side and 16 <= c.height_px <= side,
+             f"camera size must be within 16 .. {side} px a side (rendered on the CPU), got "
+             f"{c.width_px}x{c.height_px}"),
             (c.fx_px > 0 and c.fy_px > 0, "camera focal lengths must be positive"),
             (0 <= c.cx_px < c.width_px and 0 <= c.cy_px < c.height_px, "camera principal point outside the image"),
-            (c.supersample >= 1 and c.supersample % 2 == 1, "camera supersample must be an odd integer >= 1"),
-            (len(c.dist) == 5, "camera dist must hold k1 k2 p1 p2 k3"),
-            (0 < c.near_m < c.far_m, "camera near/far clip planes must satisfy 0 < near < far"),
-            (self.lighting.intensity > 0, "lighting intensity must be positive"),
-            (self.calibration_views >= 4, f"calibration_views must be >= 4, got {self.calibration_views}"),
-            (self.handeye_views >= 3, f"handeye_views must be >= 3, got {self.handeye_views}"),
-            (all(v > 0 for v in self.table.size_xy_m), "table size must be positive"),
-        ]
+            (1 <= c.supersample <= MAX_SUPERSAMPLE and c.supersample % 2 == 1,
+             f"camera supersample must be an odd integer within 1 .. {MAX_SUPERSAMPLE} (render cost grows with "
+             "its square)"),
+            (0 < c.near_m < c.far_m <= 100, "camera near/far clip planes must satisfy 0 < near < far <= 100 m"),
+            (math.dist(c.eye_W_m, c.target_W_m) > 0.01, "camera eye and target must be at least 1 cm apart"),
+            (min(c.colour_noise_std, *c.depth_noise_m) >= 0, "camera noise levels must be non-negative"),
+            (0 < self.lighting.intensity <= 10, "lighting intensity must be within (0, 10]"),
+            (math.hypot(*self.lighting.direction_W) > 0, "lighting direction must not be zero"),
+            (4 <= self.calibration_views <= MAX_VIEWS,
+             f"calibration_views must be within 4 .. {MAX_VIEWS} (each is rendered and held for calibration)"),
+            (3 <= self.handeye_views <= MAX_VIEWS, f"handeye_views must be within 3 .. {MAX_VIEWS}"),
+            (all(0 < v <= 5 for v in self.table.size_xy_m), "table size must be within (0, 5] m"),
+            (0 < self.table.thickness_m <= 1, "table thickness must be within (0, 1] m"),
+            (self.board_margin_m >= 0, "board_margin_m must be non-negative"),
+        ]  # fmt: skip
         for ok, msg in checks:
             if not ok:
                 raise ValueError(f"scenario: {msg}")
+        _colour(self.table.rgba, "table.rgba")
+        _colour(self.lighting.colour, "lighting.colour")
         BoardSpec.parse(self.board)
-        for o in self.objects:
-            if o.kind not in ("box", "cylinder") or min(o.size_m) <= 0:
-                raise ValueError(f"scenario: object {o.name!r} must be a box or cylinder with positive size")
+        names = set()
+        for i, o in enumerate(self.objects):
+            where = f"objects[{i}] {o.name!r}"
+            if not _NAME.match(o.name):
+                why = "a name is 1-64 letters, digits, '_', '-' or '.', not starting with '.'"
+                raise ValueError(f"scenario: {where}: {why}")
+            if o.name in names:
+                raise ValueError(f"scenario: {where}: the name is used twice")
+            names.add(o.name)
+            if o.kind not in ("box", "cylinder") or not all(0.005 <= v <= 1.0 for v in o.size_m):
+                raise ValueError(f"scenario: {where} must be a box or cylinder with sides within 5 mm .. 1 m")
+            _colour(o.rgba, f"{where} rgba")
         return self
+
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable from /proc/meminfo (None where there is none)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(scenario: Scenario) -> int:
+    """The scenario's memory estimate (bytes); ValueError when it exceeds the memory available now."""
+    need = scenario.memory_estimate_bytes()
+    have = available_memory_bytes()
+    if have is not None and need > have:
+        raise ValueError(
+            f"scenario: a run needs about {need / 1e9:.1f} GB (camera {scenario.camera.width_px}x"
+            f"{scenario.camera.height_px} px, supersample {scenario.camera.supersample}), {have / 1e9:.1f} GB are free"
+        )
+    return need
+
+
+MAX_CAMERA_SIDE_PX = 4096
+MAX_SUPERSAMPLE = 7
+MAX_VIEWS = 200
+MAX_OBJECTS = 30
+_NAME = re.compile(r"^(?!\.)[A-Za-z0-9_.-]{1,64}$")
+
+
+def _colour(rgba: tuple[float, ...], where: str) -> None:
+    if not all(0.0 <= v <= 1.0 for v in rgba):
+        raise ValueError(f"scenario: {where} components must be within 0 .. 1, got {list(rgba)}")
+
+
+def _all_finite(obj: object, where: str) -> None:
+    """ValueError naming the first NaN or infinite number in a (nested) scenario record."""
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            _all_finite(getattr(obj, f.name), f"{where}.{f.name}")
+    elif isinstance(obj, tuple | list):
+        for i, v in enumerate(obj):
+            _all_finite(v, f"{where}[{i}]")
+    elif isinstance(obj, float) and not math.isfinite(obj):
+        raise ValueError(f"scenario: {where.lstrip('.')} must be a finite number, got {obj}")
+
+
+_SCALARS = {"int": int, "float": float, "bool": bool, "str": str}
+
+
+def _coerce(value: object, annotation: str, where: str) -> object:
+    """value checked against a field annotation ("float", "tuple[float, float]", ...)."""
+    if annotation in _SCALARS:
+        want = _SCALARS[annotation]
+        if want is float and isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        if want is int and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if want in (bool, str) and isinstance(value, want):
+            return value
+        kind = "a number" if want is float else f"an {want.__name__}" if want is int else f"a {want.__name__}"
+        raise ValueError(f"scenario: {where} must be {kind}, got {value!r}"[:200])
+    if annotation.startswith("tuple[") and annotation.endswith("]"):
+        items = [a.strip() for a in annotation[6:-1].split(",")]
+        if not isinstance(value, list | tuple) or len(value) != len(items):
+            raise ValueError(f"scenario: {where} must be a list of {len(items)} numbers, got {value!r}"[:200])
+        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, items, strict=True)))
+    raise TypeError(f"no coercion for {annotation}")  # a field type this module does not know: a bug here
+
+
+def _typed(cls, d: object, where: str, **given: object):  # type: ignore[no-untyped-def]
+    """cls(**d) with every field of d checked against its annotation (see _coerce); ``given`` are
+    fields already built (nested records)."""
+    if not isinstance(d, dict):
+        raise ValueError(f"scenario: {where} must be an object, got {type(d).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - set(fields))
+    if unknown:
+        raise ValueError(f"scenario: {where} has no field {unknown[0]!r} (has: {', '.join(fields)})"[:300])
+    kwargs = dict(given)
+    for name, f in fields.items():
+        if name in given:
+            continue
+        if name in d:
+            kwargs[name] = _coerce(d[name], str(f.type), f"{where}.{name}" if where != "scenario" else name)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ValueError(f"scenario: {where} lacks the field {name!r}")
+    return cls(**kwargs)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -205,17 +338,21 @@ def load_scenario(path: str | Path) -> Scenario:
     validated; ValueError with one line naming the problem."""
     p = Path(path)
     try:
-        d = json.loads(p.read_text())
+        d = json.loads(p.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise ValueError(f"scenario file {p} does not exist") from None
-    except (OSError, json.JSONDecodeError) as exc:
+    except OSError as exc:
+        raise ValueError(f"cannot read scenario file {p}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"scenario file {p} is not a UTF-8 JSON file") from None
+    except json.JSONDecodeError as exc:
         raise ValueError(f"scenario file {p} is not JSON: {exc}") from None
     if isinstance(d, dict) and "scenario" in d and "format_version" in d:
         d = d["scenario"]  # a run's meta/info.json
     try:
         return Scenario.from_json_dict(d).validate()
-    except (TypeError, KeyError, AttributeError) as exc:
-        raise ValueError(f"scenario file {p} does not validate: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"scenario file {p}: {exc}") from None
 
 
 PALETTE = {

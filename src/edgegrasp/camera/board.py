@@ -46,12 +46,14 @@ class BoardSpec:
             raise ValueError(f"malformed board spec {spec!r}: sizes must be numbers in metres") from None
         if not (square > 0 and np.isfinite(square)) or (kind == "charuco" and not (0 < marker < square)):
             raise ValueError(f"board spec {spec!r}: need square > 0 (and 0 < marker < square for ChArUco)")
-        if cols < 2 or rows < 2:
-            raise ValueError(f"board spec {spec!r}: need at least 2 x 2")
+        if cols < 2 or rows < 2 or cols > 100 or rows > 100:
+            raise ValueError(f"board spec {spec!r}: need 2 x 2 .. 100 x 100 (corners or squares)")
+        if square > 10:
+            raise ValueError(f"board spec {spec!r}: a {square:g} m square is not a calibration board (sizes in metres)")
         dictionary = ""
         if kind == "charuco":
             dictionary = parts[4].upper()
-            if not hasattr(cv2.aruco, dictionary):
+            if not (dictionary.startswith("DICT_") and isinstance(getattr(cv2.aruco, dictionary, None), int)):
                 raise ValueError(f"board spec {spec!r}: unknown ArUco dictionary {parts[4]!r} (e.g. DICT_5X5_100)")
         return BoardSpec(kind, cols, rows, square, marker, dictionary)  # type: ignore[arg-type]
 

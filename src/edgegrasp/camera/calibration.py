@@ -24,6 +24,7 @@ from edgegrasp.camera.board import BoardSpec, Detection
 
 INTRINSICS_FORMAT = 1
 STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+MAX_IMAGE_SIDE_PX = 16384  # larger than any machine-vision sensor sold; a bigger number is a typo
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,15 @@ class CameraIntrinsics:
         d = np.asarray(self.dist, dtype=float).ravel()
         if K.shape != (3, 3) or d.shape != (5,) or not (np.all(np.isfinite(K)) and np.all(np.isfinite(d))):
             raise ValueError("intrinsics need a finite (3, 3) camera matrix and 5 distortion coefficients")
+        if not (K[0, 0] > 0 and K[1, 1] > 0):
+            raise ValueError(f"intrinsics: focal lengths fx, fy must be positive, got {K[0, 0]:g}, {K[1, 1]:g} px")
+        if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+            raise ValueError("intrinsics: the camera matrix must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
+        w, h = self.image_size_px
+        whole = all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in (w, h))
+        if not (whole and 0 < w <= MAX_IMAGE_SIDE_PX and 0 < h <= MAX_IMAGE_SIDE_PX):
+            limit = MAX_IMAGE_SIDE_PX
+            raise ValueError(f"intrinsics: image size must be two positive integers <= {limit} px, got {w}x{h}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", d)
 
@@ -85,6 +95,8 @@ class CameraIntrinsics:
 
     @staticmethod
     def from_json_dict(d: dict) -> CameraIntrinsics:
+        if not isinstance(d, dict):
+            raise ValueError(f"intrinsics must be a JSON object, not a {type(d).__name__}")
         if d.get("format") != INTRINSICS_FORMAT:
             raise ValueError(f"unknown intrinsics format {d.get('format')!r} (expected {INTRINSICS_FORMAT})")
         return CameraIntrinsics(
@@ -103,13 +115,17 @@ class CameraIntrinsics:
     @staticmethod
     def read(path: str | Path) -> CameraIntrinsics:
         try:
-            d = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read intrinsics {path}: {exc}") from None
+            d = json.loads(Path(path).read_bytes().decode("utf-8"))
+        except OSError as exc:
+            raise ValueError(f"cannot read intrinsics {path}: {exc.strerror or exc}") from None
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise ValueError(f"intrinsics {path} is not a JSON file (as calibrate-camera writes)") from None
         try:
             return CameraIntrinsics.from_json_dict(d)
-        except (KeyError, TypeError, IndexError) as exc:
+        except KeyError as exc:
             raise ValueError(f"intrinsics {path} lacks {exc}") from None
+        except (TypeError, IndexError, ValueError, OverflowError) as exc:
+            raise ValueError(f"intrinsics {path}: {exc}") from None
 
     def write_json(self, path: str | Path) -> Path:
         return atomic_write_text(path, json.dumps(self.to_json_dict(), indent=2) + "\n")

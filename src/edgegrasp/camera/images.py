@@ -36,30 +36,36 @@ def list_images(folder: Path) -> list[Path]:
 def detect_folder(
     files: list[Path], board: BoardSpec, subpix_half_window_px: int = 5
 ) -> tuple[list[View], list[tuple[str, str]], tuple[int, int], dict[str, np.ndarray]]:
-    """Detect the board in every image: (views, rejected (name, reason), image size, grey images)."""
-    views: list[View] = []
+    """Detect the board in every image: (views, rejected (name, reason), image size, grey images).
+    The image size is the most common one (ties: the larger); images of another size are rejected
+    with a reason that names it, not the first image's."""
+    from collections import Counter
+
     rejected: list[tuple[str, str]] = []
-    size: tuple[int, int] | None = None
-    greys: dict[str, np.ndarray] = {}
+    read: dict[str, np.ndarray] = {}
     for f in files:
         img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
         if img is None:
             rejected.append((f.name, "unreadable image"))
-            continue
+        else:
+            read[f.name] = img
+    if not read:
+        raise ValueError(f"none of the {len(files)} images could be read")
+    sizes = Counter((g.shape[1], g.shape[0]) for g in read.values())
+    size, count = max(sizes.items(), key=lambda kv: (kv[1], kv[0]))
+    views: list[View] = []
+    greys: dict[str, np.ndarray] = {}
+    for name, img in read.items():
         this = (img.shape[1], img.shape[0])
-        if size is None:
-            size = this
-        elif this != size:
-            rejected.append((f.name, f"image size {this} differs from {size}"))
+        if this != size:
+            rejected.append((name, f"image size {this} differs from the most common size {size} ({count} images)"))
             continue
-        greys[f.name] = img
+        greys[name] = img
         det = detect(img, board, subpix_half_window_px)
         if det is None:
-            rejected.append((f.name, "board not found"))
+            rejected.append((name, "board not found"))
             continue
-        views.append(View(f.name, det))
-    if size is None:
-        raise ValueError(f"none of the {len(files)} images could be read")
+        views.append(View(name, det))
     if not views:
         raise ValueError(f"board {board} found in none of the {len(files)} images")
     return views, rejected, size, greys

@@ -362,6 +362,13 @@ def scan(path: str | Path, check_crcs: bool = False) -> tuple[list[RawMessage], 
             pos = nxt
         except (_Truncated, struct.error, UnicodeDecodeError, zstandard.ZstdError, RuntimeError):
             damaged = True  # a record cut short or garbled: go on from the next valid chunk
+            tail = _truncated_chunk_prefix(buf, pos)
+            if tail is not None:  # the file ends inside a chunk: the messages before the cut
+                try:
+                    walk(tail)
+                except (_Truncated, struct.error, UnicodeDecodeError):
+                    pass
+                break
             found = _next_chunk(raw, pos + 1)
             if found is None:
                 break
@@ -427,6 +434,28 @@ def _chunk_payload(rec: memoryview, check_crc: bool, path: str) -> memoryview | 
     return payload
 
 
+def _truncated_chunk_prefix(buf: memoryview, pos: int) -> memoryview | None:
+    """When the file ends inside the chunk record at pos: as much of its records as decompresses from
+    the bytes that reached the disk (a stream decoder stops at the cut); None otherwise."""
+    try:
+        if buf[pos] != _OP_CHUNK:
+            return None
+        (n,) = struct.unpack_from("<Q", buf, pos + 1)
+        body = pos + 9
+        if body + n <= len(buf):
+            return None  # whole, so damaged in some other way
+        rec = buf[body:]
+        compression, q = _string(rec, 28)
+        data = bytes(rec[q + 8 :])
+        if compression == "zstd":
+            return memoryview(zstandard.ZstdDecompressor().decompressobj().decompress(data))
+        if compression == "lz4":
+            return memoryview(lz4.frame.LZ4FrameDecompressor().decompress(data))
+        return memoryview(data) if compression == "" else None
+    except (_Truncated, struct.error, IndexError, UnicodeDecodeError, zstandard.ZstdError, RuntimeError):
+        return None
+
+
 def _next_chunk(raw: bytes, start: int) -> int | None:
     """The position of the next record at or after start that is framed as a whole chunk (its
     lengths add up exactly, a known compression, and where written its CRC matches), or None."""
@@ -489,21 +518,25 @@ def decode(msg: RawMessage) -> object:
     return decoder(msg.data)
 
 
-def read_topics(path: str | Path, topics: list[str]) -> list[tuple[str, int, object]]:
-    """(topic, log time ns, payload) of every intact message on ``topics``, in file order: a
-    foxglove.RawImage as its pixel array (image_view: read-only, no copy), JSON as a dict, other
-    protobuf decoded. A damaged recording gives what is intact (:func:`scan`, CRCs checked);
-    ValueError when the file is missing or not MCAP."""
+def read_topics(path: str | Path, topics: list[str]) -> tuple[list[tuple[str, int, object]], bool]:
+    """([(topic, log time ns, payload)], complete) of every intact message on ``topics``, in file
+    order: a foxglove.RawImage as its pixel array (image_view: read-only, no copy), JSON as a dict,
+    other protobuf decoded. A damaged recording gives what is intact (:func:`scan`, CRCs checked) and
+    complete False; ValueError when the file is missing or not MCAP."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"{p} does not exist (a recording the run should hold)")
     wanted = set(topics)
     out: list[tuple[str, int, object]] = []
-    for m in scan(p, check_crcs=True)[0]:
+    msgs, complete = scan(p, check_crcs=True)
+    for m in msgs:
         if m.topic in wanted:
             raw = m.schema is not None and m.schema.name == "foxglove.RawImage" and m.encoding == "protobuf"
-            out.append((m.topic, m.log_time_ns, image_view(m) if raw else decode(m)))
-    return out
+            try:
+                out.append((m.topic, m.log_time_ns, image_view(m) if raw else decode(m)))
+            except Exception:  # an intact record whose payload does not decode (garbled before it was written)
+                complete = False
+    return out, complete
 
 
 def _varint(buf: memoryview, pos: int) -> tuple[int, int]:

@@ -30,14 +30,20 @@ from edgegrasp.scenario import Scenario
 
 def calibration_frames(run: RunDir) -> dict[str, tuple[int, np.ndarray]]:
     """{view name: (log time ns, grey image)} of the calibration frames in the run's capture.mcap."""
+    return _calibration_frames(run)[0]
+
+
+def _calibration_frames(run: RunDir) -> tuple[dict[str, tuple[int, np.ndarray]], bool]:
     kinds: dict[int, str | None] = {}
     images: dict[int, np.ndarray] = {}
-    for topic, t_ns, msg in read_topics(run.path("capture.mcap"), ["/capture/frame", "/camera/image"]):
+    msgs, complete = read_topics(run.path("capture.mcap"), ["/capture/frame", "/camera/image"])
+    for topic, t_ns, msg in msgs:
         if topic == "/capture/frame":
             kinds[t_ns] = msg.get("kind") if isinstance(msg, dict) else None
         elif isinstance(msg, np.ndarray) and msg.ndim == 3:
             images[t_ns] = cv2.cvtColor(msg, cv2.COLOR_RGB2GRAY)
-    return {f"frame_{i:04d}": (t, images[t]) for i, t in enumerate(sorted(images)) if kinds.get(t) == "calibration"}
+    frames = {f"frame_{i:04d}": (t, images[t]) for i, t in enumerate(sorted(images)) if kinds.get(t) == "calibration"}
+    return frames, complete
 
 
 def calibration_images(run: RunDir) -> dict[str, np.ndarray]:
@@ -84,10 +90,11 @@ def calibrate_run(
     run = RunDir.open(run_dir)
     scenario = Scenario.from_json_dict(run.info["scenario"])
     board = BoardSpec.parse(scenario.board)
-    frames = calibration_frames(run)
+    frames, complete = _calibration_frames(run)
+    damage = "" if complete else " (capture.mcap is damaged: only its intact part was read)"
     greys = {name: g for name, (_, g) in frames.items()}
     if not greys:
-        raise ValueError(f"{run_dir}: capture.mcap holds no calibration frames")
+        raise ValueError(f"{run_dir}: capture.mcap holds no calibration frames{damage}")
     views, rejected = [], []
     for name, g in greys.items():
         det = detect(g, board, subpix_half_window_px)
@@ -96,7 +103,10 @@ def calibrate_run(
         else:
             views.append(View(name, det))
     size = (greys[next(iter(greys))].shape[1], greys[next(iter(greys))].shape[0])
-    intr = calibrate(views, board, size, config, rejected)
+    try:
+        intr = calibrate(views, board, size, config, rejected)
+    except ValueError as exc:
+        raise ValueError(f"{exc}{damage}") from None
     errors = truth_errors(intr, scenario)
     out = run.path("calibration")
     with output_dir(out) as tmp:

@@ -36,7 +36,8 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
     spec = default_arm("right")
     imgs: dict[int, np.ndarray] = {}
     qs: dict[int, np.ndarray] = {}
-    for topic, t, msg in read_topics(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"]):
+    msgs, _ = read_topics(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"])
+    for topic, t, msg in msgs:
         if topic == "/camera/image" and isinstance(msg, np.ndarray) and msg.ndim == 3:
             imgs[t] = cv2.cvtColor(msg, cv2.COLOR_RGB2GRAY)
         elif topic == "/robot/joint_state" and isinstance(msg, dict):

@@ -573,11 +573,11 @@ def summary_markdown(run: RunDir, rows: list[dict]) -> str:
 
 def scenario_for(seed: int, cfg: OnlineConfig, scenario_file: str | Path | None = None) -> Scenario:
     """The run's scenario: a validated file, or the default cell for the seed."""
-    from edgegrasp.scenario import default_scenario, load_scenario
+    from edgegrasp.scenario import check_memory, default_scenario, load_scenario
 
-    if scenario_file is not None:
-        return load_scenario(scenario_file)
-    return default_scenario(seed=seed, n_objects=cfg.objects_per_trial)
+    sc = load_scenario(scenario_file) if scenario_file is not None else default_scenario(seed, cfg.objects_per_trial)
+    check_memory(sc.validate())  # before any stage: a run that cannot fit is refused, not started
+    return sc
 
 
 def run_online(

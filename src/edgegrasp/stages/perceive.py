@@ -39,7 +39,7 @@ def scene_frames(run: RunDir) -> list[tuple[int, np.ndarray, np.ndarray, dict]]:
 def scene_frames_in(path: Path) -> list[tuple[int, np.ndarray, np.ndarray, dict]]:
     """The scene frames of one capture MCAP (a run's, or a trial's)."""
     frames: dict[int, dict] = {}
-    for topic, t, msg in read_topics(path, ["/camera/image", "/camera/depth", "/capture/frame"]):
+    for topic, t, msg in read_topics(path, ["/camera/image", "/camera/depth", "/capture/frame"])[0]:
         frames.setdefault(t, {})[topic] = msg
     out = []
     for t in sorted(frames):
