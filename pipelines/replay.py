@@ -140,9 +140,10 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
         runner = DaskTaskRunner(address=dask_address)
     else:
         runner = ProcessPoolTaskRunner(max_workers=workers)
-    # one process per worker, one thread each: no oversubscription of the cores by OpenCV / BLAS pools
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    # The workers keep the BLAS thread count a direct replay has: OpenBLAS's LAPACK (used by OpenCV's
+    # calibration too) sums in a thread-count-dependent order, and one thread changed std_intrinsics
+    # in the last bit, hence the hand-eye spread by 3.6e-11: a batch replay must equal a direct one.
+    # (OpenCV's own pool is set to one thread per worker in replay_one: it does not change results.)
     started = None
     if not dask_address and not os.environ.get("PREFECT_API_URL"):
         # without a server, every worker process would start its own temporary one (~10 s each):

@@ -12,6 +12,9 @@ from edgegrasp.arm.model import ArmModel
 from edgegrasp.arm.spec import default_arm
 
 REPO = Path(__file__).resolve().parents[1]
+# every process a test starts inherits this: a fresh temporary Prefect server took 21 s to come up here
+# (its database migrations), past Prefect's 20 s default
+os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
 
 
 def _find_shared_data() -> Path | None:

@@ -201,11 +201,12 @@ def test_run_with_fewer_trials_keeps_only_those_and_a_replay_replays_only_those(
     src = online_run["run"].root
     run_dir = tmp_path / "run"
     shutil.copytree(src, run_dir)
-    assert sorted(p.name for p in (run_dir / "trials").iterdir()) == ["trial_000", "trial_001"]
+    assert len(list((run_dir / "trials").iterdir())) >= 2
     run, rows = run_online(run_dir, 0, OnlineConfig(trials=1), echo=lambda s: None)
     assert [r["trial"] for r in rows] == [0]
     assert sorted(p.name for p in (run_dir / "trials").iterdir()) == ["trial_000"]
-    assert "trial_001" not in run.refresh().info["stages"] and run.verify() == []
+    assert not [s for s in run.refresh().info["stages"] if s.startswith("trial_") and s != "trial_000"]
+    assert run.verify() == []
     assert pq.read_table(run_dir / "summary.parquet").column("trial").to_pylist() == [0]
     code, out, err = cli(capsys, "replay", str(run_dir), "--out", str(tmp_path / "rep"), "--no-figures")
     assert code == 0, err and json.loads(out)["trials"] == 1

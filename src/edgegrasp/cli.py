@@ -652,6 +652,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning bad input into one line on stderr and exit status 2."""
     # the embedded Prefect server (and every batch worker process) must not race on its telemetry row
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    # a fresh embedded server migrates its database first: measured 21 s on a 2-core machine, past
+    # Prefect's 20 s default, so a newcomer's first `make demo` would time out
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
     command = typer.main.get_command(app)
     args = sys.argv[1:] if argv is None else argv
     try:

@@ -64,7 +64,13 @@ def test_cli_rejects_bad_parameters_before_any_stage(tmp_path):
     d = default_scenario(0, 3).to_json_dict()
     d["calibration_views"] = 2
     bad.write_text(json.dumps(d))
-    cases = ((None, "calibration_views"), ("{not json", "not JSON"), ('{"format": 1}', "does not validate"))
+    cases = (
+        (None, "calibration_views"),
+        ("{not json", "not JSON"),
+        ('{"format": 1, "camera": {"fx_px": "wide"}}', "camera.fx_px must be a number"),
+        ('{"format": 1, "table": {"top_z_B_m": NaN}}', "table.top_z_B_m must be a finite number"),
+        ("[1, 2]", "must be a JSON object"),
+    )
     for text, needle in cases:
         if text is not None:
             bad.write_text(text)

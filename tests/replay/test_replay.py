@@ -156,7 +156,7 @@ def test_a_failed_replay_leaves_nothing_and_a_foreign_out_is_never_replaced(tmp_
     mine.mkdir()
     (mine / "notes.txt").write_text("keep me")
     r = run("replay", str(SAMPLE), "--out", str(mine))
-    assert r.returncode == 2 and "not an edgegrasp run" in r.stderr and r.stderr.count("\n") == 1
+    assert r.returncode == 2 and "not an edgegrasp output" in r.stderr and r.stderr.count("\n") == 1
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]
 
 

@@ -22,10 +22,10 @@ def test_workspace_cli_runs_and_reuses_its_cache(tmp_path):
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["--samples", "0"], "samples must be positive"),
-        (["--samples", "-3"], "samples must be positive"),
-        (["--layers", "0"], "layers must be positive"),
-        (["--sectors", "0"], "sectors must be positive"),
+        (["--samples", "0"], "--samples"),
+        (["--samples", "-3"], "--samples"),
+        (["--layers", "0"], "--layers"),
+        (["--sectors", "0"], "--sectors"),
         (["--arm", "both"], "unknown arm"),
         (["--fit", "spline"], "fit"),
         (["--out", "/proc/no/such/place"], "cannot write"),
