@@ -160,5 +160,16 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
         return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute, figures, limit)  # type: ignore[no-any-return]
     finally:
         if started is not None:
+            drain_prefect_workers()  # before the server goes: else they retry against it for ~80 s at exit
             os.environ.pop("PREFECT_API_URL", None)
             started.stop()
+
+
+def drain_prefect_workers(timeout_s: float = 30.0) -> None:
+    """Send what Prefect's log and event workers still hold to the API now (they would otherwise try at
+    interpreter exit, when a temporary server this process started is already gone)."""
+    from prefect.events.worker import EventsWorker
+    from prefect.logging.handlers import APILogWorker
+
+    for service in (APILogWorker, EventsWorker):
+        service.drain_all(timeout=timeout_s, at_exit=False)

@@ -195,6 +195,19 @@ def test_batch_cli_on_a_process_pool(dataset, tmp_path):
                        capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     _check(tmp_path / "out")
+    # the workers' logs reached the temporary server before it stopped (they used to retry for ~80 s
+    # against a server already gone, at exit)
+    assert "Error logging to API" not in r.stderr and "connection attempts failed" not in r.stderr
+    # a batch replay is a direct replay, bit for bit (the BLAS thread count once differed)
+    d = subprocess.run([*CLI, "replay", str(dataset / "a"), "--out", str(tmp_path / "direct")],
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert d.returncode == 0, d.stderr[-3000:]
+    for rel in ("calibration/intrinsics.json", "handeye/handeye.json", "table/table.json"):
+        assert (tmp_path / "out" / "a" / rel).read_bytes() == (tmp_path / "direct" / rel).read_bytes(), rel
+    rows = [pq.read_table(d / "summary.parquet").to_pylist() for d in (tmp_path / "out" / "a", tmp_path / "direct")]
+    clock = ("_ms", "_s")  # wall-clock fields differ between any two runs
+    a, b = ([repr({k: v for k, v in r.items() if not k.endswith(clock)}) for r in rs] for rs in rows)  # NaN == NaN
+    assert a == b
 
 
 def test_replay_with_execute_resimulates_the_grasp_as_recorded(tmp_path):
