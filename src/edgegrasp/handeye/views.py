@@ -24,10 +24,14 @@ POSE_COLUMNS = ["image", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw"]
 def read_poses(path: str | Path) -> dict[str, np.ndarray]:
     """{image name: X_BG} from poses.csv; ValueError naming the first problem."""
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.DictReader(f))
     except OSError as exc:
         raise ValueError(f"cannot read poses {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"poses file {path} is not a UTF-8 CSV (image,x_m,y_m,z_m,qx,qy,qz,qw)") from None
+    except csv.Error as exc:
+        raise ValueError(f"poses file {path} is not a readable CSV: {exc}") from None
     if not rows or list(rows[0].keys()) != POSE_COLUMNS:
         raise ValueError(f"poses file {path} needs the header {','.join(POSE_COLUMNS)}")
     out: dict[str, np.ndarray] = {}

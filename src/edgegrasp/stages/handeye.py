@@ -36,7 +36,7 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
     spec = default_arm("right")
     imgs: dict[int, np.ndarray] = {}
     qs: dict[int, np.ndarray] = {}
-    msgs, _ = read_topics(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"])
+    msgs, complete = read_topics(run.path("handeye_capture.mcap"), ["/camera/image", "/robot/joint_state"])
     for topic, t, msg in msgs:
         if topic == "/camera/image" and isinstance(msg, np.ndarray) and msg.ndim == 3:
             imgs[t] = cv2.cvtColor(msg, cv2.COLOR_RGB2GRAY)
@@ -57,7 +57,11 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
             views.append(view)
     cfg = config or HandEyeConfig(setup="eye-to-hand", intrinsics_std=intr.pinhole_std())
     views, fixes = fix_corner_order(views, intr, board, cfg.setup)
-    rep = solve(views, intr.K, intr.dist, cfg, rejected)
+    try:
+        rep = solve(views, intr.K, intr.dist, cfg, rejected)
+    except ValueError as exc:
+        damage = "" if complete else " (handeye_capture.mcap is damaged: only its intact part was read)"
+        raise ValueError(f"{exc}{damage}") from None
     rot, trans = pose_difference(rep.X_hand, scenario.X_BC)
     w_rot, w_trans = pose_difference(rep.X_world, scenario.X_GK)
     errors = {

@@ -237,7 +237,7 @@ def read_trial_capture(path: Path) -> TrialCapture | None:
     if first["/capture/frame"].get("kind") != "scene":
         return None
     rgb, depth = first["/camera/image"], first["/camera/depth"]
-    sc = Scenario.from_json_dict(first["/meta/scenario"])
+    sc = Scenario.from_json_dict(first["/meta/scenario"]).validate()  # a recording is input: checked like a file
     return TrialCapture(sc, rgb, depth, first["/capture/frame"], first.get("/robot/joint_state"))
 
 
@@ -247,6 +247,8 @@ def _trial_frame(path: Path) -> tuple[TrialCapture | None, str]:
         return None, "the trial's capture is unreadable (nothing recoverable)"
     try:
         cap = read_trial_capture(path)
+    except ValueError as exc:  # a scenario that does not validate
+        return None, f"the trial's capture holds an invalid scenario: {exc}"
     except Exception as exc:  # a damaged payload: whatever the decoders raise
         return None, f"the trial's capture is unreadable: {type(exc).__name__}: {exc}"
     return (cap, "") if cap is not None else (None, "no frame in the trial's capture")
