@@ -19,7 +19,8 @@ UNSAFE = [
     (re.compile(r"^\s*import (c?pickle|cloudpickle|dill|shelve)\b|^\s*from (c?pickle|cloudpickle|dill) import", re.M),
      "imports a pickle module"),
     (re.compile(r"allow_pickle\s*=\s*True"), "loads pickled arrays"),
-    (re.compile(r"PickleSerializer|result_serializer\s*=\s*[\"'](compressed/)?pickle"), "persists Prefect results as pickles"),
+    (re.compile(r"PickleSerializer|result_serializer\s*=\s*[\"'](compressed/)?pickle"),
+     "persists Prefect results as pickles"),
     (re.compile(r"persist_result\s*=\s*True"), "persists Prefect results (the record file names its own serializer)"),
     (re.compile(r"\byaml\.load\(|yaml\.unsafe_load|\beval\(|\bexec\("), "evaluates input as code"),
 ]  # fmt: skip

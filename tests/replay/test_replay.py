@@ -183,7 +183,9 @@ def test_batch_on_a_local_dask_cluster_of_two_workers(dataset, tmp_path, monkeyp
     from pipelines.replay import run_batch
 
     monkeypatch.setenv("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1") as cluster:
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
+    ) as cluster:
         res = run_batch(str(dataset), str(tmp_path / "out"), dask_address=cluster.scheduler_address)
     assert res == {"summary": str(tmp_path / "out" / "batch_summary.parquet"), "recordings": 3, "failed": 1}
     _check(tmp_path / "out")
