@@ -246,6 +246,65 @@ def bench_workspace(quick: bool) -> dict[str, object]:
     return res
 
 
+def _child_peak(cmd: list[str], env: dict[str, str]) -> tuple[float, float, str]:
+    """(wall s, peak RSS MB, stdout) of one command in a fresh process (its own rusage, via wait4)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    assert proc.stdout is not None
+    out = proc.stdout.read()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{cmd[:4]} exited with {proc.returncode}")
+    return time.perf_counter() - t0, usage.ru_maxrss / 1024, out
+
+
+def bench_workspace_memory(quick: bool) -> dict[str, object]:
+    """Peak memory of `edgegrasp workspace` (the CLI, a fresh process, its chunk cache in a temporary
+    folder) at 12 M, 120 M and 1.2 B samples (the last not with --quick): the chunks merge as they
+    arrive, so memory must stay flat in N. Beside it in the same run, the list-of-chunks reduction
+    this replaced (every chunk held until the merge), at 12 M and 120 M."""
+    import tempfile
+
+    sizes = [12_000_000, 120_000_000] + ([] if quick else [1_200_000_000])
+    here = Path(__file__).resolve().parent
+    env = dict(os.environ, PYTHONPATH=str(here.parent))
+    old = (
+        "import sys\n"
+        "from edgegrasp.arm.spec import default_arm\n"
+        "from edgegrasp.workspace.analysis import analyse, run_chunks\n"
+        "from edgegrasp.workspace.sampling import WorkspaceConfig\n"
+        "cfg = WorkspaceConfig(samples=int(sys.argv[1]))\n"
+        "chunks, _ = run_chunks(default_arm('right'), cfg, None, workers=2)\n"
+        "analyse(default_arm('right'), cfg, chunks)\n"
+    )
+    rows = []
+    for n in sizes:
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [sys.executable, "-m", "edgegrasp.cli", "workspace", "--samples", str(n), "--seed", "0",
+                   "--no-reach", "--no-plots", "--cache", f"{tmp}/cache", "--out", f"{tmp}/out"]  # fmt: skip
+            wall, peak, out = _child_peak(cmd, env)
+            report = json.loads(out)
+            row = {"samples": n, "cli_wall_s": wall, "cli_peak_rss_mb": peak,
+                   "chunks": report["right"]["chunks_computed"], "volume_m3": report["right"]["volume_m3"]}  # fmt: skip
+        if n <= 120_000_000:
+            wall_old, peak_old, _ = _child_peak([sys.executable, "-c", old, str(n)], env)
+            row |= {"list_of_chunks_wall_s": wall_old, "list_of_chunks_peak_rss_mb": peak_old}
+        rows.append(row)
+        extra = (
+            f", list of chunks {row['list_of_chunks_peak_rss_mb']:.0f} MB"
+            if "list_of_chunks_peak_rss_mb" in row
+            else ""
+        )
+        print(f"  workspace --samples {n:,}: {wall:.1f} s, peak {peak:.0f} MB{extra}")
+    peaks = [r["cli_peak_rss_mb"] for r in rows]
+    return {
+        "runs": rows,
+        "peak_growth_ratio_largest_to_12M": peaks[-1] / peaks[0],
+        "flat": bool(peaks[-1] <= 1.25 * peaks[0]),
+    }
+
+
 def bench_capture(quick: bool) -> dict[str, object]:
     """Simulated camera and recording: PyBullet TinyRenderer's raw 640x480 frame (baseline) beside our
     full frame (3x3 supersampling, lens distortion, noise); MCAP write and read (decode) frames/s of
@@ -601,6 +660,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "ik_tracik": bench_ik_tracik,
     "fk_vectorised": bench_fk_vectorised,
     "workspace": bench_workspace,
+    "workspace_memory": bench_workspace_memory,
     "capture": bench_capture,
     "perception": bench_perception,
     "perception_eval": bench_perception_eval,

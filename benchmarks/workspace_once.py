@@ -11,7 +11,7 @@ import sys
 import time
 
 from edgegrasp.arm.spec import default_arm
-from edgegrasp.workspace.analysis import analyse, run_chunks
+from edgegrasp.workspace.analysis import analyse, iter_chunks, merge_chunks
 from edgegrasp.workspace.sampling import WorkspaceConfig
 
 
@@ -21,9 +21,9 @@ def main() -> None:
     spec = default_arm("right")
     cfg = WorkspaceConfig(samples=n)
     t0 = time.perf_counter()
-    chunks, _ = run_chunks(spec, cfg, None, workers=workers)
+    merged = merge_chunks(cfg, iter_chunks(spec, cfg, None, workers=workers))  # streaming: memory flat in N
     t1 = time.perf_counter()
-    an = analyse(spec, cfg, chunks)
+    an = analyse(spec, cfg, merged)
     t2 = time.perf_counter()
     st = an.timings_s
     core = (t1 - t0) + st["merge"] + st["boundary_and_pseudo"] + st["fits_and_areas"]

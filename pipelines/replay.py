@@ -133,9 +133,8 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
     check_output(out, "batch", [dataset])
     runner: Any
     if dask_address:
+        check_reachable(dask_address)  # before prefect-dask's import (seconds)
         from prefect_dask import DaskTaskRunner
-
-        check_reachable(dask_address)
 
         runner = DaskTaskRunner(address=dask_address)
     else:

@@ -265,7 +265,7 @@ def workspace(
                 keep_points=keep_points, reach=reach, plots=plots,
             )  # fmt: skip
         else:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
             from edgegrasp.workspace.run import run_workspace
 
@@ -275,6 +275,8 @@ def workspace(
                 BarColumn(),
                 TextColumn("{task.completed:,}/{task.total:,}"),
                 TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
             )
             with Progress(*columns, transient=True) as bar:
                 task = bar.add_task("samples", total=total)

@@ -110,8 +110,8 @@ def test_bad_settings_and_recordings_are_one_line_errors(tmp_path):
 
 def test_damaged_recordings_replay_their_recoverable_messages_as_a_partial_run(tmp_path):
     """capture.mcap cut inside its summary (every message intact): repaired into the replay, the
-    calibration reproduced; a trial capture cut in half (nothing recoverable): that trial alone
-    fails, named in the report and the diff; the run is marked partial."""
+    calibration reproduced; a trial capture cut in half (its first messages recovered, the frame not):
+    that trial alone fails, named in the report and the diff; the run is marked partial."""
     from edgegrasp.recording.mcap_io import summary_counts
 
     cut = tmp_path / "cut"
@@ -126,7 +126,7 @@ def test_damaged_recordings_replay_their_recoverable_messages_as_a_partial_run(t
     assert rep["damaged"]["capture.mcap"] == f"{n} messages recovered"
     assert summary_counts(tmp_path / "r" / "capture.mcap") == summary_counts(SAMPLE / "capture.mcap")
     assert rep["diff"]["calibrate"]["identical"] and rep["diff"]["handeye"]["identical"]
-    assert rep["diff"]["plan"]["trial_0"]["replayed"]["note"].startswith("the trial's capture is unreadable")
+    assert rep["diff"]["plan"]["trial_0"]["replayed"]["note"] == "no frame in the trial's capture"
     assert not rep["diff"]["plan"]["identical"]
     row = pq.read_table(tmp_path / "r" / "summary.parquet").to_pylist()[0]
     assert row["failure_stage"] == "replay"

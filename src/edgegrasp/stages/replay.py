@@ -147,7 +147,11 @@ def replay(
             report = _replay_into(src, tmp, damaged, sets or {}, execute, figures) | {"out": str(out)}
             atomic_write_text(tmp / "replay.json", json.dumps(report, indent=2, default=str) + "\n")
     except ValueError as exc:  # bad input: named by the source run's files, not the temporary copy's
-        raise type(exc)(str(exc).replace(tmp_name, str(src.root)) if tmp_name else str(exc)) from None
+        msg = str(exc)
+        if tmp_name:  # the stages name files by absolute path; a relative --out gives a relative tmp_name
+            for t in (str(Path(tmp_name).absolute()), tmp_name):
+                msg = msg.replace(t, str(src.root))
+        raise type(exc)(msg) from None
     return report
 
 
