@@ -240,6 +240,9 @@ def test_a_second_process_is_told_who_holds_the_output_and_a_dead_holders_lock_i
         assert r.returncode == 2, r.stderr
         assert r.stderr.strip().splitlines() == [r.stderr.strip()] and f"in use by pid {holder.pid}" in r.stderr
         assert not out.exists()
+        run = subprocess.run([*CLI, "run", "--trials", "1", "--out", str(out)], capture_output=True, text=True,
+                             timeout=120)  # fmt: skip
+        assert run.returncode == 2 and f"in use by pid {holder.pid}" in run.stderr and not out.exists(), run.stderr
     finally:
         os.killpg(holder.pid, signal.SIGKILL)  # kill -9: its lock file stays behind, with its pid in it
         holder.wait()

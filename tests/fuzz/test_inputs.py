@@ -206,3 +206,52 @@ def test_the_scenario_fuzzer_reaches_both_outcomes(tmp_path):
     bad["objects"][0]["xy_B_m"][0] = math.nan  # accepted (and reported "success") before validation
     with pytest.raises(ValueError, match=r"objects\[0\]\.xy_B_m\[0\] must be a finite number"):
         load_scenario(_write_json(tmp_path / "s.json", bad))
+
+
+number_text = st.one_of(
+    st.floats().map(repr),
+    st.integers(-(2**70), 2**70).map(str),
+    st.sampled_from(["nan", "inf", "-inf", "1e400", "", " ", "0x10", "1,2", "١", "--q", "3.0.1", "1e-400"]),
+)
+vector_text = st.lists(number_text, min_size=0, max_size=8).map(" ".join)
+
+
+@st.composite
+def cli_numbers(draw) -> list[str]:  # type: ignore[no-untyped-def]
+    """Argument lists of the quick commands (fk, ik, grasp-ik) and of the workspace's flags with values
+    that must be refused before any sampling."""
+    cmd = draw(st.sampled_from(["fk", "ik", "grasp-ik", "workspace"]))
+    if cmd == "fk":
+        return ["fk", "--q", draw(vector_text)] + (["--ignore-limits"] if draw(st.booleans()) else [])
+    if cmd == "ik":
+        args = ["ik", "--xyz", draw(vector_text), "--rpy", draw(vector_text), "--timeout-ms", draw(number_text)]
+        return args + ["--mode", draw(st.sampled_from(["pose", "position", "x"])), "--seed", draw(number_text)]
+    if cmd == "grasp-ik":
+        return ["grasp-ik", "--xyz", draw(vector_text), "--yaw", draw(number_text), "--max-tilt-deg", draw(number_text)]
+    flag = draw(st.sampled_from(["--samples", "--layers", "--sectors", "--chunk-size", "--workers", "--seed",
+                                 "--pseudo-factor"]))  # fmt: skip
+    bad = draw(st.sampled_from(["-1", "0", "nan", "inf", "-inf", str(2**70), "abc", "1e400", "-0.0"]))
+    if flag in ("--chunk-size", "--seed") and bad in ("0", "-0.0"):
+        bad = "-5"
+    return ["workspace", flag, bad, "--no-reach", "--no-plots"]  # the caller adds an --out that must stay unwritten
+
+
+def check_cli(args: list[str], capsys, tmp: Path) -> None:  # type: ignore[no-untyped-def]
+    from edgegrasp.cli import main
+
+    never = tmp / "never"
+    if args[0] == "workspace":
+        args = [*args, "--out", str(never), "--cache", str(tmp / "cache")]
+    code = main(args)  # an exception escaping here is the traceback a user would see
+    out, err = capsys.readouterr()
+    assert code in (0, 2), (args, code, err)
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1 and err.startswith("edgegrasp: error:"), (args, err)
+    else:
+        assert json.loads(out) and args[0] != "workspace", args
+    assert not never.exists() and not (tmp / "cache").exists()
+
+
+@pytest.mark.parametrize("n", [FAST, pytest.param(SLOW, marks=pytest.mark.slow)], ids=["fast", "slow"])
+def test_cli_numbers(capsys, tmp_path, n):
+    _wrap(lambda a: check_cli(a, capsys, tmp_path), cli_numbers(), n)()

@@ -104,9 +104,12 @@ def test_corrupt_chunk_file_is_recomputed(tmp_path):
     store = ChunkStore(tmp_path)
     run_chunks(spec, cfg, store)
     store.path(chunk_key(spec, cfg, 0)).write_bytes(b"not a chunk")
+    good = store.path(chunk_key(spec, cfg, 1)).read_bytes()
+    store.path(chunk_key(spec, cfg, 1)).write_bytes(good[: len(good) // 2])  # a write cut short: BadZipFile
     chunks, stats = run_chunks(spec, cfg, store)
-    assert stats == {"computed": 1, "reused": 3}
+    assert stats == {"computed": 2, "reused": 2}
     assert chunks[0].to_bytes() == compute_chunk(spec, cfg, 0).to_bytes()
+    assert chunks[1].to_bytes() == good and store.path(chunk_key(spec, cfg, 1)).read_bytes() == good
 
 
 def test_chunk_key_depends_on_what_matters():

@@ -60,6 +60,8 @@ class WorkspaceConfig:
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"workspace {name} must be positive, got {getattr(self, name)!r}")
+        if self.pseudo_factor > 100:  # in median neighbour distances: beyond ~20 no point is ever removed
+            raise ValueError(f"workspace pseudo_factor must be at most 100, got {self.pseudo_factor!r}")
         if self.point not in ("wrist", "tcp"):
             raise ValueError(f"workspace point must be 'wrist' or 'tcp', got {self.point!r}")
         if self.fit not in ("auto", "paper"):
