@@ -669,6 +669,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # InputError and validation errors from the library
         sys.stderr.write(f"edgegrasp: error: {exc}\n")
         return 2
+    except OSError as exc:  # the machine, not the input: a full disk, a folder we may not write
+        where = f": {exc.filename}" if exc.filename else ""
+        sys.stderr.write(f"edgegrasp: error: {exc.strerror or exc}{where}\n")
+        return 1
     except Exception as exc:
         # Usage errors (unknown option or command, missing value). Typer either re-exports click's
         # exceptions or vendors its own copy, so recognise them by their interface, not their class.

@@ -591,6 +591,7 @@ def run_online(
     """The whole pipeline without Prefect (the CLI and `make demo`), holding the run directory (see
     claim_run) throughout."""
     sc = scenario_for(seed, cfg, scenario_file)
+    echo(f"memory estimate: {sc.memory_estimate_bytes() / 1e6:.0f} MB")
     with claim_run(out, sc, force, echo) as run:
         return _run_stages(run, cfg, echo)
 
