@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +18,11 @@ REPO = Path(__file__).resolve().parents[1]
 # every process a test starts inherits this: a fresh temporary Prefect server took 21 s to come up here
 # (its database migrations), past Prefect's 20 s default
 os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
+# hermetic: the workspace chunk cache of this test session (and of every process it starts), never the
+# user's ~/.cache/edgegrasp
+_CACHE = tempfile.mkdtemp(prefix="edgegrasp-test-cache-")
+os.environ["EDGEGRASP_CACHE"] = _CACHE
+atexit.register(shutil.rmtree, _CACHE, True)
 
 
 def _find_shared_data() -> Path | None:

@@ -222,10 +222,10 @@ def cli_numbers(draw) -> list[str]:  # type: ignore[no-untyped-def]
     that must be refused before any sampling."""
     cmd = draw(st.sampled_from(["fk", "ik", "grasp-ik", "workspace"]))
     if cmd == "fk":
-        return ["fk", "--q", draw(vector_text)] + (["--ignore-limits"] if draw(st.booleans()) else [])
+        return ["fk", "--q", draw(vector_text), *(["--ignore-limits"] if draw(st.booleans()) else [])]
     if cmd == "ik":
         args = ["ik", "--xyz", draw(vector_text), "--rpy", draw(vector_text), "--timeout-ms", draw(number_text)]
-        return args + ["--mode", draw(st.sampled_from(["pose", "position", "x"])), "--seed", draw(number_text)]
+        return [*args, "--mode", draw(st.sampled_from(["pose", "position", "x"])), "--seed", draw(number_text)]
     if cmd == "grasp-ik":
         return ["grasp-ik", "--xyz", draw(vector_text), "--yaw", draw(number_text), "--max-tilt-deg", draw(number_text)]
     flag = draw(st.sampled_from(["--samples", "--layers", "--sectors", "--chunk-size", "--workers", "--seed",

@@ -98,3 +98,43 @@ def test_a_trial_capture_holds_the_frame_the_robot_state_and_the_truth_uncompres
     with open(path, "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes  # type: ignore[union-attr]
     assert chunks and all(c.compression == "" for c in chunks)
+
+
+def test_each_trial_draws_its_own_sensor_noise(online_run):
+    """Every trial used to share one noise pattern (rng([seed, 17]) without the trial index): where
+    neither trial has an object, two trial frames were then equal pixel for pixel."""
+    from edgegrasp.stages.replay import read_trial_capture
+
+    root = online_run["run"].root
+    a, b = (read_trial_capture(root / "trials" / f"trial_{k:03d}" / "capture.mcap") for k in (0, 1))
+    assert a is not None and b is not None
+    depth_same = a.depth_m == b.depth_m  # the table's own pixels (objects move between trials)
+    both_table = np.isclose(a.depth_m, np.median(a.depth_m), atol=0.05) & np.isclose(
+        b.depth_m, np.median(b.depth_m), atol=0.05
+    )
+    assert both_table.mean() > 0.3
+    assert depth_same[both_table].mean() < 0.05, "the two trials' depth noise is the same pattern"
+    rgb_same = np.all(a.rgb == b.rgb, axis=2)
+    assert rgb_same[both_table].mean() < 0.5
+
+
+def test_the_summary_keeps_every_column_when_the_first_trial_failed_early(tmp_path):
+    """Columns came from rows[0]: a replay whose first trial failed (a short row) dropped the rest."""
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.scenario import Scenario
+    from edgegrasp.stages.online import write_summary
+
+    run = RunDir.create(tmp_path / "r", Scenario().to_json_dict())
+    rows = [{"trial": 0, "failure_stage": "replay", "reason": "unreadable"},
+            {"trial": 1, "failure_stage": "", "reason": "", "pos_err_mm": 1.5, "planned": True}]  # fmt: skip
+    t = pq.read_table(write_summary(run, rows))
+    assert t.column_names == ["trial", "failure_stage", "reason", "pos_err_mm", "planned"]
+    assert t.column("pos_err_mm").to_pylist() == [None, 1.5]
+
+
+def test_the_tests_use_their_own_chunk_cache():
+    from pathlib import Path
+
+    from edgegrasp.workspace.store import default_store_dir
+
+    assert Path.home() / ".cache" not in default_store_dir().parents

@@ -79,6 +79,17 @@ def test_changed_settings_are_reported_per_stage(tmp_path):
     assert changed["pos_err_mm"]["changed"] and changed["pos_err_mm"]["max_abs_change"] > 0
 
 
+def test_perceive_settings_reach_the_trials_table_model(tmp_path):
+    """The trials read table/table.json, which was estimated with the default SegmentConfig whatever
+    --set perceive.* said (two table models in one replay)."""
+    from edgegrasp.perception.segment import SegmentConfig
+
+    replay(SAMPLE, tmp_path / "r", parse_sets(["perceive.colour_k_sigma=2.0"]), figures=False)
+    src, got = (json.loads((d / "table" / "table.json").read_text()) for d in (SAMPLE, tmp_path / "r"))
+    assert SegmentConfig().colour_k_sigma != 2.0
+    assert got["plane_C"] == src["plane_C"] and got["hsv_ranges"] != src["hsv_ranges"]  # the colour range narrowed
+
+
 def test_bad_settings_and_recordings_are_one_line_errors(tmp_path):
     def run(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120)

@@ -48,6 +48,9 @@ SUMMARY_UNITS = {
 }  # fmt: skip
 
 
+TRIAL_NOISE_STREAM = 17  # rng([seed, 17, trial]): a trial's sensor noise (placement is rng([seed, 1 + trial, 7]))
+
+
 @dataclass(frozen=True)
 class OnlineConfig:
     trials: int = 3
@@ -178,13 +181,15 @@ def stage_handeye(run: RunDir) -> bool:
     return ran
 
 
-def stage_table(run: RunDir) -> bool:
-    """The fixed camera's table model, estimated once from the capture's scene frame (perception/table.json)."""
+def stage_table(run: RunDir, seg_cfg: SegmentConfig | None = None) -> bool:
+    """The fixed camera's table model, estimated once from the capture's scene frame (table/table.json)
+    with the perception settings the trials use (a replay's ``perceive.*`` settings included)."""
     from edgegrasp.camera.calibration import CameraIntrinsics
-    from edgegrasp.perception.segment import table_model
+    from edgegrasp.perception.segment import SegmentConfig, table_model
     from edgegrasp.stages.perceive import scene_frames
 
-    key = _key("table", run.refresh().info["stages"]["capture"], run.info["stages"]["calibrate"])
+    seg_cfg = seg_cfg or SegmentConfig()
+    key = _key("table", run.refresh().info["stages"]["capture"], run.info["stages"]["calibrate"], asdict(seg_cfg))
     if run.is_done("table", key):
         return False
     intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
@@ -193,7 +198,7 @@ def stage_table(run: RunDir) -> bool:
         raise ValueError(f"{run.path('capture.mcap')}: no scene frame to model the table from (a recording cut short?)")
     _, rgb, depth, _ = frames[0]
     path = atomic_write_text(
-        run.path("table/table.json"), json.dumps(table_model(rgb, depth, intr).to_json_dict()) + "\n"
+        run.path("table/table.json"), json.dumps(table_model(rgb, depth, intr, seg_cfg).to_json_dict()) + "\n"
     )
     run.register("table", [path], key)
     return True
@@ -240,7 +245,7 @@ def run_trial(run: RunDir, trial: int, cfg: OnlineConfig) -> dict:
     objects = place_objects(sc.seed, 1 + trial, cfg.objects_per_trial, sc.table, grasp_reachable())
     row = {"trial": trial, "seed": sc.seed, "n_objects": len(objects)} | _truth(run)
     with output_dir(folder) as tmp:
-        row |= _execute_trial(run, replace(sc, objects=objects), cfg, tmp)
+        row |= _execute_trial(run, replace(sc, objects=objects), cfg, tmp, trial=trial)
         row["trial_s"] = time.perf_counter() - t_trial
         atomic_write_text(tmp / "result.json", json.dumps(row, indent=2) + "\n")
     run.register(stage, sorted(p for p in folder.rglob("*") if p.is_file()), key)
@@ -355,6 +360,7 @@ def _execute_trial(
     execute: bool = True,
     seg_cfg=None,  # type: ignore[no-untyped-def]
     plan_cfg=None,  # type: ignore[no-untyped-def]
+    trial: int = 0,
 ) -> dict:
     """Render (or take the recorded frame) -> perceive -> plan -> execute (unless not execute) in one
     PyBullet cell; writes the trial's recording."""
@@ -370,7 +376,7 @@ def _execute_trial(
 
     inp = TrialInputs.load(run)
     row = empty_row()
-    rng = np.random.default_rng([sc.seed, 17])
+    rng = np.random.default_rng([sc.seed, TRIAL_NOISE_STREAM, trial])  # each trial its own sensor noise
     with Cell(sc) as cell, Recorder(out / "execution.mcap") as rec:
         X_WB = sc.X_WB
         names = {body: name for name, body in cell.objects.items()}
@@ -536,8 +542,10 @@ def _write_joint_curves(out: Path, plan) -> None:  # type: ignore[no-untyped-def
 
 
 def write_summary(run: RunDir, rows: list[dict]) -> Path:
-    """summary.parquet (one row per trial) in the run directory."""
-    cols = {k: [r.get(k) for r in rows] for k in rows[0]} if rows else {"trial": []}
+    """summary.parquet (one row per trial) in the run directory. The columns are every field any row
+    has, in first-seen order (a trial that failed early has fewer: null there), never the first row's."""
+    keys = list(dict.fromkeys(k for r in rows for k in r)) or ["trial"]
+    cols = {k: [r.get(k) for r in rows] for k in keys}
     path = tables.write(run.path("summary.parquet"), tables.table(cols, SUMMARY_UNITS))
     run.register("summary", [path])
     return path

@@ -181,12 +181,12 @@ def _replay_into(
         return r
 
     timed("calibrate", calibrate_run, run.root, _config("calibrate", sets))
-    timed("table", stage_table, run)
+    seg_cfg = _config("perceive", sets)
+    timed("table", stage_table, run, seg_cfg)  # the trials' table model, with the perceive settings
     intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
     timed("handeye", handeye_run, str(run.root), _config("handeye", sets, setup="eye-to-hand",
                                                           intrinsics_std=intr.pinhole_std()))  # fmt: skip
     timed("workspace", stage_workspace, run, OnlineConfig().workspace_samples)
-    seg_cfg = _config("perceive", sets)
     timed("perceive", perceive_run, str(run.root), seg_cfg)
     plan_cfg = _config("plan", sets)
     t0 = time.perf_counter()
