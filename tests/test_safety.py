@@ -311,6 +311,14 @@ def test_check_output_rules(tmp_path):
         check_output(run, "replay")
     (run / MARKER).write_text("not json")
     assert output_kind(run) == "run"  # a damaged marker falls back to the run's own files
+    old_ws = tmp_path / "ws_from_an_older_version"  # written before markers: known by its files
+    (old_ws / "right").mkdir(parents=True)
+    for f in ("summary.json", "boundary.parquet", "fit.json"):
+        (old_ws / "right" / f).write_text("{}")
+    assert output_kind(old_ws) == "workspace"
+    check_output(old_ws, "workspace")
+    with pytest.raises(OutputRefused):
+        check_output(old_ws, "calibrate-camera")
     link = tmp_path / "link"
     link.symlink_to(tmp_path / "missing")
     with pytest.raises(OutputRefused):

@@ -64,12 +64,24 @@ def write_marker(folder: str | Path, kind: str) -> Path:
     return atomic_write_text(Path(folder) / MARKER, text)
 
 
+_LEGACY_FILES = {  # outputs written before markers existed: the set of files each command always wrote
+    "batch": ("batch_summary.parquet",),
+    "workspace": ("summary.json", "boundary.parquet", "fit.json"),
+    "calibrate-camera": ("intrinsics.json", "intrinsics_opencv.yaml", "camera_info.yaml", "views.parquet"),
+    "calibrate-handeye": ("handeye.json", "views.parquet", "handeye.mcap"),
+    "eval-perception": ("report.json", "objects.parquet", "scenes.parquet"),
+}
+
+
 def _legacy_kind(p: Path) -> str | None:
     """Outputs written before markers existed, recognised by their own files."""
     if (p / "meta" / "info.json").is_file():
         return "replay" if (p / "replay.json").is_file() else "run"
-    if (p / "batch_summary.parquet").is_file():
-        return "batch"
+    if all((p / "right" / f).is_file() for f in _LEGACY_FILES["workspace"]):  # --arm dual
+        return "workspace"
+    for kind, files in _LEGACY_FILES.items():
+        if all((p / f).is_file() for f in files):
+            return kind
     return None
 
 
