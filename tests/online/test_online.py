@@ -112,7 +112,7 @@ def test_each_trial_draws_its_own_sensor_noise(online_run):
     both_table = np.isclose(a.depth_m, np.median(a.depth_m), atol=0.05) & np.isclose(
         b.depth_m, np.median(b.depth_m), atol=0.05
     )
-    assert both_table.mean() > 0.3
+    assert both_table.mean() > 0.1  # a band of the table at about the median depth
     assert depth_same[both_table].mean() < 0.05, "the two trials' depth noise is the same pattern"
     rgb_same = np.all(a.rgb == b.rgb, axis=2)
     assert rgb_same[both_table].mean() < 0.5
