@@ -55,8 +55,8 @@ def chunk_task(side: str, cfg: WorkspaceConfig, index: int, key: str, store: str
     compute and store it; returns its record."""
     st = ChunkStore(store)
     spec = default_arm(side)
-    hit = st.get(key)
-    if hit is not None and hit.fits(make_grids(spec, cfg)) and hit.samples == cfg.chunk_samples(index):
+    hit = st.get_valid(key, make_grids(spec, cfg), cfg.chunk_samples(index))
+    if hit is not None:
         blob = st.path(key).read_bytes()
         return ChunkRecord(key, str(st.path(key)), hashlib.sha256(blob).hexdigest(), hit.samples, True)
     ch = compute_chunk(spec, cfg, index)

@@ -78,22 +78,6 @@ def _key(*parts: object) -> str:
     return hashlib.sha256(json.dumps([__version__, *parts], sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def open_run(out: str | Path, scenario: Scenario) -> RunDir:
-    """The run directory for this scenario: reopened when it holds the same scenario, else created
-    (callers claim it first: see claim_run)."""
-    try:
-        run = RunDir.open(out)
-        if same_scenario(run, scenario):
-            return run
-    except ValueError:
-        pass
-    run = RunDir.create(out, scenario.to_json_dict())
-    from edgegrasp.safety import write_marker
-
-    write_marker(run.root, "run")
-    return run
-
-
 def same_scenario(run: RunDir, scenario: Scenario) -> bool:
     return json.dumps(run.info["scenario"], sort_keys=True) == json.dumps(scenario.to_json_dict(), sort_keys=True)
 
@@ -104,22 +88,27 @@ def claim_run(out: str | Path, scenario: Scenario, force: bool = False, echo=pri
     a new or empty folder, or a run of the same scenario (reused). A run of another scenario is
     refused, or with ``force`` moved aside to ``<out>.replaced-<time>`` (never deleted); anything
     else (a file, a user's folder, a replay) is refused and left untouched."""
-    from edgegrasp.safety import OutputRefused, claim_output, move_aside
+    from edgegrasp.safety import OutputRefused, claim_output, move_aside, write_marker
 
     with claim_output(out, "run"):
+        run: RunDir | None = None
         problem = ""
         if (Path(out) / "meta" / "info.json").exists():
             try:
-                old = RunDir.open(out)
-                if not same_scenario(old, scenario):
-                    problem = f"holds a run of another scenario (seed {old.info['scenario'].get('seed')})"
+                run = RunDir.open(out)
             except ValueError as exc:
                 problem = f"holds a run that cannot be read ({exc})"
+            if run is not None and not same_scenario(run, scenario):
+                problem = f"holds a run of another scenario (seed {run.info['scenario'].get('seed')})"
+                run = None
         if problem and not force:
             raise OutputRefused(f"--out {out} {problem}; use another --out, or --force to move that run aside")
         if problem:
             echo(f"moved the run aside to {move_aside(out)} (it {problem})")
-        yield open_run(out, scenario)
+        if run is None:
+            run = RunDir.create(out, scenario.to_json_dict())
+            write_marker(run.root, "run")
+        yield run
 
 
 def drop_extra_trials(run: RunDir, trials: int) -> list[str]:

@@ -280,8 +280,8 @@ def iter_chunks(
     def one(i: int) -> tuple[ChunkExtrema, bool]:
         key = chunk_key(spec, cfg, i)
         if store is not None:
-            hit = store.get(key)
-            if hit is not None and hit.fits(grids) and hit.samples == cfg.chunk_samples(i):
+            hit = store.get_valid(key, grids, cfg.chunk_samples(i))
+            if hit is not None:
                 return hit, True
         ch = compute_chunk(spec, cfg, i)
         if store is not None:

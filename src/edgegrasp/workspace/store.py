@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 
 from edgegrasp.atomic import atomic_write_bytes
-from edgegrasp.workspace.sampling import ChunkExtrema
+from edgegrasp.workspace.sampling import ChunkExtrema, Grids
 
 
 def default_store_dir() -> Path:
@@ -38,6 +38,11 @@ class ChunkStore:
             return ChunkExtrema.from_bytes(p.read_bytes())
         except Exception:  # cut short, garbled (BadZipFile, bad CRC, zlib), wrong shapes: a miss, recomputed
             return None
+
+    def get_valid(self, key: str, grids: Grids, samples: int) -> ChunkExtrema | None:
+        """The stored chunk if it loads and has this grid geometry's shapes and this sample count."""
+        hit = self.get(key)
+        return hit if hit is not None and hit.fits(grids) and hit.samples == samples else None
 
     def put(self, key: str, chunk: ChunkExtrema) -> tuple[Path, str]:
         """Write atomically; returns the path and the sha256 of its bytes."""
