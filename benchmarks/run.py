@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import platform
 import subprocess
@@ -29,6 +30,11 @@ from edgegrasp.arm.kinematics import wrist_centres
 from edgegrasp.arm.model import ArmModel
 from edgegrasp.arm.spec import default_arm
 from edgegrasp.atomic import atomic_write_text
+
+
+def _nan_for_none(row: dict) -> dict:
+    """A TrialResult row with its not-reached numbers (None) as NaN, for numpy's nan-aware statistics."""
+    return {k: math.nan if v is None and k not in ("success", "source_success") else v for k, v in row.items()}
 
 
 def _environment() -> dict[str, object]:
@@ -318,7 +324,7 @@ def bench_capture(quick: bool) -> dict[str, object]:
     from edgegrasp.camera.calibration import View, calibrate
     from edgegrasp.recording.layout import RunDir
     from edgegrasp.recording.mcap_io import Recorder, read_messages
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.camera import gl_projection_matrix, gl_view_matrix
     from edgegrasp.sim.capture import capture
     from edgegrasp.sim.cell import Cell, add_noise
@@ -402,7 +408,7 @@ def bench_perception(quick: bool) -> dict[str, object]:
     from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.perception.pose import locate
     from edgegrasp.perception.segment import segment, table_model
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.cell import Cell, add_noise
 
     cv2.setNumThreads(1)
@@ -467,12 +473,12 @@ def bench_perception_eval(quick: bool) -> dict[str, object]:
     import shutil
     import tempfile
 
-    from edgegrasp.perception.evaluate import run_evaluation
     from edgegrasp.recording.layout import RunDir
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.capture import capture
     from edgegrasp.sim.handeye_capture import capture_handeye
     from edgegrasp.stages.calibrate import calibrate_run
+    from edgegrasp.stages.evaluate import run_evaluation
     from edgegrasp.stages.handeye import handeye_run
 
     tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
@@ -509,8 +515,9 @@ def bench_grasp(quick: bool) -> dict[str, object]:
     shutil.rmtree(out, ignore_errors=True)
     trials = 10 if quick else 200
     t0 = time.perf_counter()
-    run, rows = run_online(out, 0, OnlineConfig(trials=trials), echo=lambda s: None)
+    run, results = run_online(out, 0, OnlineConfig(trials=trials), echo=lambda s: None)
     wall = time.perf_counter() - t0
+    rows = [_nan_for_none(r.to_row()) for r in results]
     shutil.rmtree(run.path("trials"), ignore_errors=True)
     for name in ("capture.mcap", "handeye_capture.mcap"):
         run.path(name).unlink(missing_ok=True)
@@ -590,7 +597,8 @@ def bench_replay(quick: bool) -> dict[str, object]:
                     list(read_messages(c, list(TRIAL_TOPICS)))  # the same topics, decoded
                     lib_reads.append(time.perf_counter() - t0)
             rep = replay(src, Path(tmp) / "replayed", figures=False)
-            rows = [json.loads(p.read_text()) for p in sorted((Path(tmp) / "replayed").glob("trials/*/result.json"))]
+            rows = [_nan_for_none(json.loads(p.read_text()))
+                    for p in sorted((Path(tmp) / "replayed").glob("trials/*/result.json"))]  # fmt: skip
             rep_fig = replay(src, Path(tmp) / "replayed_figures", figures=True)
     trial_ms = [1e3 * r["trial_s"] for r in rows]
     compute_ms = [r["perceive_ms"] + r["plan_ms"] for r in rows]

@@ -80,7 +80,7 @@ def sim_run(tmp_path_factory):
     """One simulated run shared by the sim and hand-eye tests: capture (20 board views, 2 scene
     frames), the calibrate stage, and the eye-to-hand capture (15 robot poses with the board)."""
     from edgegrasp.recording.layout import RunDir
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.capture import capture
     from edgegrasp.sim.handeye_capture import capture_handeye
     from edgegrasp.stages.calibrate import calibrate_run

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from edgegrasp.cli import main
-from edgegrasp.scenario import default_scenario
+from edgegrasp.scenes import default_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "recordings" / "samples" / "sim_320x240"

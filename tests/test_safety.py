@@ -203,7 +203,7 @@ def test_run_with_fewer_trials_keeps_only_those_and_a_replay_replays_only_those(
     shutil.copytree(src, run_dir)
     assert len(list((run_dir / "trials").iterdir())) >= 2
     run, rows = run_online(run_dir, 0, OnlineConfig(trials=1), echo=lambda s: None)
-    assert [r["trial"] for r in rows] == [0]
+    assert [r.trial for r in rows] == [0]
     assert sorted(p.name for p in (run_dir / "trials").iterdir()) == ["trial_000"]
     assert not [s for s in run.refresh().info["stages"] if s.startswith("trial_") and s != "trial_000"]
     assert run.verify() == []

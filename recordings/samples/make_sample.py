@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from edgegrasp.recording.layout import RunDir
-from edgegrasp.scenario import default_scenario
+from edgegrasp.scenes import default_scenario
 from edgegrasp.stages.online import OnlineConfig, run_online
 
 KEEP = ("capture.mcap", "handeye_capture.mcap", "summary.parquet", "calibration/intrinsics.json",
@@ -42,7 +42,7 @@ def main() -> None:
         for rel in ["meta/info.json", *keep]:
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(run.path(rel), dest / rel)
-    out = RunDir.open(dest)
+    out = RunDir.open(dest)  # format 2: the scenario and every stage's settings
     for stage, entries in list(out.info["stages"].items()):  # list only the files that were kept
         kept = [e for e in entries if e["path"] in keep]
         if kept:

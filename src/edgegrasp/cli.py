@@ -333,16 +333,17 @@ def capture(
     """Simulate the cell and record calibration views and scene frames (Foxglove-viewable MCAP)."""
     from dataclasses import replace
 
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.capture import capture as run_capture
 
     if views < 3 or objects < 0 or scene_frames < 0:
         raise InputError("--views must be at least 3, --objects and --scene-frames non-negative")
     from edgegrasp.stages.online import claim_run
+    from edgegrasp.stages.run import RunSettings
 
     scenario = replace(default_scenario(seed, objects), calibration_views=views)
     try:
-        with claim_run(out, scenario, echo=typer.echo) as r:
+        with claim_run(out, scenario, RunSettings(), echo=typer.echo) as r:
             s = run_capture(scenario, r, scene_frames)
     except OSError as exc:
         raise InputError(f"cannot write the run to {out}: {exc.strerror or exc}") from None
@@ -450,7 +451,7 @@ def eval_perception(
     ),
 ) -> None:
     """Perception against simulation ground truth over seeded scenes, through the run's calibration."""
-    from edgegrasp.perception.evaluate import run_evaluation
+    from edgegrasp.stages.evaluate import run_evaluation
 
     if scenes < 1:
         raise InputError(f"--scenes must be at least 1, got {scenes}")
@@ -547,11 +548,11 @@ def run_cmd(
 
             grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects,
                        scenario_file=None if scenario is None else str(scenario), force=force)  # fmt: skip
-            from edgegrasp.recording.layout import RunDir
-            from edgegrasp.recording.tables import pq
+            from edgegrasp.stages.run import Run
+            from edgegrasp.stages.trial import read_summary
 
-            run = RunDir.open(out)
-            rows = pq.read_table(run.path("summary.parquet")).to_pylist()
+            run = Run.open(out)
+            rows = read_summary(run)
         else:
             run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario, force=force)
     except OSError as exc:

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.handeye.views import read_poses
-from edgegrasp.scenario import Scenario, default_scenario, load_scenario
+from edgegrasp.scenario import Scenario, load_scenario
+from edgegrasp.scenes import default_scenario
 
 from .conftest import FAST, SLOW, one_line_or_ok, profile
 

@@ -16,9 +16,9 @@ def test_trials_grasp_and_lift_the_object(online_run):
     rows = online_run["rows"]
     assert len(rows) == 2
     for r in rows:
-        assert r["success"], r
-        assert r["lift_m"] >= 0.08 and r["pos_err_mm"] < 4.0
-        assert r["handeye_trans_mm"] < 2.0 and abs(r["intrinsics_fx_rel"]) < 0.005
+        assert r.success, r
+        assert r.lift_m >= 0.08 and r.pos_err_mm < 4.0
+        assert r.handeye_trans_mm < 2.0 and abs(r.intrinsics_fx_rel) < 0.005
 
 
 def test_outputs_summary_recordings_and_joint_curves(online_run):
@@ -42,14 +42,14 @@ def test_rerun_skips_finished_stages_and_reproduces_the_rows(online_run):
     lines: list[str] = []
     _, rows = run_online(run.root, 0, OnlineConfig(trials=2), echo=lines.append)
     assert all("reused" in ln for ln in lines if ln.split(":")[0] in ("capture", "calibrate", "hand-eye", "workspace"))
-    assert json.dumps(rows) == json.dumps(online_run["rows"])  # not rerun: the recorded rows come back (NaN-safe)
+    assert rows == online_run["rows"]  # not rerun: the recorded results come back
     # a trial computed again from scratch gives the same outcome and errors (seeded)
     info = json.loads(run.path("meta/info.json").read_text())
     del info["stage_keys"]["trial_001"]
     run.path("meta/info.json").write_text(json.dumps(info))
     _, again = run_online(run.root, 0, OnlineConfig(trials=2), echo=lines.append)
     keep = ("success", "target", "pos_err_mm", "yaw_err_deg", "lift_m", "candidates_tried")
-    assert json.dumps({k: again[1][k] for k in keep}) == json.dumps({k: rows[1][k] for k in keep})
+    assert [getattr(again[1], k) for k in keep] == [getattr(rows[1], k) for k in keep]
 
 
 def test_cli_rejects_bad_parameters_before_any_stage(tmp_path):
@@ -59,7 +59,7 @@ def test_cli_rejects_bad_parameters_before_any_stage(tmp_path):
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
         assert not (tmp_path / "r").exists()
     bad = tmp_path / "scenario.json"
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.scenes import default_scenario
 
     d = default_scenario(0, 3).to_json_dict()
     d["calibration_views"] = 2
@@ -119,17 +119,23 @@ def test_each_trial_draws_its_own_sensor_noise(online_run):
 
 
 def test_the_summary_keeps_every_column_when_the_first_trial_failed_early(tmp_path):
-    """Columns came from rows[0]: a replay whose first trial failed (a short row) dropped the rest."""
-    from edgegrasp.recording.layout import RunDir
-    from edgegrasp.scenario import Scenario
-    from edgegrasp.stages.online import write_summary
+    """Columns came from rows[0]: a replay whose first trial failed (a short row) dropped the rest. Now
+    the schema is TrialResult's: every field a column, typed and with its unit, null where not reached."""
+    import dataclasses
 
-    run = RunDir.create(tmp_path / "r", Scenario().to_json_dict())
-    rows = [{"trial": 0, "failure_stage": "replay", "reason": "unreadable"},
-            {"trial": 1, "failure_stage": "", "reason": "", "pos_err_mm": 1.5, "planned": True}]  # fmt: skip
+    from edgegrasp.scenario import Scenario
+    from edgegrasp.stages.run import Run
+    from edgegrasp.stages.trial import TrialResult, read_summary, write_summary
+
+    run = Run.create(tmp_path / "r", Scenario().to_json_dict())
+    rows = [TrialResult(0).failed("replay", "unreadable"), TrialResult(1, pos_err_mm=1.5, planned=True)]
     t = pq.read_table(write_summary(run, rows))
-    assert t.column_names == ["trial", "failure_stage", "reason", "pos_err_mm", "planned"]
-    assert t.column("pos_err_mm").to_pylist() == [None, 1.5]
+    assert t.column_names == [f.name for f in dataclasses.fields(TrialResult)]
+    assert t.column("pos_err_mm").to_pylist() == [None, 1.5] and units_of(t)["pos_err_mm"] == "mm"
+    assert (
+        str(t.schema.field("planned").type) == "bool" and str(t.schema.field("q_grasp_rad").type.value_type) == "double"
+    )
+    assert read_summary(run) == rows  # write, then read back: the same records
 
 
 def test_the_tests_use_their_own_chunk_cache():

@@ -78,9 +78,10 @@ def test_collision_checker_finds_the_first_colliding_sample_and_restores_the_arm
     import pybullet as pb
 
     from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
-    from edgegrasp.planning.grasp import CollisionChecker, check_indices
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.planning.world import check_indices
+    from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import PyBulletCollisionWorld as CollisionChecker
 
     sc = default_scenario(0, 0)
     q_ready = ready_configuration(arm)
@@ -125,9 +126,10 @@ def test_primitive_obstacles_are_found_where_the_bodies_are(arm):
 
     from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
     from edgegrasp.frames import make_X
-    from edgegrasp.planning.grasp import CollisionChecker, ShapeAt
-    from edgegrasp.scenario import default_scenario
+    from edgegrasp.planning.world import ShapeAt
+    from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import PyBulletCollisionWorld as CollisionChecker
 
     sc = default_scenario(0, 0)
     q_ready = ready_configuration(arm)

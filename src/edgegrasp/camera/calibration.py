@@ -114,12 +114,9 @@ class CameraIntrinsics:
 
     @staticmethod
     def read(path: str | Path) -> CameraIntrinsics:
-        try:
-            d = json.loads(Path(path).read_bytes().decode("utf-8"))
-        except OSError as exc:
-            raise ValueError(f"cannot read intrinsics {path}: {exc.strerror or exc}") from None
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            raise ValueError(f"intrinsics {path} is not a JSON file (as calibrate-camera writes)") from None
+        from edgegrasp.records import read_json_file
+
+        d = read_json_file(path, "intrinsics", "calibrate-camera")
         try:
             return CameraIntrinsics.from_json_dict(d)
         except KeyError as exc:

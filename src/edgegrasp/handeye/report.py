@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +16,54 @@ from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, HandEyeView, r
 from edgegrasp.handeye.views import read_poses, views_from_images
 from edgegrasp.recording import tables
 from edgegrasp.recording.mcap_io import Recorder
+from edgegrasp.records import read_json_file
 
 HANDEYE_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class HandEyeResult:
+    """The hand-eye answer as handeye.json holds it: eye-to-hand gives X_BC (the fixed camera in the
+    base) and X_GK (the board on the gripper); eye-in-hand gives X_GC and X_BK. Poses (4, 4) in metres."""
+
+    setup: str
+    X_hand: np.ndarray  # X_BC (eye-to-hand) or X_GC (eye-in-hand)
+    X_world: np.ndarray  # X_GK (eye-to-hand) or X_BK (eye-in-hand)
+    chosen_method: str
+    reprojection_rms_px: float
+
+    @property
+    def X_BC(self) -> np.ndarray:
+        if self.setup != "eye-to-hand":
+            raise ValueError("an eye-in-hand result has no fixed X_BC (the camera moves with the hand: X_GC)")
+        return self.X_hand
+
+    @property
+    def X_GC(self) -> np.ndarray:
+        if self.setup != "eye-in-hand":
+            raise ValueError("an eye-to-hand result has no X_GC (the camera is fixed: X_BC)")
+        return self.X_hand
+
+    @staticmethod
+    def read(path: str | Path) -> HandEyeResult:
+        """handeye.json as report_dict writes it; ValueError naming the file and the problem."""
+        d = read_json_file(path, "hand-eye result", "the hand-eye stage")
+        if not isinstance(d, dict) or d.get("format") != HANDEYE_FORMAT:
+            raise ValueError(f"hand-eye result {path}: format {d.get('format') if isinstance(d, dict) else None!r} "
+                             f"is not supported (this edgegrasp reads {HANDEYE_FORMAT})")  # fmt: skip
+        setup = d.get("setup")
+        keys = {"eye-to-hand": ("X_BC", "X_GK"), "eye-in-hand": ("X_GC", "X_BK")}.get(str(setup))
+        if keys is None:
+            raise ValueError(f"hand-eye result {path}: unknown setup {setup!r}")
+        try:
+            X_hand, X_world = (np.array(d[k], dtype=float) for k in keys)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"hand-eye result {path}: missing or malformed {exc}") from None
+        for k, X in zip(keys, (X_hand, X_world), strict=True):
+            if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+                raise ValueError(f"hand-eye result {path}: {k} must be a finite 4x4 transform")
+        return HandEyeResult(str(setup), X_hand, X_world, str(d.get("chosen_method", "")),
+                             float(d.get("reprojection_rms_px", math.nan)))  # fmt: skip
 
 
 def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, object]:

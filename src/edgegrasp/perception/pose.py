@@ -21,9 +21,11 @@ import numpy as np
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
 from edgegrasp.perception.segment import Segmentation, quantile
+from edgegrasp.scenario import ObjectSpec
 
 TOP_BAND_M = 0.004
 _K3 = np.ones((3, 3), np.uint8)
+SQUARE_TOL_M = 0.005  # a box whose sides differ by less than this is treated as square (yaw mod pi/2)
 MAX_TILT_DEG = 10.0  # a top face tilted more than this is not resting flat: flagged
 
 
@@ -143,3 +145,15 @@ def locate(
         centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
         out.append(Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, tuple(flags), r.contour_px))
     return out
+
+
+def yaw_error_rad(obj: ObjectSpec, yaw_rad: float) -> float | None:
+    """|yaw - truth| modulo the object's symmetry; None for a cylinder. Truth is the yaw of the longer
+    side (x_O along size[0], or y_O when size[1] is longer)."""
+    if obj.kind != "box":
+        return None
+    lx, ly = obj.size_m[:2]
+    truth = obj.yaw_rad + (math.pi / 2 if ly > lx else 0.0)
+    period = math.pi / 2 if abs(lx - ly) < SQUARE_TOL_M else math.pi
+    d = (yaw_rad - truth) % period
+    return min(d, period - d)

@@ -12,9 +12,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
 
 import numpy as np
 
@@ -23,8 +22,8 @@ from edgegrasp.arm.model import ArmModel
 from edgegrasp.frames import make_X
 from edgegrasp.perception.pose import Detection
 from edgegrasp.planning.trajectory import quintic
+from edgegrasp.planning.world import CollisionWorld, Obstacle
 from edgegrasp.robot.interface import JointTrajectory
-from edgegrasp.scenario import ObjectSpec, TableSpec
 
 
 @dataclass(frozen=True)
@@ -88,147 +87,11 @@ def closing_options(det: Detection, stroke_m: float, margin_m: float) -> tuple[s
     return ("box" if length <= limit else "parallel"), det.yaw_rad, width
 
 
-@dataclass(frozen=True)
-class ShapeAt:
-    """An obstacle given as a primitive at a pose in the world W rather than as a body: a box of full
-    size_m (x, y, z), or a cylinder (diameter size_m[0], height size_m[2], along its z). Placing one
-    costs nothing (a PyBullet body ~0.15 ms); the checker makes the shapes it needs."""
-
-    kind: Literal["box", "cylinder"]
-    size_m: tuple[float, float, float]
-    position_W_m: tuple[float, float, float]
-    quat_W_xyzw: tuple[float, float, float, float]
-
-    @staticmethod
-    def at(kind: Literal["box", "cylinder"], size_m: tuple[float, ...], X_W: np.ndarray) -> ShapeAt:
-        from edgegrasp.frames import X_to_pybullet
-
-        pos, quat = X_to_pybullet(X_W)
-        return ShapeAt(kind, tuple(float(v) for v in size_m), tuple(pos), tuple(quat))  # type: ignore[arg-type]
-
-
-Obstacle = int | ShapeAt  # a body id, or a primitive at a pose
-
-
-def scene_obstacles(
-    objects: Sequence[ObjectSpec], X_WO: Mapping[str, np.ndarray], table: TableSpec, X_WB: np.ndarray
-) -> tuple[dict[str, ShapeAt], ShapeAt]:
-    """A scene's collision primitives in W: each ObjectSpec (box or cylinder) at its pose X_WO (4, 4)
-    by name, and the TableSpec's top as a box (axes along B). The online trial (poses read from the
-    simulation) and its replay (the same poses, recorded) check against the same primitives."""
-    from edgegrasp.frames import make_X
-
-    placed = {
-        o.name: ShapeAt.at("box" if o.kind == "box" else "cylinder", o.size_m, X_WO[o.name])
-        for o in objects
-        if o.name in X_WO
-    }
-    return placed, ShapeAt.at("box", table.box_size_m, X_WB @ make_X(np.eye(3), np.array(table.box_centre_B_m)))
-
-
-class CollisionChecker:
-    """Clearance of one arm (every link of the side, fingers included) from the table and obstacles
-    (bodies of a PyBullet world, or primitives placed in it) at given joint angles; the world's state
-    is restored afterwards.
-
-    Every primitive obstacle of a check is screened by one query against their union (a compound
-    shape: each PyBullet query costs ~5 us, whatever it contains); only where the screen finds
-    something are the obstacles queried one by one, to name the first."""
-
-    def __init__(self, client: int, robot: int, joint_ids: list[int], link_ids: list[int], margin_m: float) -> None:
-        self.client, self.robot, self.joints, self.margin = client, robot, joint_ids, margin_m
-        self.links = set(link_ids)
-        # PyBullet keeps every shape made (removeCollisionShape only warns "TODO: dealloc"): made once
-        # per geometry, and the unions of the last few obstacle sets
-        self._shapes: dict[tuple[str, tuple[float, ...]], int] = {}
-        self._unions: dict[tuple[ShapeAt, ...], int] = {}
-
-    step_rad: float = 0.03  # check the path wherever some joint has moved this much since the last check
-
-    def _query(self, o: Obstacle) -> dict[str, Any]:
-        """getClosestPoints arguments for one obstacle."""
-        import pybullet as pb
-
-        if isinstance(o, int):
-            return {"bodyB": o}
-        key = (o.kind, o.size_m)
-        if key not in self._shapes:
-            if o.kind == "box":
-                geometry = {"shapeType": pb.GEOM_BOX, "halfExtents": [v / 2 for v in o.size_m]}
-            else:
-                geometry = {"shapeType": pb.GEOM_CYLINDER, "radius": o.size_m[0] / 2, "height": o.size_m[2]}
-            self._shapes[key] = pb.createCollisionShape(physicsClientId=self.client, **geometry)
-        return {"bodyB": -1, "collisionShapeB": self._shapes[key], "collisionShapePositionB": o.position_W_m,
-                "collisionShapeOrientationB": o.quat_W_xyzw}  # fmt: skip
-
-    def _union(self, shapes: tuple[ShapeAt, ...]) -> dict[str, Any]:
-        """getClosestPoints arguments for the union of these primitives (one compound shape in W)."""
-        import pybullet as pb
-
-        if shapes not in self._unions:
-            if len(self._unions) >= 8:
-                self._unions.clear()
-            box = [sh.kind == "box" for sh in shapes]
-            self._unions[shapes] = pb.createCollisionShapeArray(
-                shapeTypes=[pb.GEOM_BOX if b else pb.GEOM_CYLINDER for b in box],
-                halfExtents=[[v / 2 for v in sh.size_m] if b else [0.0] * 3 for sh, b in zip(shapes, box, strict=True)],
-                radii=[0.0 if b else sh.size_m[0] / 2 for sh, b in zip(shapes, box, strict=True)],
-                lengths=[0.0 if b else sh.size_m[2] for sh, b in zip(shapes, box, strict=True)],
-                collisionFramePositions=[list(sh.position_W_m) for sh in shapes],
-                collisionFrameOrientations=[list(sh.quat_W_xyzw) for sh in shapes],
-                physicsClientId=self.client,
-            )
-        return {"bodyB": -1, "collisionShapeB": self._unions[shapes]}
-
-    def first_collision(self, q_path: np.ndarray, obstacles: Mapping[str, Obstacle]) -> tuple[int, str] | None:
-        """(sample index, obstacle name) of the first sample closer than the margin, or None (the first
-        obstacle, in the mapping's order, that is too close there)."""
-        import pybullet as pb  # imported here: the planner's records load without the simulator
-
-        c, robot, margin, links = self.client, self.robot, self.margin, self.links
-        each = [(name, self._query(o)) for name, o in obstacles.items()]
-        shapes = tuple(o for o in obstacles.values() if isinstance(o, ShapeAt))
-        # what is queried at every sample: the bodies one by one, the primitives together
-        screen = [
-            q for (_, q), o in zip(each, obstacles.values(), strict=True) if isinstance(o, int) or len(shapes) < 2
-        ]
-        if len(shapes) > 1:
-            screen.append(self._union(shapes))
-
-        def near(query: dict[str, Any]) -> bool:
-            pts = pb.getClosestPoints(robot, distance=margin, physicsClientId=c, **query)
-            return any(pt[3] in links for pt in pts)  # pt[3]: the robot's link index
-
-        saved = pb.getJointStates(robot, self.joints, physicsClientId=c)
-        try:
-            for i in check_indices(q_path, self.step_rad):
-                pb.resetJointStatesMultiDof(robot, self.joints, [[a] for a in q_path[i].tolist()], physicsClientId=c)
-                # getClosestPoints runs its own narrow phase on the links' current placements
-                if any(near(q) for q in screen):
-                    name = next((n for n, q in each if near(q)), None)
-                    if name is not None:
-                        return i, name
-            return None
-        finally:  # the arm's joints as they were (cheaper than saving the whole world's state)
-            pb.resetJointStatesMultiDof(robot, self.joints, [[st[0]] for st in saved],
-                                        targetVelocities=[[st[1]] for st in saved], physicsClientId=c)  # fmt: skip
-
-
-def check_indices(q_path: np.ndarray, step_rad: float) -> list[int]:
-    """Indices of q_path (n, 6) about step_rad of path apart (path length measured as the sum of the
-    largest joint step per sample), plus the last: a resolution in joint space, independent of the
-    sampling rate."""
-    moved = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q_path, axis=0)), axis=1))])
-    marks = np.arange(0.0, moved[-1], step_rad)
-    idx = np.unique(np.concatenate([np.searchsorted(moved, marks), [len(q_path) - 1]]))
-    return [int(i) for i in idx]
-
-
 def plan_grasp(
     arm: ArmModel,
     det: Detection,
     q_start_rad: np.ndarray,
-    checker: CollisionChecker | None,
+    checker: CollisionWorld | None,
     obstacles: Mapping[str, Obstacle],
     cfg: PlanConfig | None = None,
     workspace=None,  # type: ignore[no-untyped-def]  # WorkspaceModel (TCP point) or None
@@ -284,7 +147,7 @@ def _first_complete(
     arm: ArmModel,
     ranked: list[GraspIkResult],
     q_start_rad: np.ndarray,
-    checker: CollisionChecker | None,
+    checker: CollisionWorld | None,
     obstacles: Mapping[str, Obstacle],
     cfg: PlanConfig,
 ) -> tuple[GraspPlan | None, str, int]:

@@ -1,12 +1,15 @@
 """The run directory: a versioned contract every stage writes into and every reader checks.
 
     RUN/
-      meta/info.json      format version, scenario, code version, per-stage files with sha256
+      meta/info.json      format version, scenario, every stage's settings, code version, per-stage
+                          files with sha256 and inputs keys
       capture.mcap        frames, calibration, transforms, scene (the capture stage)
       <stage files>       each later stage's MCAP / Parquet / JSON
 
-Readers refuse an unknown format version with a clear message. info.json is rewritten atomically each
-time a stage registers its files.
+Readers refuse an unknown format version with a clear message. Format 2 records the settings of every
+stage (``settings``: {stage: config record}, read by edgegrasp.stages.run); format 1 recorded only the
+scenario and is read with the settings format 1 was made with (edgegrasp.stages.run.FORMAT_1_SETTINGS).
+info.json is rewritten atomically each time a stage registers its files.
 """
 
 from __future__ import annotations
@@ -15,11 +18,13 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Self
 
 from edgegrasp import __version__
 from edgegrasp.atomic import atomic_write_text
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # 1: no recorded settings (read with format 1's)
 INFO = Path("meta") / "info.json"
 
 
@@ -38,19 +43,20 @@ class RunDir:
     root: Path
     info: dict
 
-    @staticmethod
-    def create(root: str | Path, scenario: dict, code_version: str = __version__) -> RunDir:
-        """Start a run (the folder may exist; an existing info.json is replaced)."""
-        r = RunDir(
-            Path(root).absolute(),
-            {"format_version": FORMAT_VERSION, "code_version": code_version, "scenario": scenario, "stages": {}},
-        )
+    @classmethod
+    def create(cls, root: str | Path, scenario: dict, settings: dict | None = None,
+               code_version: str = __version__) -> Self:  # fmt: skip
+        """Start a run (the folder may exist; an existing info.json is replaced) with its scenario and
+        the settings of its stages (JSON objects)."""
+        info = {"format_version": FORMAT_VERSION, "code_version": code_version, "scenario": scenario,
+                "settings": settings or {}, "stages": {}}  # fmt: skip
+        r = cls(Path(root).absolute(), info)
         (r.root / "meta").mkdir(parents=True, exist_ok=True)
         r._write()
         return r
 
-    @staticmethod
-    def open(root: str | Path) -> RunDir:
+    @classmethod
+    def open(cls, root: str | Path) -> Self:
         """Open an existing run; ValueError if it is not one or its format is unknown."""
         path = Path(root) / INFO
         try:
@@ -66,15 +72,18 @@ class RunDir:
         if not isinstance(info, dict):
             raise ValueError(f"{path} must hold a JSON object, not a {type(info).__name__}")
         version = info.get("format_version")
-        if version != FORMAT_VERSION:
+        if version not in READABLE_VERSIONS or isinstance(version, bool):
             raise ValueError(
-                f"{root}: recording format version {version!r} is not supported (this edgegrasp reads {FORMAT_VERSION})"
+                f"{root}: recording format version {version!r} is not supported (this edgegrasp reads "
+                f"{', '.join(map(str, READABLE_VERSIONS))})"
             )
         if not isinstance(info.get("scenario"), dict):
             raise ValueError(f"{path} has no scenario object (not a complete edgegrasp run)")
         if not isinstance(info.setdefault("stages", {}), dict):
             raise ValueError(f"{path}: 'stages' must be an object")
-        return RunDir(Path(root).absolute(), info)
+        if not isinstance(info.setdefault("settings", {}), dict):
+            raise ValueError(f"{path}: 'settings' must be an object")
+        return cls(Path(root).absolute(), info)
 
     def _write(self) -> None:
         atomic_write_text(self.root / INFO, json.dumps(self.info, indent=2, sort_keys=True) + "\n")
@@ -92,7 +101,14 @@ class RunDir:
         paths = [(self.root / e["path"], e["sha256"]) for e in entries]
         return all(p.is_file() and sha256_file(p) == sha for p, sha in paths)
 
-    def refresh(self) -> RunDir:
+    def set_settings(self, settings: dict) -> None:
+        """Record the settings of the run's stages (the latest run's; each stage's inputs key guards
+        what may be reused)."""
+        self.info = RunDir.open(self.root).info
+        self.info["settings"] = settings
+        self._write()
+
+    def refresh(self) -> Self:
         """Re-read info.json (stages run through another RunDir object register there)."""
         self.info = RunDir.open(self.root).info
         return self

@@ -3,7 +3,10 @@
 The paper drives its arm through a vendor SDK: connect, wait for the connection, initialise, unlock,
 move, grip, reinitialise after every task. Here: ``connect`` (returns once connected), ``enable``
 (initialise + unlock), ``move_joints`` (follow a time-stamped joint trajectory), ``open_gripper`` /
-``close_gripper`` (with a force limit), ``joint_state``, ``reset`` (home, gripper open, state cleared).
+``close_gripper`` (with a force limit), ``joint_state``, ``reset`` (home, gripper open, state cleared),
+and what the executor checks a grasp with: ``wait`` (hold the last targets), ``X_BG`` (the TCP as the
+arm reports it), ``finger_contacts`` (each finger touching the held object: a real gripper's contact or
+current sensing). ``edgegrasp.sim.arm.PyBulletArm`` implements it on the simulated cell.
 """
 
 from __future__ import annotations
@@ -49,3 +52,7 @@ class Robot(Protocol):
     def close_gripper(self, force_N: float) -> float: ...  # returns the final opening (m)
     def joint_state(self) -> JointState: ...
     def reset(self) -> None: ...
+    def wait(self, seconds: float) -> None: ...  # hold the last targets (settling, the hold after a lift)
+    def X_BG(self) -> np.ndarray: ...  # (4, 4) the TCP G in the arm's base B, as the arm measures it
+    # each finger pad touches the object (target: the world's handle of it, where the driver knows one)
+    def finger_contacts(self, target: object | None = None) -> tuple[bool, bool]: ...

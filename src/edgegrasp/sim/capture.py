@@ -22,14 +22,16 @@ from pathlib import Path
 import numpy as np
 from foxglove import messages as fm
 
+from edgegrasp import streams
 from edgegrasp.arm.spec import default_arm
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.frames import make_X, rot_z
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.recording.mcap_io import Recorder, pose_msg
+from edgegrasp.robot.interface import JointState
 from edgegrasp.scenario import Scenario
 from edgegrasp.sim.camera import project
-from edgegrasp.sim.cell import Cell, add_noise, board_extent_m
+from edgegrasp.sim.cell import Cell, Frame, add_noise, board_extent_m
 
 FRAME_PERIOD_NS = 100_000_000  # frames are stamped 0.1 s apart
 FRAME_SCHEMA = {
@@ -174,7 +176,7 @@ class CaptureSummary:
 def capture(scenario: Scenario, run: RunDir, scene_frames: int = 1) -> CaptureSummary:
     """Render the calibration views and scene frames into ``run/capture.mcap``; register the stage."""
     t0 = time.perf_counter()
-    candidates = candidate_board_poses(scenario, np.random.default_rng([scenario.seed, 1]))
+    candidates = candidate_board_poses(scenario, streams.CAPTURE_BOARD_POSES.rng(scenario.seed))
     render_s, renders, occluded = 0.0, 0, 0
     cam = scenario.camera
     with Cell(scenario) as cell, Recorder(run.path("capture.mcap")) as rec:
@@ -200,7 +202,7 @@ def capture(scenario: Scenario, run: RunDir, scene_frames: int = 1) -> CaptureSu
             clean = cell.render()
             render_s += time.perf_counter() - t1
             renders += 1
-            frame = add_noise(clean, scenario, np.random.default_rng([scenario.seed, 2, i]))
+            frame = add_noise(clean, scenario, streams.CAPTURE_NOISE.rng(scenario.seed, i))
             rec.transform("world", "torso", scenario.X_WT, t_ns)
             rec.transform("torso", "right_base", right.X_TB, t_ns)
             rec.transform("torso", "left_base", left.X_TB, t_ns)
@@ -225,3 +227,28 @@ def capture(scenario: Scenario, run: RunDir, scene_frames: int = 1) -> CaptureSu
     return CaptureSummary(
         path, scenario.calibration_views, scene_frames, occluded, time.perf_counter() - t0, render_s / max(renders, 1)
     )
+
+
+JOINT_STATE_SCHEMA = {
+    "title": "edgegrasp.JointState", "type": "object",
+    "description": "the right arm's joints (rad, rad/s), gripper opening (m) and every torso joint by name",
+}  # fmt: skip
+
+
+def write_trial_capture(path: Path, sc: Scenario, frame: Frame, X_WO: dict[str, np.ndarray], cell: Cell,
+                        js: JointState, compression: str) -> None:  # fmt: skip
+    """A trial's capture.mcap: the camera frame, the robot's joint state js (and every torso joint) and
+    the ground truth (the objects' poses X_WO (4, 4) at the frame), in the capture stage's form (the
+    replay reads it)."""
+    objects = [{"name": o.name, "kind": o.kind, "size_m": list(o.size_m), "X_WO": X_WO[o.name].tolist()}
+               for o in sc.objects]  # fmt: skip
+    state = {"q_rad": js.q_rad.tolist(), "qd_rad_s": js.qd_rad_s.tolist(), "gripper_opening_m": js.gripper_opening_m,
+             "torso_joints": cell.torso_joints()}  # fmt: skip
+    with Recorder(path, compression=compression) as rec:
+        schema = {"title": "edgegrasp.Scenario", "type": "object", "description": "the trial's Scenario"}
+        rec.record("/meta/scenario", sc.to_json_dict(), 0, schema)
+        rec.record("/robot/joint_state", state, 0, JOINT_STATE_SCHEMA)
+        rec.transform("world", "camera", sc.camera.X_WC, 0)
+        rec.image_rgb("/camera/image", frame.rgb, "camera", 0)
+        rec.image_depth("/camera/depth", frame.depth_m, "camera", 0)
+        rec.record("/capture/frame", {"index": 0, "kind": "scene", "X_WK": None, "objects": objects}, 0, FRAME_SCHEMA)

@@ -19,7 +19,7 @@ import pybullet as pb
 from edgegrasp.arm.spec import default_arm
 from edgegrasp.arm.urdf import torso_urdf, write_urdf
 from edgegrasp.camera.board import BoardSpec
-from edgegrasp.frames import X_to_pybullet, inv_X, make_X, rot_z
+from edgegrasp.frames import X_from_pybullet, X_to_pybullet, inv_X, make_X, rot_z
 from edgegrasp.scenario import Scenario
 from edgegrasp.sim.camera import (
     LensModel,
@@ -214,6 +214,30 @@ class Cell:
         spec = default_arm(side)
         for name, a in zip(spec.joint_names, q_rad, strict=True):
             pb.resetJointState(self.robot, self.joint_index[f"{side}_{name}"], float(a), physicsClientId=self.client)
+
+    def object_poses_W(self) -> dict[str, np.ndarray]:
+        """{object name: X_WO (4, 4)} as the simulation holds them now (after settling: the truth)."""
+        c = self.client
+        return {
+            n: X_from_pybullet(*pb.getBasePositionAndOrientation(b, physicsClientId=c)) for n, b in self.objects.items()
+        }
+
+    def object_z_W_m(self, name: str) -> float:
+        """The height of an object's origin in W (m): what a lift is measured by."""
+        return float(pb.getBasePositionAndOrientation(self.objects[name], physicsClientId=self.client)[0][2])
+
+    def torso_joints(self) -> dict[str, float]:
+        """{joint name: position (rad or m)} of every movable joint of the torso (both arms, fingers)."""
+        c, out = self.client, {}
+        for name, j in self.joint_index.items():
+            if pb.getJointInfo(self.robot, j, physicsClientId=c)[2] != pb.JOINT_FIXED:
+                out[name] = float(pb.getJointState(self.robot, j, physicsClientId=c)[0])
+        return out
+
+    def set_torso_joints(self, joints: dict[str, float]) -> None:
+        """Set the torso's joints to recorded positions (torso_joints' form), at rest."""
+        for name, a in joints.items():
+            pb.resetJointState(self.robot, self.joint_index[name], float(a), 0.0, physicsClientId=self.client)
 
     def set_board(self, X_WK: np.ndarray | None) -> None:
         """Place the board (frame K) in the world, or hide it (None)."""

@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from edgegrasp import streams
 from edgegrasp.arm.kinematics import fk_X_BG
 from edgegrasp.arm.spec import default_arm
 from edgegrasp.frames import inv_X
@@ -55,7 +56,7 @@ def handeye_configurations(scenario: Scenario, rng: np.random.Generator, max_tri
 def capture_handeye(scenario: Scenario, run: RunDir) -> int:
     """Render scenario.handeye_views views; returns how many candidates the robot occluded."""
     spec = default_arm("right")
-    configs = handeye_configurations(scenario, np.random.default_rng([scenario.seed, 3]))
+    configs = handeye_configurations(scenario, streams.HANDEYE_CONFIGURATIONS.rng(scenario.seed))
     occluded = 0
     with Cell(scenario) as cell, Recorder(run.path("handeye_capture.mcap")) as rec:
         for i in range(scenario.handeye_views):
@@ -70,7 +71,7 @@ def capture_handeye(scenario: Scenario, run: RunDir) -> int:
                     break
                 occluded += 1
             clean = cell.render()
-            frame = add_noise(clean, scenario, np.random.default_rng([scenario.seed, 4, i]))
+            frame = add_noise(clean, scenario, streams.HANDEYE_NOISE.rng(scenario.seed, i))
             rec.image_rgb("/camera/image", frame.rgb, "camera", t)
             rec.record(
                 "/robot/joint_state", {"arm": "right", "q_rad": q.tolist(), "X_BG": X_BG.tolist()}, t, JOINT_SCHEMA

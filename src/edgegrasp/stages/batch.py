@@ -27,12 +27,12 @@ def list_recordings(dataset: str | Path) -> list[Path]:
 
 def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: bool, figures: bool = True) -> dict:
     """One recording's row: replayed, or failed with the reason (never raises)."""
-    import json
-
     import cv2
     import numpy as np
 
     from edgegrasp.stages.replay import replay
+    from edgegrasp.stages.run import Run
+    from edgegrasp.stages.trial import read_summary
 
     cv2.setNumThreads(1)  # one worker, one core: the pool provides the parallelism
     t0 = time.perf_counter()
@@ -41,18 +41,16 @@ def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: boo
                            "pos_err_median_mm": float("nan"), "identical_to_source": False, "seconds": 0.0}  # fmt: skip
     try:
         rep = replay(src, out, sets, execute, figures)
-        run = Path(out)
-        cal = json.loads((run / "calibration" / "intrinsics.json").read_text())
-        he = json.loads((run / "handeye" / "handeye.json").read_text())
-        trials = [json.loads(p.read_text()) for p in sorted(run.glob("trials/*/result.json"))]
-        errs = [t["pos_err_mm"] for t in trials if t.get("pos_err_mm") is not None]
+        run = Run.open(out)
+        trials = read_summary(run) if run.path("summary.parquet").is_file() else []
+        errs = [t.pos_err_mm for t in trials if t.pos_err_mm is not None]
         row |= {
             "ok": True,
             "partial": bool(rep["partial"]),
             "trials": int(rep["trials"]),  # every recorded trial, replayed or failed (a damaged capture)
-            "planned": sum(bool(t.get("planned")) for t in trials),
-            "calibration_rms_px": float(cal["rms_px"]),
-            "handeye_rms_px": float(he["reprojection_rms_px"]),
+            "planned": sum(t.planned for t in trials),
+            "calibration_rms_px": float(run.intrinsics().rms_px),
+            "handeye_rms_px": float(run.handeye().reprojection_rms_px),
             "pos_err_median_mm": float(np.nanmedian(errs)) if errs else float("nan"),
             "identical_to_source": all(d.get("identical", False) for d in rep["diff"].values()),
         }

@@ -16,22 +16,17 @@ from edgegrasp.arm.kinematics import fk_X_BG
 from edgegrasp.arm.spec import default_arm
 from edgegrasp.atomic import atomic_write_text, output_dir
 from edgegrasp.camera.board import BoardSpec
-from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.handeye.report import write_outputs
 from edgegrasp.handeye.solve import HandEyeConfig, HandEyeReport, pose_difference, solve
 from edgegrasp.handeye.views import fix_corner_order, make_view
-from edgegrasp.recording.layout import RunDir
 from edgegrasp.recording.mcap_io import read_topics
-from edgegrasp.scenario import Scenario
+from edgegrasp.stages.run import Run
 
 
 def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[HandEyeReport, dict[str, float]]:
-    run = RunDir.open(run_dir)
-    scenario = Scenario.from_json_dict(run.info["scenario"])
-    intr_path = run.path("calibration/intrinsics.json")
-    if not intr_path.is_file():
-        raise ValueError(f"{run_dir}: no calibration/intrinsics.json; run the calibrate stage first")
-    intr = CameraIntrinsics.read(intr_path)
+    run = Run.open(run_dir)
+    scenario = run.scenario()
+    intr = run.intrinsics()
     board = BoardSpec.parse(scenario.board)
     spec = default_arm("right")
     imgs: dict[int, np.ndarray] = {}

@@ -18,14 +18,12 @@ import cv2
 import numpy as np
 
 from edgegrasp.atomic import atomic_write_bytes, atomic_write_text, output_dir
-from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import inv_X
 from edgegrasp.perception.pose import Detection, locate
 from edgegrasp.perception.segment import SegmentConfig, segment, table_model
 from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.recording.mcap_io import Recorder, pose_msg, read_topics, timestamp
-from edgegrasp.scenario import Scenario
 
 BASE_FRAME = "right_base"
 CAMERA_FRAME = "camera_estimated"
@@ -103,19 +101,16 @@ def _entities(t_ns: int, dets: list[Detection]) -> list:  # type: ignore[type-ar
 
 def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: bool = False) -> dict:
     """Run perception on every scene frame of a run; returns the truth-error summary."""
-    run = RunDir.open(run_dir)
-    scenario = Scenario.from_json_dict(run.info["scenario"])
-    intr_path, he_path = run.path("calibration/intrinsics.json"), run.path("handeye/handeye.json")
-    if not intr_path.is_file():
-        raise ValueError(f"{run_dir}: no calibration/intrinsics.json; run the calibrate stage first")
-    if not he_path.is_file():
-        raise ValueError(f"{run_dir}: no handeye/handeye.json; run the hand-eye stage first")
-    intr = CameraIntrinsics.read(intr_path)
-    X_BC = np.array(json.loads(he_path.read_text())["X_BC"])
+    from edgegrasp.stages.run import Run
+
+    run = Run.open(run_dir)
+    scenario = run.scenario()
+    intr = run.intrinsics()
+    X_BC = run.handeye().X_BC
     frames = scene_frames(run)
     if not frames:
         raise ValueError(f"{run_dir}: capture.mcap holds no scene frames")
-    cfg = cfg or SegmentConfig()
+    cfg = cfg or run.settings().perceive
     table = table_model(frames[0][1], frames[0][2], intr, cfg)
     X_CB = inv_X(X_BC)
 

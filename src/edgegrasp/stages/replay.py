@@ -4,8 +4,11 @@ re-simulated from the recorded scene) into a new run directory, with settings ch
 ``stage.param=value``. A per-stage diff report says which numbers changed and by how much; with
 unchanged settings the outputs are the same, bit for bit.
 
-Settable stages and their config records: calibrate (CalibrationConfig), handeye (HandEyeConfig),
-perceive (SegmentConfig), plan (PlanConfig).
+The replay starts from the settings the source recorded (meta/info.json; a format-1 recording: the
+settings format 1 was made with) and changes only what ``--set`` names, so "unchanged settings" means
+the same recorded settings through the same code path. Settable stages and their config records:
+calibrate (CalibrationConfig), handeye (HandEyeConfig), perceive (SegmentConfig), plan (PlanConfig),
+execute (ExecutionConfig).
 """
 
 from __future__ import annotations
@@ -22,17 +25,16 @@ from typing import Any
 import numpy as np
 
 from edgegrasp.atomic import atomic_write_text
-from edgegrasp.recording.layout import RunDir
 from edgegrasp.scenario import Scenario
+from edgegrasp.stages.run import Run, RunSettings, truth_B
+from edgegrasp.stages.trial import TrialResult, with_truth
+
+SETTABLE = ("calibrate", "handeye", "perceive", "plan", "execute")  # RunSettings fields --set may change
 
 
 def _configs() -> dict[str, type]:
-    from edgegrasp.camera.calibration import CalibrationConfig
-    from edgegrasp.handeye.solve import HandEyeConfig
-    from edgegrasp.perception.segment import SegmentConfig
-    from edgegrasp.planning.grasp import PlanConfig
-
-    return {"calibrate": CalibrationConfig, "handeye": HandEyeConfig, "perceive": SegmentConfig, "plan": PlanConfig}
+    hints = {f.name: f.default_factory for f in dataclasses.fields(RunSettings)}
+    return {name: hints[name] for name in SETTABLE}  # type: ignore[misc]
 
 
 def parse_sets(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -72,12 +74,7 @@ def parse_sets(items: list[str]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _config(stage: str, sets: dict[str, dict[str, Any]], **base: Any) -> Any:
-    cls = _configs()[stage]
-    return cls(**(base | sets.get(stage, {})))
-
-
-def _damaged_recordings(src: RunDir) -> dict[Path, int]:
+def _damaged_recordings(src: Run) -> dict[Path, int]:
     """The run's damaged recordings -> how many messages are recoverable from each (then that prefix is
     replayed and the run is partial). capture.mcap and handeye_capture.mcap are read whole with their
     chunk CRCs checked (a stage reads them whole anyway) and must keep something; a trial's capture is
@@ -136,7 +133,7 @@ def replay(
     that is not an edgegrasp run is refused, never deleted."""
     from edgegrasp.safety import check_output, output_folder
 
-    src = RunDir.open(src_dir)
+    src = Run.open(src_dir)
     out = Path(out)
     check_output(out, "replay", [src.root])  # only an earlier replay is replaced, never a recording
     damaged = _damaged_recordings(src)
@@ -156,18 +153,22 @@ def replay(
 
 
 def _replay_into(
-    src: RunDir, out: Path, damaged: dict[Path, int], sets: dict[str, dict[str, Any]], execute: bool, figures: bool
+    src: Run, out: Path, damaged: dict[Path, int], sets: dict[str, dict[str, Any]], execute: bool, figures: bool
 ) -> dict:
     """Every replayed stage into the new run directory out; the report (without "out")."""
-    from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.stages.calibrate import calibrate_run
     from edgegrasp.stages.handeye import handeye_run
-    from edgegrasp.stages.online import OnlineConfig, stage_table, stage_workspace, write_summary
+    from edgegrasp.stages.online import handeye_config, stage_table, stage_workspace
     from edgegrasp.stages.perceive import perceive_run
+    from edgegrasp.stages.trial import write_summary
 
-    scenario = Scenario.from_json_dict(src.info["scenario"])
+    scenario = src.scenario()
+    try:
+        settings = src.settings().with_sets(sets)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--set: {exc}") from None
     t_start = time.perf_counter()
-    run = RunDir.create(out, scenario.to_json_dict())
+    run = Run.create(out, scenario.to_json_dict(), settings.to_json_dict())
     for name in ("capture.mcap", "handeye_capture.mcap"):
         _place(src.path(name), run.path(name), damaged)
     run.register("capture", [run.path("capture.mcap")])
@@ -180,20 +181,16 @@ def _replay_into(
         timings[name] = time.perf_counter() - t0
         return r
 
-    timed("calibrate", calibrate_run, run.root, _config("calibrate", sets))
-    seg_cfg = _config("perceive", sets)
-    timed("table", stage_table, run, seg_cfg)  # the trials' table model, with the perceive settings
-    intr = CameraIntrinsics.read(run.path("calibration/intrinsics.json"))
-    timed("handeye", handeye_run, str(run.root), _config("handeye", sets, setup="eye-to-hand",
-                                                          intrinsics_std=intr.pinhole_std()))  # fmt: skip
-    timed("workspace", stage_workspace, run, OnlineConfig().workspace_samples)
-    timed("perceive", perceive_run, str(run.root), seg_cfg)
-    plan_cfg = _config("plan", sets)
+    timed("calibrate", calibrate_run, run.root, settings.calibrate)
+    timed("table", stage_table, run)  # the trials' table model, with the perceive settings
+    timed("handeye", handeye_run, str(run.root), handeye_config(run))
+    timed("workspace", stage_workspace, run)
+    timed("perceive", perceive_run, str(run.root), settings.perceive)
     t0 = time.perf_counter()
     if execute:
-        rows = _resimulate_trials(src, run, damaged, seg_cfg, plan_cfg)
+        rows = _resimulate_trials(src, run, damaged, settings)
     else:
-        rows = _replan_trials(src, run, damaged, scenario, seg_cfg, plan_cfg, figures)
+        rows = _replan_trials(src, run, damaged, settings, figures)
     timings["trials"] = time.perf_counter() - t0
     if rows:
         write_summary(run, rows)
@@ -281,74 +278,68 @@ def _link_or_copy(src: Path, dst: Path) -> None:
 _FICLONE = 0x40049409  # linux/fs.h: _IOW(0x94, 9, int)
 
 
-def _trial_folders(src: RunDir, run: RunDir, damaged: dict[Path, int]):  # type: ignore[no-untyped-def]
-    """(trial number, the replay's trial folder with the capture placed, source row)."""
+def _source_result(path: Path) -> TrialResult | None:
+    """The recorded trial's result (None: none, or one this edgegrasp cannot read)."""
+    try:
+        return TrialResult.from_row(json.loads(path.read_text()))
+    except (OSError, ValueError):
+        return None
+
+
+def _trial_folders(src: Run, run: Run, damaged: dict[Path, int]):  # type: ignore[no-untyped-def]
+    """(trial number, the replay's trial folder with the capture placed, the source's TrialResult or None)."""
     for trial_cap in sorted(src.root.glob("trials/trial_*/capture.mcap")):
         name = trial_cap.parent.name
         folder = run.path(f"trials/{name}")
         folder.mkdir(parents=True, exist_ok=True)
         _place(trial_cap, folder / "capture.mcap", damaged)
         res = trial_cap.parent / "result.json"
-        yield int(name.split("_")[1]), folder, json.loads(res.read_text()) if res.is_file() else {}
+        yield int(name.split("_")[1]), folder, _source_result(res)
 
 
-def _replan_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], scenario: Scenario, seg_cfg, plan_cfg,  # type: ignore[no-untyped-def]
-                   figures: bool) -> list[dict]:  # fmt: skip
+def _replan_trials(src: Run, run: Run, damaged: dict[Path, int], settings: RunSettings,
+                   figures: bool) -> list[TrialResult]:  # fmt: skip
     """Perceive and plan every recorded trial frame again, without simulating: one PyBullet world for
     the whole replay (torso and table) serves the collision check, with each trial's objects as
     collision shapes at their recorded poses (no bodies) and the robot's joints at their recorded
     state (the ready pose, gripper open, in recordings without one). The truth is the recorded poses."""
-    import cv2
-
-    from edgegrasp.atomic import atomic_write_bytes
-    from edgegrasp.planning.grasp import CollisionChecker, scene_obstacles
+    from edgegrasp.planning.world import scene_obstacles
     from edgegrasp.sim.cell import Cell
-    from edgegrasp.stages.online import (
-        TrialInputs,
-        _write_joint_curves,
-        empty_row,
-        perceive_and_plan,
-        set_torso_joints,
-        truth_B,
-    )
-    from edgegrasp.stages.perceive import overlay
+    from edgegrasp.sim.collision import arm_collision_world
+    from edgegrasp.stages.trial import TrialInputs, TrialWorld, perceive_and_plan, write_joint_curves, write_overlay
 
     inp = TrialInputs.load(run)
-    rows: list[dict] = []
+    scenario, truth_errors = run.scenario(), run.truth_errors()
+    results: list[TrialResult] = []
     with Cell(dataclasses.replace(scenario, objects=())) as cell:
-        joints = [cell.joint_index[f"right_{n}"] for n in inp.arm.spec.joint_names]  # type: ignore[attr-defined]
-        links = [j for n, j in cell.joint_index.items() if n.startswith("right_")]
-        checker = CollisionChecker(cell.client, cell.robot, joints, links, plan_cfg.collision_margin_m)
+        collision = arm_collision_world(cell, "right", settings.plan.collision_margin_m)
         for trial, folder, src_row in _trial_folders(src, run, damaged):
             t_trial = time.perf_counter()
+            r = TrialResult(trial, scenario.seed, success=None, source_success=src_row.success if src_row else None)
             cap, why = _trial_frame(folder / "capture.mcap")
             if cap is None:
-                rows.append({"trial": trial, "failure_stage": "replay", "reason": why})
+                results.append(r.failed("replay", why))
                 continue
             X_WO = {o["name"]: np.array(o["X_WO"]) for o in cap.frame["objects"]}  # PyBullet's, at the frame
             placed, table = scene_obstacles(cap.scenario.objects, X_WO, cap.scenario.table, scenario.X_WB)
-            truth = truth_B(X_WO, scenario.X_WB)  # as the online trial measured it
             if cap.joint_state is not None:
-                set_torso_joints(cell, cap.joint_state["torso_joints"])
+                cell.set_torso_joints(cap.joint_state["torso_joints"])
                 q_start = np.array(cap.joint_state["q_rad"])
             else:
-                set_torso_joints(cell, _ready_torso(cell, inp))
+                cell.set_torso_joints(_ready_torso(cell, inp))
                 q_start = inp.q_ready_rad
-            world = (checker, placed, table)
-            fields, dets, plan = perceive_and_plan(
-                inp, cap.rgb, cap.depth_m, truth, cap.scenario.objects, world, q_start, seg_cfg, plan_cfg
-            )
-            row = {"trial": trial} | empty_row() | fields
-            row["success"] = None  # not executed: only the plan is compared
+            r = dataclasses.replace(with_truth(r, truth_errors), n_objects=len(cap.scenario.objects))
+            r, dets, plan = perceive_and_plan(inp, r, cap.rgb, cap.depth_m, truth_B(X_WO, scenario.X_WB),
+                                              cap.scenario.objects, TrialWorld(collision, placed, table), q_start,
+                                              settings)  # fmt: skip
             if figures:
-                atomic_write_bytes(folder / "perception.png", cv2.imencode(".png", overlay(cap.rgb, dets))[1].tobytes())
-                if row["planned"]:
-                    _write_joint_curves(folder, plan)
-            row["source_success"] = src_row.get("success")
-            row["trial_s"] = time.perf_counter() - t_trial  # read, perceive, plan, write (this file last)
-            atomic_write_text(folder / "result.json", json.dumps(row, indent=2) + "\n")
-            rows.append(row)
-    return rows
+                write_overlay(folder, cap.rgb, dets)
+                if plan is not None and plan.ok:
+                    write_joint_curves(folder, plan)
+            r = dataclasses.replace(r, trial_s=time.perf_counter() - t_trial)  # read, perceive, plan, write
+            atomic_write_text(folder / "result.json", json.dumps(r.to_row(), indent=2) + "\n")
+            results.append(r)
+    return results
 
 
 def _ready_torso(cell, inp) -> dict[str, float]:  # type: ignore[no-untyped-def]
@@ -359,23 +350,26 @@ def _ready_torso(cell, inp) -> dict[str, float]:  # type: ignore[no-untyped-def]
     return out | {"right_finger_left_joint": half, "right_finger_right_joint": half}
 
 
-def _resimulate_trials(src: RunDir, run: RunDir, damaged: dict[Path, int], seg_cfg, plan_cfg) -> list[dict]:  # type: ignore[no-untyped-def]
+def _resimulate_trials(src: Run, run: Run, damaged: dict[Path, int], settings: RunSettings) -> list[TrialResult]:
     """Every recorded trial frame perceived, planned and executed again in a PyBullet cell built from
     the trial's recorded scene."""
-    from edgegrasp.stages.online import OnlineConfig, _execute_trial
+    from edgegrasp.stages.trial import execute_trial
 
-    rows: list[dict] = []
+    scenario, truth_errors = run.scenario(), run.truth_errors()
+    results: list[TrialResult] = []
     for trial, folder, src_row in _trial_folders(src, run, damaged):
+        t_trial = time.perf_counter()
+        r = TrialResult(trial, scenario.seed, source_success=src_row.success if src_row else None)
         cap, why = _trial_frame(folder / "capture.mcap")
         if cap is None:
-            rows.append({"trial": trial, "failure_stage": "replay", "reason": why})
+            results.append(r.failed("replay", why))
             continue
-        row = {"trial": trial} | _execute_trial(run, cap.scenario, OnlineConfig(), folder, frame=(cap.rgb, cap.depth_m),
-                                                execute=True, seg_cfg=seg_cfg, plan_cfg=plan_cfg)  # fmt: skip
-        row["source_success"] = src_row.get("success")
-        atomic_write_text(folder / "result.json", json.dumps(row, indent=2) + "\n")
-        rows.append(row)
-    return rows
+        r = dataclasses.replace(with_truth(r, truth_errors), n_objects=len(cap.scenario.objects))
+        r = execute_trial(run, cap.scenario, settings, folder, r, frame=(cap.rgb, cap.depth_m), execute=True)
+        r = dataclasses.replace(r, trial_s=time.perf_counter() - t_trial)
+        atomic_write_text(folder / "result.json", json.dumps(r.to_row(), indent=2) + "\n")
+        results.append(r)
+    return results
 
 
 def _num(a: Any) -> np.ndarray:
@@ -401,13 +395,13 @@ def _cmp(out: dict, name: str, a: Any, b: Any) -> None:
     out[name] = entry
 
 
-def diff_runs(a: RunDir, b: RunDir) -> dict:
+def diff_runs(a: Run, b: Run) -> dict:
     """Per stage, the numbers of run b against run a: changed or not, and the largest change."""
     import pyarrow.parquet as pq
 
     rep: dict[str, dict] = {}
 
-    def js(run: RunDir, rel: str) -> dict | None:
+    def js(run: Run, rel: str) -> dict | None:
         p = run.path(rel)
         return json.loads(p.read_text()) if p.is_file() else None
 

@@ -134,12 +134,24 @@ class PyBulletArm:
         ls = pb.getLinkState(self.body, self.tcp_link, computeForwardKinematics=True, physicsClientId=self.client)
         return X_from_pybullet(ls[4], ls[5])
 
-    def finger_contacts(self, body: int) -> tuple[bool, bool]:
-        """Whether each finger pad touches the body."""
-        return tuple(  # type: ignore[return-value]
-            len(pb.getContactPoints(self.body, body, linkIndexA=link, physicsClientId=self.client)) > 0
-            for link in self.finger_links
-        )
+    def X_BG(self) -> np.ndarray:
+        """The TCP in the arm's base B (X_BW X_WG)."""
+        from edgegrasp.frames import inv_X
+
+        return inv_X(self.cell.scenario.X_WB) @ self.X_WG()
+
+    def finger_contacts(self, target: object | None = None) -> tuple[bool, bool]:
+        """Whether each finger pad touches the body ``target`` (a PyBullet body id; None: any body but
+        the torso itself)."""
+        c = self.client
+
+        def touching(link: int) -> bool:
+            if target is None:
+                pts = pb.getContactPoints(self.body, linkIndexA=link, physicsClientId=c)
+                return any(pt[2] != self.body for pt in pts)
+            return len(pb.getContactPoints(self.body, int(target), linkIndexA=link, physicsClientId=c)) > 0  # type: ignore[call-overload]
+
+        return touching(self.finger_links[0]), touching(self.finger_links[1])
 
     def _require_enabled(self) -> None:
         if not self._enabled:

@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from edgegrasp.perception.evaluate import NOMINAL, SWEEP, evaluate, summarise, yaw_error_rad
+from edgegrasp.perception.pose import yaw_error_rad
 from edgegrasp.scenario import ObjectSpec
+from edgegrasp.stages.evaluate import NOMINAL, SWEEP, evaluate, summarise
 from edgegrasp.stages.handeye import handeye_run
 
 

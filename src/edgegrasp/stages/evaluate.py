@@ -17,14 +17,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from edgegrasp import streams
 from edgegrasp.atomic import atomic_write_png
 from edgegrasp.camera.calibration import CameraIntrinsics
-from edgegrasp.perception.pose import locate
+from edgegrasp.perception.pose import locate, yaw_error_rad
 from edgegrasp.perception.segment import SegmentConfig, segment, table_model
-from edgegrasp.scenario import ObjectSpec, Scenario, grasp_reachable, place_objects
+from edgegrasp.scenario import ObjectSpec, Scenario
+from edgegrasp.scenes import grasp_reachable, place_objects
 
 MATCH_M = 0.02
-SQUARE_TOL_M = 0.005  # a box whose sides differ by less than this is treated as square (yaw mod pi/2)
 
 
 @dataclass(frozen=True)
@@ -53,19 +54,7 @@ SWEEP = (
 def scene_objects(scenario: Scenario, seed: int, reachable=None) -> tuple[ObjectSpec, ...]:  # type: ignore[no-untyped-def]
     """The objects of evaluation scene `seed`: 1 to 5 of them (every 10th scene: an empty table)."""
     n = 0 if seed % 10 == 9 else 1 + seed % 5
-    return place_objects(scenario.seed, 1000 + seed, n, scenario.table, reachable)
-
-
-def yaw_error_rad(obj: ObjectSpec, yaw_rad: float) -> float | None:
-    """|yaw - truth| modulo the object's symmetry; None for a cylinder. Truth is the yaw of the longer
-    side (x_O along size[0], or y_O when size[1] is longer)."""
-    if obj.kind != "box":
-        return None
-    lx, ly = obj.size_m[:2]
-    truth = obj.yaw_rad + (math.pi / 2 if ly > lx else 0.0)
-    period = math.pi / 2 if abs(lx - ly) < SQUARE_TOL_M else math.pi
-    d = (yaw_rad - truth) % period
-    return min(d, period - d)
+    return place_objects(scenario.seed, streams.evaluation_scene(seed), n, scenario.table, reachable)
 
 
 def _scenario_for(base: Scenario, c: Condition) -> Scenario:
@@ -108,7 +97,7 @@ def evaluate(
             for s in seeds:
                 objs = layouts[s]
                 cell.set_objects(objs)
-                frame = add_noise(cell.render(), sc, np.random.default_rng([scenario.seed, s, 11]))
+                frame = add_noise(cell.render(), sc, streams.EVALUATION_NOISE.rng(scenario.seed, s))
                 if table is None:  # the fixed camera learns its table once per condition
                     table = table_model(frame.rgb, frame.depth_m, intr, cfg)
                 t0 = time.perf_counter()
@@ -198,17 +187,12 @@ def run_evaluation(
 
     from edgegrasp.atomic import atomic_write_text
     from edgegrasp.recording import tables
-    from edgegrasp.recording.layout import RunDir
     from edgegrasp.safety import check_output, output_folder
+    from edgegrasp.stages.run import Run
 
-    run = RunDir.open(run_dir)
+    run = Run.open(run_dir)
     check_output(out, "eval-perception", [run.root])
-    intr_path, he_path = run.path("calibration/intrinsics.json"), run.path("handeye/handeye.json")
-    if not intr_path.is_file() or not he_path.is_file():
-        raise ValueError(f"{run_dir}: needs calibration/intrinsics.json and handeye/handeye.json (a calibrated run)")
-    scenario = Scenario.from_json_dict(run.info["scenario"])
-    intr = CameraIntrinsics.read(intr_path)
-    X_BC = np.array(json.loads(he_path.read_text())["X_BC"])
+    scenario, intr, X_BC = run.scenario(), run.intrinsics(), run.handeye().X_BC
     t0 = time.perf_counter()
     objs, scene_rows = evaluate(scenario, intr, X_BC, range(scenes), (NOMINAL,), progress=progress)
     if sweep:

@@ -1,0 +1,76 @@
+"""What the grasp planner needs from the world, declared here and implemented elsewhere: collision
+queries of one arm's motion against primitives (``ShapeAt``: boxes and cylinders at poses in W).
+
+``CollisionWorld`` is the protocol; ``edgegrasp.sim.collision.PyBulletCollisionWorld`` implements it on
+the PyBullet cell (a real cell could implement it on its own geometry). The planner never imports a
+simulator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+
+from edgegrasp.scenario import ObjectSpec, TableSpec
+
+
+@dataclass(frozen=True)
+class ShapeAt:
+    """An obstacle given as a primitive at a pose in the world W rather than as a body: a box of full
+    size_m (x, y, z), or a cylinder (diameter size_m[0], height size_m[2], along its z). Placing one
+    costs nothing (a PyBullet body ~0.15 ms); the checker makes the shapes it needs."""
+
+    kind: Literal["box", "cylinder"]
+    size_m: tuple[float, float, float]
+    position_W_m: tuple[float, float, float]
+    quat_W_xyzw: tuple[float, float, float, float]
+
+    @staticmethod
+    def at(kind: Literal["box", "cylinder"], size_m: tuple[float, ...], X_W: np.ndarray) -> ShapeAt:
+        from edgegrasp.frames import X_to_pybullet
+
+        pos, quat = X_to_pybullet(X_W)
+        return ShapeAt(kind, tuple(float(v) for v in size_m), tuple(pos), tuple(quat))  # type: ignore[arg-type]
+
+
+Obstacle = ShapeAt | int  # a primitive at a pose, or a handle the world already holds (a PyBullet body id)
+
+
+def scene_obstacles(
+    objects: Sequence[ObjectSpec], X_WO: Mapping[str, np.ndarray], table: TableSpec, X_WB: np.ndarray
+) -> tuple[dict[str, ShapeAt], ShapeAt]:
+    """A scene's collision primitives in W: each ObjectSpec (box or cylinder) at its pose X_WO (4, 4)
+    by name, and the TableSpec's top as a box (axes along B). The online trial (poses read from the
+    simulation) and its replay (the same poses, recorded) check against the same primitives."""
+    from edgegrasp.frames import make_X
+
+    placed = {
+        o.name: ShapeAt.at("box" if o.kind == "box" else "cylinder", o.size_m, X_WO[o.name])
+        for o in objects
+        if o.name in X_WO
+    }
+    return placed, ShapeAt.at("box", table.box_size_m, X_WB @ make_X(np.eye(3), np.array(table.box_centre_B_m)))
+
+
+class CollisionWorld(Protocol):
+    """Clearance queries for one arm: where along a joint path it first comes too close to an obstacle."""
+
+    step_rad: float  # the path is checked wherever some joint has moved this much since the last check
+
+    def first_collision(self, q_path: np.ndarray, obstacles: Mapping[str, Obstacle]) -> tuple[int, str] | None:
+        """(sample index, obstacle name) of the first sample of q_path (n, 6) rad closer than the world's
+        margin to an obstacle (the first in the mapping's order there), or None when the path is clear."""
+        ...
+
+
+def check_indices(q_path: np.ndarray, step_rad: float) -> list[int]:
+    """Indices of q_path (n, 6) about step_rad of path apart (path length measured as the sum of the
+    largest joint step per sample), plus the last: a resolution in joint space, independent of the
+    sampling rate."""
+    moved = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q_path, axis=0)), axis=1))])
+    marks = np.arange(0.0, moved[-1], step_rad)
+    idx = np.unique(np.concatenate([np.searchsorted(moved, marks), [len(q_path) - 1]]))
+    return [int(i) for i in idx]

@@ -1,0 +1,103 @@
+"""The planner's CollisionWorld (edgegrasp.planning.world) on a PyBullet cell: one arm's links, fingers
+included, against bodies of the world or primitives placed in it."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pybullet as pb
+
+from edgegrasp.planning.world import Obstacle, ShapeAt, check_indices
+
+
+class PyBulletCollisionWorld:
+    """Clearance of one arm (every link of the side, fingers included) from the table and obstacles
+    (bodies of a PyBullet world, or primitives placed in it) at given joint angles; the world's state
+    is restored afterwards.
+
+    Every primitive obstacle of a check is screened by one query against their union (a compound
+    shape: each PyBullet query costs ~5 us, whatever it contains); only where the screen finds
+    something are the obstacles queried one by one, to name the first."""
+
+    def __init__(self, client: int, robot: int, joint_ids: list[int], link_ids: list[int], margin_m: float) -> None:
+        self.client, self.robot, self.joints, self.margin = client, robot, joint_ids, margin_m
+        self.links = set(link_ids)
+        # PyBullet keeps every shape made (removeCollisionShape only warns "TODO: dealloc"): made once
+        # per geometry, and the unions of the last few obstacle sets
+        self._shapes: dict[tuple[str, tuple[float, ...]], int] = {}
+        self._unions: dict[tuple[ShapeAt, ...], int] = {}
+
+    step_rad: float = 0.03  # check the path wherever some joint has moved this much since the last check
+
+    def _query(self, o: Obstacle) -> dict[str, Any]:
+        """getClosestPoints arguments for one obstacle."""
+        if isinstance(o, int):
+            return {"bodyB": o}
+        key = (o.kind, o.size_m)
+        if key not in self._shapes:
+            if o.kind == "box":
+                geometry = {"shapeType": pb.GEOM_BOX, "halfExtents": [v / 2 for v in o.size_m]}
+            else:
+                geometry = {"shapeType": pb.GEOM_CYLINDER, "radius": o.size_m[0] / 2, "height": o.size_m[2]}
+            self._shapes[key] = pb.createCollisionShape(physicsClientId=self.client, **geometry)
+        return {"bodyB": -1, "collisionShapeB": self._shapes[key], "collisionShapePositionB": o.position_W_m,
+                "collisionShapeOrientationB": o.quat_W_xyzw}  # fmt: skip
+
+    def _union(self, shapes: tuple[ShapeAt, ...]) -> dict[str, Any]:
+        """getClosestPoints arguments for the union of these primitives (one compound shape in W)."""
+        if shapes not in self._unions:
+            if len(self._unions) >= 8:
+                self._unions.clear()
+            box = [sh.kind == "box" for sh in shapes]
+            self._unions[shapes] = pb.createCollisionShapeArray(
+                shapeTypes=[pb.GEOM_BOX if b else pb.GEOM_CYLINDER for b in box],
+                halfExtents=[[v / 2 for v in sh.size_m] if b else [0.0] * 3 for sh, b in zip(shapes, box, strict=True)],
+                radii=[0.0 if b else sh.size_m[0] / 2 for sh, b in zip(shapes, box, strict=True)],
+                lengths=[0.0 if b else sh.size_m[2] for sh, b in zip(shapes, box, strict=True)],
+                collisionFramePositions=[list(sh.position_W_m) for sh in shapes],
+                collisionFrameOrientations=[list(sh.quat_W_xyzw) for sh in shapes],
+                physicsClientId=self.client,
+            )
+        return {"bodyB": -1, "collisionShapeB": self._unions[shapes]}
+
+    def first_collision(self, q_path: np.ndarray, obstacles: Mapping[str, Obstacle]) -> tuple[int, str] | None:
+        """(sample index, obstacle name) of the first sample closer than the margin, or None (the first
+        obstacle, in the mapping's order, that is too close there)."""
+        c, robot, margin, links = self.client, self.robot, self.margin, self.links
+        each = [(name, self._query(o)) for name, o in obstacles.items()]
+        shapes = tuple(o for o in obstacles.values() if isinstance(o, ShapeAt))
+        # what is queried at every sample: the bodies one by one, the primitives together
+        screen = [
+            q for (_, q), o in zip(each, obstacles.values(), strict=True) if isinstance(o, int) or len(shapes) < 2
+        ]
+        if len(shapes) > 1:
+            screen.append(self._union(shapes))
+
+        def near(query: dict[str, Any]) -> bool:
+            pts = pb.getClosestPoints(robot, distance=margin, physicsClientId=c, **query)
+            return any(pt[3] in links for pt in pts)  # pt[3]: the robot's link index
+
+        saved = pb.getJointStates(robot, self.joints, physicsClientId=c)
+        try:
+            for i in check_indices(q_path, self.step_rad):
+                pb.resetJointStatesMultiDof(robot, self.joints, [[a] for a in q_path[i].tolist()], physicsClientId=c)
+                # getClosestPoints runs its own narrow phase on the links' current placements
+                if any(near(q) for q in screen):
+                    name = next((n for n, q in each if near(q)), None)
+                    if name is not None:
+                        return i, name
+            return None
+        finally:  # the arm's joints as they were (cheaper than saving the whole world's state)
+            pb.resetJointStatesMultiDof(robot, self.joints, [[st[0]] for st in saved],
+                                        targetVelocities=[[st[1]] for st in saved], physicsClientId=c)  # fmt: skip
+
+
+def arm_collision_world(cell, side: str, margin_m: float) -> PyBulletCollisionWorld:  # type: ignore[no-untyped-def]
+    """The collision world of one arm of the cell's torso (its joints, every link of the side)."""
+    from edgegrasp.arm.spec import default_arm
+
+    joints = [cell.joint_index[f"{side}_{n}"] for n in default_arm(side).joint_names]
+    links = [j for n, j in cell.joint_index.items() if n.startswith(f"{side}_")]
+    return PyBulletCollisionWorld(cell.client, cell.robot, joints, links, margin_m)
