@@ -417,7 +417,7 @@ def handeye(
         {
             "run": str(run),
             "chosen_method": rep.chosen,
-            "X_BC": rep.X_hand.tolist(),
+            "X_BC": rep.X_MC.tolist(),
             "reprojection_rms_px": rep.reprojection_rms_px,
             "loo_spread_deg": rep.loo_spread_deg,
             "loo_spread_m": rep.loo_spread_m,
@@ -503,9 +503,7 @@ def calibrate_handeye_cmd(
         "warnings",
         "views_rejected",
     )
-    _print(
-        {k: d[k] for k in keep} | {"X_GC" if setup == "eye-in-hand" else "X_BC": rep.X_hand.tolist(), "out": str(out)}
-    )
+    _print({k: d[k] for k in keep} | {"X_GC" if setup == "eye-in-hand" else "X_BC": rep.X_MC.tolist(), "out": str(out)})
 
 
 @app.command("run")

@@ -26,7 +26,7 @@ def test_handeye_against_ground_truth(handeye, sim_run):
     assert rep.degeneracy["axis_spread"] > 0.2
     out = sim_run["run"].path("handeye")
     d = json.loads((out / "handeye.json").read_text())
-    assert d["setup"] == "eye-to-hand" and np.allclose(d["X_BC"], rep.X_hand) and d["chosen_method"] == rep.chosen
+    assert d["setup"] == "eye-to-hand" and np.allclose(d["X_BC"], rep.X_MC) and d["chosen_method"] == rep.chosen
     assert {m["name"] for m in d["methods"]} >= {"tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li"}
     assert summary_counts(out / "handeye.mcap") == {"/tf": ("foxglove.FrameTransform", 1)}
 
@@ -50,8 +50,8 @@ def test_pixels_to_base(handeye, sim_run):
     p_B = np.array([[0.25, -0.10, sc.table.top_z_B_m], [0.20, 0.05, sc.table.top_z_B_m]])
     X_CB = inv_X(sc.X_BC)
     uv = project(sc.camera.K, np.array(sc.camera.dist), X_CB, p_B)
-    on_plane = pixels_to_base_on_plane(uv, intr, rep.X_hand, np.array([0, 0, 1.0]), sc.table.top_z_B_m)
+    on_plane = pixels_to_base_on_plane(uv, intr, rep.X_MC, np.array([0, 0, 1.0]), sc.table.top_z_B_m)
     assert np.abs(on_plane - p_B).max() < 0.002
     depth = (p_B @ X_CB[:3, :3].T + X_CB[:3, 3])[:, 2]
-    assert np.abs(pixels_to_base_with_depth(uv, depth, intr, rep.X_hand) - p_B).max() < 0.002
-    assert pose_difference(rep.X_hand, sc.X_BC)[1] < 0.001
+    assert np.abs(pixels_to_base_with_depth(uv, depth, intr, rep.X_MC) - p_B).max() < 0.002
+    assert pose_difference(rep.X_MC, sc.X_BC)[1] < 0.001

@@ -48,13 +48,13 @@ def tabb(shared_data, tmp_path_factory):
 def test_refined_result_is_closer_to_tabb_than_plain_opencv(tabb):
     rep = tabb["rep"]
     assert rep.chosen.startswith("refined")
-    rot, trans = pose_difference(rep.X_hand, tabb["X_GC"])
+    rot, trans = pose_difference(rep.X_MC, tabb["X_GC"])
     assert rot < 0.1 and trans < 0.010, (rot, trans)  # measured: 0.04 deg, 4.2 mm
-    w_rot, w_trans = pose_difference(rep.X_world, tabb["X_BK"])
+    w_rot, w_trans = pose_difference(rep.X_NK, tabb["X_BK"])
     assert w_rot < 0.3 and w_trans < 0.010
     by_name = {m.name: m for m in rep.methods}
     for name in ("shah", "li"):
-        assert trans < pose_difference(by_name[name].X_hand, tabb["X_GC"])[1]
+        assert trans < pose_difference(by_name[name].X_MC, tabb["X_GC"])[1]
     assert rep.reprojection_rms_px < min(m.reprojection_rms_px for m in rep.methods if not m.name.startswith("refined"))
 
 
@@ -65,7 +65,7 @@ def test_every_reported_method_within_opencv_tolerance_or_flagged(tabb):
     own leave-one-out spread, and the linear methods' distance to Tabb is several times that spread: a
     bias of the formulation, not noise, which is why the refined result is the one to use."""
     for m in tabb["rep"].methods:
-        rot, trans = pose_difference(m.X_hand, tabb["X_GC"])
+        rot, trans = pose_difference(m.X_MC, tabb["X_GC"])
         limit = 0.075 if m.name in ("andreff", "li") else 0.050
         assert m.failed or (rot < 1.0 and trans < limit), (m.name, rot, trans)
         assert np.isfinite(m.loo_spread_deg) and 0 < m.loo_spread_m < 0.05, (m.name, m.loo_spread_m)
@@ -121,7 +121,7 @@ def test_sample_order_does_not_change_the_result(tabb):
     b = solve(
         [views[i] for i in rng.permutation(len(views))], K, DIST, HandEyeConfig(setup="eye-in-hand", loo_groups=5)
     )
-    assert a.chosen == b.chosen and np.allclose(a.X_hand, b.X_hand, atol=1e-12)
+    assert a.chosen == b.chosen and np.allclose(a.X_MC, b.X_MC, atol=1e-12)
 
 
 def test_inverted_poses_are_flagged(tabb):

@@ -29,7 +29,7 @@ def scene(sim_run):
         depth = np.frombuffer(f["/camera/depth"].data, "<f4").reshape(H, W)
         truth = [(o, (inv_X(sc.X_WB) @ np.array(o["X_WO"]))[:3, 3]) for o in f["/capture/frame"]["objects"]]
         out.append((rgb, depth, truth))
-    return out, sim_run["intrinsics"], rep.X_hand
+    return out, sim_run["intrinsics"], rep.X_MC
 
 
 def test_every_object_found_within_millimetres(scene):

@@ -14,7 +14,7 @@ from edgegrasp.stages.handeye import handeye_run
 @pytest.fixture(scope="module")
 def calibrated(sim_run):
     rep, _ = handeye_run(str(sim_run["run"].root))
-    return sim_run["scenario"], sim_run["intrinsics"], rep.X_hand
+    return sim_run["scenario"], sim_run["intrinsics"], rep.X_MC
 
 
 def test_seeded_scenes_meet_the_accuracy_targets(calibrated):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import pinocchio as pin
@@ -143,6 +143,80 @@ def reach_check(arm: ArmModel, X_target: np.ndarray, mode: IkMode) -> str | None
     return None
 
 
+def _ik_starts(arm: ArmModel, X_t: np.ndarray, q: np.ndarray, cfg: IkConfig) -> tuple[list[np.ndarray], int] | str:
+    """The deterministic starts of the search: the closed-form branches (auto, pose mode, an arm with
+    a closed form), nearest the seed first, then the seed q; with the number of branches. A reason
+    string when no closed-form branch lies within the limits and no DLS fallback is allowed."""
+    if not (cfg.method == "auto" and cfg.mode == "pose" and arm.closed_form is not None):
+        return [q], 0
+    branches = arm.closed_form.solve(X_t)
+    if len(branches) == 0 and not cfg.dls_fallback:
+        return "no closed-form IK branch within the joint limits"
+    order = np.argsort(np.abs(branches - q).sum(axis=1))
+    return [branches[i] for i in order] + [q], len(branches)
+
+
+@dataclass
+class _DlsSearch:
+    """The state of one IK search across its attempts: the best configuration and error so far, the
+    iterations spent, the deadline (perf_counter seconds)."""
+
+    arm: ArmModel
+    cfg: IkConfig
+    pin_X_target: Any  # pin.SE3 of X_target
+    p_target_m: np.ndarray  # (3,)
+    deadline_s: float
+    best_q: np.ndarray
+    best_err: float = math.inf
+    iterations: int = 0
+
+    def error(self, q: np.ndarray) -> tuple[np.ndarray, Any]:
+        """(error vector, X_GT: the target in the TCP's frame as pin.SE3, pose mode only): log6(X_GT)
+        in pose mode, the position error p_target - p_BG in B in position mode."""
+        model, data = self.arm.model, self.arm.data
+        pin.forwardKinematics(model, data, q)
+        X_BG = pin.updateFramePlacement(model, data, self.arm.tcp_frame)
+        if self.cfg.mode == "pose":
+            X_GT = X_BG.actInv(self.pin_X_target)
+            return pin.log6(X_GT).vector, X_GT
+        return self.p_target_m - X_BG.translation, None
+
+    def step(self, q: np.ndarray, e: np.ndarray, X_GT: Any, err: float) -> np.ndarray:
+        """One damped least-squares step from q (Nakamura & Hanafusa damping lam = damping err^2 + min)."""
+        model, data, fid, cfg = self.arm.model, self.arm.data, self.arm.tcp_frame, self.cfg
+        pin.computeJointJacobians(model, data, q)
+        if cfg.mode == "pose":
+            J = -pin.Jlog6(X_GT.inverse()) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+            e = -e
+        else:
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        lam = cfg.damping * err * err + cfg.min_damping
+        dq = np.linalg.solve(J.T @ J + lam * _I6, J.T @ e)
+        step = float(np.sqrt(dq @ dq))
+        if step > cfg.max_step_rad:
+            dq *= cfg.max_step_rad / step
+        return np.clip(pin.integrate(model, q, dq), self.arm.lower_rad, self.arm.upper_rad)  # type: ignore[no-any-return]
+
+    def attempt(self, q: np.ndarray) -> None:
+        """Iterate from q until converged, stalled, out of iterations or out of time."""
+        cfg = self.cfg
+        history: list[float] = []
+        for _ in range(cfg.max_iterations):
+            self.iterations += 1
+            e, X_GT = self.error(q)
+            err = float(np.sqrt(e @ e))
+            if err < self.best_err:
+                self.best_err, self.best_q = err, q.copy()
+            if err < cfg.tol:
+                return
+            q = self.step(q, e, X_GT, err)
+            history.append(err)
+            if len(history) > cfg.stall_window and history[-1] > cfg.stall_ratio * history[-1 - cfg.stall_window]:
+                return
+            if time.perf_counter() > self.deadline_s:
+                return
+
+
 def solve_ik(
     arm: ArmModel,
     X_target: np.ndarray,
@@ -150,104 +224,55 @@ def solve_ik(
     config: IkConfig | None = None,
     rng: np.random.Generator | None = None,
 ) -> IkResult:
-    """Solve X_BG(q) = X_target (pose mode) or p_BG(q) = p_target (position mode).
+    """Solve X_BG(q) = X_target (pose mode) or p_BG(q) = p_target (position mode): the closed-form
+    branches (where the arm has them) polished by damped least squares, then DLS from the seed and
+    random restarts until converged, out of attempts or out of time.
 
     X_target: (4, 4) in B. q_seed_rad: (6,) first guess (clipped into limits; default mid-range).
     Deterministic for a given seed, config and rng, unless the wall-clock budget cuts the search.
     """
     cfg = config or IkConfig()
     X_t = _check_target(X_target)
-    model, data, fid = arm.model, arm.data, arm.tcp_frame
     lo, hi = arm.lower_rad, arm.upper_rad
     t0 = time.perf_counter()
-    deadline = t0 + cfg.timeout_ms * 1e-3
     q0 = 0.5 * (lo + hi) if q_seed_rad is None else arm.spec.check_q(q_seed_rad)
     if q0.ndim != 1:
         raise ValueError(f"seed must be one configuration (6,), got {q0.shape}")
     q = np.clip(q0, lo, hi)
-
-    def finish(q_best: np.ndarray, err: float, success: bool, iters: int, attempts: int, reason: str) -> IkResult:
-        pin.forwardKinematics(model, data, q_best)
-        rot, dist = pose_error(pin.updateFramePlacement(model, data, fid).homogeneous, X_t)
-        return IkResult(
-            q_rad=q_best.copy(),
-            success=success,
-            error=err,
-            position_error_m=dist,
-            rotation_error_rad=rot,
-            iterations=iters,
-            attempts=attempts,
-            time_ms=(time.perf_counter() - t0) * 1e3,
-            reason=reason,
-        )
-
     why = reach_check(arm, X_t, cfg.mode)
-    if why is not None:
-        return finish(q, math.inf, False, 0, 0, why)
-
-    pose_mode = cfg.mode == "pose"
-    starts: list[np.ndarray] = [q]
-    n_branches = 0
-    if cfg.method == "auto" and pose_mode and arm.closed_form is not None:
-        branches = arm.closed_form.solve(X_t)
-        if len(branches) == 0 and not cfg.dls_fallback:
-            return finish(q, math.inf, False, 0, 0, "no closed-form IK branch within the joint limits")
-        # nearest branch to the seed first; the seed itself stays as the last deterministic start
-        order = np.argsort(np.abs(branches - q).sum(axis=1))
-        starts = [branches[i] for i in order] + starts
-        n_branches = len(branches)
-    oMdes = pin_from_X(X_t)
-    p_t = X_t[:3, 3].copy()
+    starts = _ik_starts(arm, X_t, q, cfg) if why is None else why
+    if isinstance(starts, str):
+        return _ik_result(arm, X_t, q, math.inf, False, 0, 0, starts, t0)
+    starts_q, n_branches = starts
+    search = _DlsSearch(arm, cfg, pin_from_X(X_t), X_t[:3, 3].copy(), t0 + cfg.timeout_ms * 1e-3, q.copy())
     rng = rng if rng is not None else np.random.default_rng(cfg.seed)
-    best_q, best_err = q.copy(), math.inf
-    iters = 0
     attempt = 0
-    q = starts.pop(0)
+    q = starts_q.pop(0)
     while attempt < cfg.max_attempts:
         attempt += 1
-        history: list[float] = []
-        for _ in range(cfg.max_iterations):
-            iters += 1
-            pin.forwardKinematics(model, data, q)
-            oMf = pin.updateFramePlacement(model, data, fid)
-            if pose_mode:
-                iMd = oMf.actInv(oMdes)
-                e = pin.log6(iMd).vector
-            else:
-                e = p_t - oMf.translation
-            err = float(np.sqrt(e @ e))
-            if err < best_err:
-                best_err, best_q = err, q.copy()
-            if err < cfg.tol:
-                break
-            pin.computeJointJacobians(model, data, q)
-            if pose_mode:
-                J = -pin.Jlog6(iMd.inverse()) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL)
-                e = -e
-            else:
-                J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-            lam = cfg.damping * err * err + cfg.min_damping
-            dq = np.linalg.solve(J.T @ J + lam * _I6, J.T @ e)
-            step = float(np.sqrt(dq @ dq))
-            if step > cfg.max_step_rad:
-                dq *= cfg.max_step_rad / step
-            q = np.clip(pin.integrate(model, q, dq), lo, hi)
-            history.append(err)
-            if len(history) > cfg.stall_window and history[-1] > cfg.stall_ratio * history[-1 - cfg.stall_window]:
-                break
-            if time.perf_counter() > deadline:
-                break
-        if best_err < cfg.tol or time.perf_counter() > deadline:
+        search.attempt(q)
+        if search.best_err < cfg.tol or time.perf_counter() > search.deadline_s:
             break
-        q = starts.pop(0) if starts else rng.uniform(lo, hi)
-    success = best_err < cfg.success_tol
+        q = starts_q.pop(0) if starts_q else rng.uniform(lo, hi)
+    best = search.best_err
+    success = best < cfg.success_tol
     if success:
         reason = "converged from a closed-form branch" if attempt <= n_branches else "converged by DLS"
-    elif time.perf_counter() > deadline:
-        reason = f"time budget {cfg.timeout_ms:g} ms spent after {attempt} attempts; best error {best_err:.3g}"
+    elif time.perf_counter() > search.deadline_s:
+        reason = f"time budget {cfg.timeout_ms:g} ms spent after {attempt} attempts; best error {best:.3g}"
     else:
-        reason = f"no solution within joint limits after {attempt} attempts; best error {best_err:.3g}"
-    return finish(best_q, best_err, success, iters, attempt, reason)
+        reason = f"no solution within joint limits after {attempt} attempts; best error {best:.3g}"
+    return _ik_result(arm, X_t, search.best_q, best, success, search.iterations, attempt, reason, t0)
+
+
+def _ik_result(arm: ArmModel, X_t: np.ndarray, q: np.ndarray, err: float, success: bool, iterations: int,
+               attempts: int, reason: str, t0: float) -> IkResult:  # fmt: skip
+    """The IkResult of configuration q: its pose error against X_t measured again by FK."""
+    pin.forwardKinematics(arm.model, arm.data, q)
+    rot, dist = pose_error(pin.updateFramePlacement(arm.model, arm.data, arm.tcp_frame).homogeneous, X_t)
+    return IkResult(q_rad=q.copy(), success=success, error=err, position_error_m=dist, rotation_error_rad=rot,
+                    iterations=iterations, attempts=attempts, time_ms=(time.perf_counter() - t0) * 1e3,
+                    reason=reason)  # fmt: skip
 
 
 # --- grasp family -------------------------------------------------------------------------------
@@ -376,6 +401,47 @@ def manipulability(arm: ArmModel, q_rad: np.ndarray) -> float:
     return float(math.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
 
 
+@dataclass(frozen=True)
+class _Feasible:
+    """A candidate with its IK solution, joint margin (0..0.5) and manipulability."""
+
+    candidate: GraspCandidate
+    q_rad: np.ndarray
+    margin: float
+    manipulability: float
+
+
+def _feasible_grasps(arm: ArmModel, in_reach: list[GraspCandidate], q_seed_rad: np.ndarray | None,
+                     cfg: GraspFamilyConfig) -> list[_Feasible]:  # fmt: skip
+    """The candidates IK solves within the limits, each warm-started from the last solution."""
+    feasible = []
+    seed = q_seed_rad
+    rng = np.random.default_rng(cfg.ik.seed)
+    for c in in_reach:
+        res = solve_ik(arm, c.X_BG, seed, cfg.ik, rng)
+        if res.success:
+            feasible.append(_Feasible(c, res.q_rad, joint_margin(arm, res.q_rad), manipulability(arm, res.q_rad)))
+            seed = res.q_rad
+    return feasible
+
+
+def _no_grasp(arm: ArmModel, n_candidates: int, n_in_reach: int, elapsed_ms: float) -> GraspIkResult:
+    """The refusal: every wrist centre outside the reachable shell, or no IK within the limits."""
+    if n_in_reach == 0:
+        reason = (
+            f"no grasp: for all {n_candidates} candidates the wrist centre is outside the reachable shell "
+            f"[{arm.spec.inner_radius_m:.4f}, {arm.spec.reach_m:.4f}] m"
+        )
+    else:
+        reason = (
+            f"no grasp: {n_in_reach} of {n_candidates} candidates are within reach but IK found no "
+            "solution inside the joint limits"
+        )
+    nan = math.nan
+    return GraspIkResult(False, reason, None, None, nan, nan, nan, nan, nan, nan, n_candidates, n_in_reach, 0,
+                         elapsed_ms)  # fmt: skip
+
+
 def solve_grasp_ik(
     arm: ArmModel,
     p_BG: np.ndarray,
@@ -401,76 +467,26 @@ def solve_grasp_ik(
     t0 = time.perf_counter()
     cands = grasp_candidates(p, yaw_rad, symmetry, cfg)
     in_reach = [c for c in cands if reach_check(arm, c.X_BG, "pose") is None]
-    feasible: list[tuple[GraspCandidate, np.ndarray, float, float]] = []
-    seed = q_seed_rad
-    rng = np.random.default_rng(cfg.ik.seed)
-    for c in in_reach:
-        res = solve_ik(arm, c.X_BG, seed, cfg.ik, rng)
-        if res.success:
-            feasible.append((c, res.q_rad, joint_margin(arm, res.q_rad), manipulability(arm, res.q_rad)))
-            seed = res.q_rad
+    feasible = _feasible_grasps(arm, in_reach, q_seed_rad, cfg)
     elapsed = (time.perf_counter() - t0) * 1e3
     if not feasible:
-        if not in_reach:
-            reason = (
-                f"no grasp: for all {len(cands)} candidates the wrist centre is outside the reachable shell "
-                f"[{arm.spec.inner_radius_m:.4f}, {arm.spec.reach_m:.4f}] m"
-            )
-        else:
-            reason = (
-                f"no grasp: {len(in_reach)} of {len(cands)} candidates are within reach but IK found no "
-                "solution inside the joint limits"
-            )
-        return GraspIkResult(
-            False,
-            reason,
-            None,
-            None,
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            len(cands),
-            len(in_reach),
-            0,
-            elapsed,
-        )
-    manip_max = max(f[3] for f in feasible) or 1.0
+        return _no_grasp(arm, len(cands), len(in_reach), elapsed)
+    manip_max = max(f.manipulability for f in feasible) or 1.0
     tilt_norm = cfg.max_tilt_rad or 1.0
 
-    def score(f: tuple[GraspCandidate, np.ndarray, float, float]) -> float:
-        c, _, margin, manip = f
+    def score(f: _Feasible) -> float:
         return (
-            cfg.weight_margin * margin / 0.5
-            + cfg.weight_manipulability * manip / manip_max
-            - cfg.weight_tilt * c.tilt_rad / tilt_norm
+            cfg.weight_margin * f.margin / 0.5
+            + cfg.weight_manipulability * f.manipulability / manip_max
+            - cfg.weight_tilt * f.candidate.tilt_rad / tilt_norm
         )
+
+    def result(f: _Feasible) -> GraspIkResult:
+        c = f.candidate
+        return GraspIkResult(True, "feasible", f.q_rad, c.X_BG, c.yaw_rad, c.tilt_rad, c.azimuth_rad, score(f),
+                             f.margin, f.manipulability, len(cands), len(in_reach), len(feasible), elapsed)  # fmt: skip
 
     ranked = sorted(feasible, key=score, reverse=True)
     if ranked_out is not None:
-        for f in ranked:
-            fc, fq, fm, fj = f
-            ranked_out.append(
-                GraspIkResult(True, "feasible", fq, fc.X_BG, fc.yaw_rad, fc.tilt_rad, fc.azimuth_rad, score(f), fm,
-                              fj, len(cands), len(in_reach), len(feasible), elapsed)
-            )  # fmt: skip
-    best = ranked[0]
-    c, q, margin, manip = best
-    return GraspIkResult(
-        True,
-        "feasible",
-        q,
-        c.X_BG,
-        c.yaw_rad,
-        c.tilt_rad,
-        c.azimuth_rad,
-        score(best),
-        margin,
-        manip,
-        len(cands),
-        len(in_reach),
-        len(feasible),
-        elapsed,
-    )
+        ranked_out.extend(result(f) for f in ranked)
+    return result(ranked[0])

@@ -27,8 +27,8 @@ class HandEyeResult:
     base) and X_GK (the board on the gripper); eye-in-hand gives X_GC and X_BK. Poses (4, 4) in metres."""
 
     setup: str
-    X_hand: np.ndarray  # X_BC (eye-to-hand) or X_GC (eye-in-hand)
-    X_world: np.ndarray  # X_GK (eye-to-hand) or X_BK (eye-in-hand)
+    X_MC: np.ndarray  # the camera in its mount M: X_BC (eye-to-hand) or X_GC (eye-in-hand)
+    X_NK: np.ndarray  # the board in its mount N: X_GK (eye-to-hand) or X_BK (eye-in-hand)
     chosen_method: str
     reprojection_rms_px: float
 
@@ -36,13 +36,13 @@ class HandEyeResult:
     def X_BC(self) -> np.ndarray:
         if self.setup != "eye-to-hand":
             raise ValueError("an eye-in-hand result has no fixed X_BC (the camera moves with the hand: X_GC)")
-        return self.X_hand
+        return self.X_MC
 
     @property
     def X_GC(self) -> np.ndarray:
         if self.setup != "eye-in-hand":
             raise ValueError("an eye-to-hand result has no X_GC (the camera is fixed: X_BC)")
-        return self.X_hand
+        return self.X_MC
 
     @staticmethod
     def read(path: str | Path) -> HandEyeResult:
@@ -56,13 +56,13 @@ class HandEyeResult:
         if keys is None:
             raise ValueError(f"hand-eye result {path}: unknown setup {setup!r}")
         try:
-            X_hand, X_world = (np.array(d[k], dtype=float) for k in keys)
+            X_MC, X_NK = (np.array(d[k], dtype=float) for k in keys)
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"hand-eye result {path}: missing or malformed {exc}") from None
-        for k, X in zip(keys, (X_hand, X_world), strict=True):
+        for k, X in zip(keys, (X_MC, X_NK), strict=True):
             if X.shape != (4, 4) or not np.all(np.isfinite(X)):
                 raise ValueError(f"hand-eye result {path}: {k} must be a finite 4x4 transform")
-        return HandEyeResult(str(setup), X_hand, X_world, str(d.get("chosen_method", "")),
+        return HandEyeResult(str(setup), X_MC, X_NK, str(d.get("chosen_method", "")),
                              float(d.get("reprojection_rms_px", math.nan)))  # fmt: skip
 
 
@@ -72,8 +72,8 @@ def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, o
     return {
         "format": HANDEYE_FORMAT,
         "setup": rep.setup,
-        hand_key: rep.X_hand.tolist(),
-        world_key: rep.X_world.tolist(),
+        hand_key: rep.X_MC.tolist(),
+        world_key: rep.X_NK.tolist(),
         "units": "metres; 4x4 homogeneous transforms, X_AB = pose of frame B in frame A",
         "chosen_method": rep.chosen,
         "reprojection_rms_px": rep.reprojection_rms_px,
@@ -82,8 +82,8 @@ def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, o
         "methods": [
             {
                 "name": m.name,
-                hand_key: m.X_hand.tolist() if np.all(np.isfinite(m.X_hand)) else None,
-                world_key: m.X_world.tolist() if np.all(np.isfinite(m.X_world)) else None,
+                hand_key: m.X_MC.tolist() if np.all(np.isfinite(m.X_MC)) else None,
+                world_key: m.X_NK.tolist() if np.all(np.isfinite(m.X_NK)) else None,
                 "reprojection_rms_px": _finite_or_none(m.reprojection_rms_px),
                 "rotation_consistency_deg": _finite_or_none(m.rotation_consistency_deg),
                 "translation_consistency_m": _finite_or_none(m.translation_consistency_m),
@@ -117,7 +117,7 @@ def write_outputs(
     res = dict(
         zip(
             [v.name for v in kept],
-            reprojection_residuals(kept, rep.X_hand, rep.X_world, intr.K, intr.dist, rep.setup),
+            reprojection_residuals(kept, rep.X_MC, rep.X_NK, intr.K, intr.dist, rep.setup),
             strict=True,
         )
     )
@@ -138,9 +138,9 @@ def write_outputs(
     )
     with Recorder(folder / "handeye.mcap") as rec:
         if rep.setup == "eye-to-hand":
-            rec.transform("right_base", "camera_estimated", rep.X_hand, 0)
+            rec.transform("right_base", "camera_estimated", rep.X_MC, 0)
         else:
-            rec.transform("gripper", "camera_estimated", rep.X_hand, 0)
+            rec.transform("gripper", "camera_estimated", rep.X_MC, 0)
 
 
 def calibrate_handeye(

@@ -5,7 +5,8 @@ Frames (design/arm.md): B robot base, G gripper/flange, C camera, K calibration 
 - eye-in-hand (camera on the gripper): unknowns X_GC and X_BK, with X_BK = X_BG_i X_GC X_CK_i.
 - eye-to-hand (fixed camera, board on the gripper): unknowns X_BC and X_GK, X_BC X_CK_i = X_BG_i X_GK.
 The two are the same problem with the robot poses inverted (OpenCV's documented trick), so one code
-path serves both: the "hand" unknown H (X_GC, or X_BC) and the "world" unknown Wd (X_BK, or X_GK).
+path serves both, with M the camera's mount and N the board's: the unknowns are X_MC (X_GC eye-in-hand,
+X_BC eye-to-hand) and X_NK (X_BK eye-in-hand, X_GK eye-to-hand).
 
 OpenCV conventions are converted here: ``calibrateHandEye(R_gripper2base = R_BG, R_target2cam = R_CK)``
 returns cam2gripper = X_GC; ``calibrateRobotWorldHandEye(world2cam = X_CK, base2gripper = X_GB)`` returns
@@ -67,14 +68,14 @@ class HandEyeConfig:
 @dataclass(frozen=True)
 class MethodResult:
     name: str
-    X_hand: np.ndarray  # X_GC (eye-in-hand) or X_BC (eye-to-hand)
-    X_world: np.ndarray  # X_BK (eye-in-hand) or X_GK (eye-to-hand)
+    X_MC: np.ndarray  # X_GC (eye-in-hand) or X_BC (eye-to-hand)
+    X_NK: np.ndarray  # X_BK (eye-in-hand) or X_GK (eye-to-hand)
     reprojection_rms_px: float
     rotation_consistency_deg: float  # spread of the per-view implied world unknown: rotation
     translation_consistency_m: float  # ... and translation
     failed: bool = False
     note: str = ""
-    loo_spread_deg: float = math.nan  # jackknife standard error of X_hand: rotation (deg) ...
+    loo_spread_deg: float = math.nan  # jackknife standard error of X_MC: rotation (deg) ...
     loo_spread_m: float = math.nan  # ... and translation (m)
 
 
@@ -82,8 +83,8 @@ class MethodResult:
 class HandEyeReport:
     setup: Setup
     chosen: str
-    X_hand: np.ndarray
-    X_world: np.ndarray
+    X_MC: np.ndarray
+    X_NK: np.ndarray
     reprojection_rms_px: float
     loo_spread_deg: float
     loo_spread_m: float
@@ -127,13 +128,13 @@ def _robot(view: HandEyeView, setup: Setup) -> np.ndarray:
     return view.X_BG if setup == "eye-in-hand" else inv_X(view.X_BG)
 
 
-def predicted_X_CK(view: HandEyeView, X_hand: np.ndarray, X_world: np.ndarray, setup: Setup) -> np.ndarray:
-    """X_CK implied by the unknowns: inv(X_hand) inv(robot) X_world (both setups)."""
-    return inv_X(X_hand) @ inv_X(_robot(view, setup)) @ X_world
+def predicted_X_CK(view: HandEyeView, X_MC: np.ndarray, X_NK: np.ndarray, setup: Setup) -> np.ndarray:
+    """X_CK implied by the unknowns: inv(X_MC) inv(robot) X_NK (both setups)."""
+    return inv_X(X_MC) @ inv_X(_robot(view, setup)) @ X_NK
 
 
-def _world_from_hand(views: list[HandEyeView], X_hand: np.ndarray, setup: Setup) -> tuple[np.ndarray, list[np.ndarray]]:
-    each = [_robot(v, setup) @ X_hand @ v.X_CK for v in views]
+def _world_from_hand(views: list[HandEyeView], X_MC: np.ndarray, setup: Setup) -> tuple[np.ndarray, list[np.ndarray]]:
+    each = [_robot(v, setup) @ X_MC @ v.X_CK for v in views]
     return average_pose(each), each
 
 
@@ -150,10 +151,10 @@ def project(K: np.ndarray, dist: np.ndarray, X_CK: np.ndarray, pts_K: np.ndarray
 
 
 def reprojection_residuals(
-    views: list[HandEyeView], X_hand: np.ndarray, X_world: np.ndarray, K: np.ndarray, dist: np.ndarray, setup: Setup
+    views: list[HandEyeView], X_MC: np.ndarray, X_NK: np.ndarray, K: np.ndarray, dist: np.ndarray, setup: Setup
 ) -> list[np.ndarray]:
     """Per view (m, 2) residuals in px of the corners predicted through the calibrated chain."""
-    return [project(K, dist, predicted_X_CK(v, X_hand, X_world, setup), v.board_pts_m) - v.corners_px for v in views]
+    return [project(K, dist, predicted_X_CK(v, X_MC, X_NK, setup), v.board_pts_m) - v.corners_px for v in views]
 
 
 def _rms(res: list[np.ndarray]) -> float:
@@ -165,7 +166,7 @@ def _rms(res: list[np.ndarray]) -> float:
 
 
 def opencv_methods(views: list[HandEyeView], setup: Setup) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Every OpenCV solution as (X_hand, X_world)."""
+    """Every OpenCV solution as (X_MC, X_NK)."""
     robot = [_robot(v, setup) for v in views]
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     Rg = [X[:3, :3] for X in robot]
@@ -179,26 +180,27 @@ def opencv_methods(views: list[HandEyeView], setup: Setup) -> dict[str, tuple[np
             continue
         if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
             continue  # a method that broke down on these poses (NaN) has no result to report
-        X_hand = make_X(R, t.ravel())
-        out[name] = (X_hand, _world_from_hand(views, X_hand, setup)[0])
+        X_MC = make_X(R, t.ravel())
+        out[name] = (X_MC, _world_from_hand(views, X_MC, setup)[0])
     inv_robot = [inv_X(X) for X in robot]
     for name, flag in RWHE_METHODS.items():
         try:
-            R_kb, t_kb, R_cg, t_cg = cv2.calibrateRobotWorldHandEye(
+            # base2world = X_KN (the board's frame K, OpenCV's "world"), gripper2cam = X_CM (module docstring)
+            R_KN, p_KN, R_CM, p_CM = cv2.calibrateRobotWorldHandEye(
                 Rt, tt, [X[:3, :3] for X in inv_robot], [X[:3, 3].reshape(3, 1) for X in inv_robot], method=flag
             )
         except cv2.error:
             continue
-        if not all(np.all(np.isfinite(a)) for a in (R_kb, t_kb, R_cg, t_cg)):
+        if not all(np.all(np.isfinite(a)) for a in (R_KN, p_KN, R_CM, p_CM)):
             continue
-        out[name] = (inv_X(make_X(R_cg, t_cg.ravel())), inv_X(make_X(R_kb, t_kb.ravel())))
+        out[name] = (inv_X(make_X(R_CM, p_CM.ravel())), inv_X(make_X(R_KN, p_KN.ravel())))
     return out
 
 
 def refine(
     views: list[HandEyeView],
-    X_hand: np.ndarray,
-    X_world: np.ndarray,
+    X_MC: np.ndarray,
+    X_NK: np.ndarray,
     K: np.ndarray,
     dist: np.ndarray,
     setup: Setup,
@@ -212,7 +214,7 @@ def refine(
             reprojection_residuals(views, _from_params(p[:6]), _from_params(p[6:]), K, dist, setup)
         ).ravel()
 
-    p0 = np.concatenate([_to_params(X_hand), _to_params(X_world)])
+    p0 = np.concatenate([_to_params(X_MC), _to_params(X_NK)])
     sol = least_squares(fun, p0, loss="huber", f_scale=loss_scale_px, x_scale="jac", method="trf")
     return _from_params(sol.x[:6]), _from_params(sol.x[6:])
 
@@ -245,8 +247,8 @@ def degeneracy(views: list[HandEyeView], setup: Setup) -> dict[str, float]:
     }
 
 
-def _consistency(views: list[HandEyeView], X_hand: np.ndarray, setup: Setup) -> tuple[float, float]:
-    mean, each = _world_from_hand(views, X_hand, setup)
+def _consistency(views: list[HandEyeView], X_MC: np.ndarray, setup: Setup) -> tuple[float, float]:
+    mean, each = _world_from_hand(views, X_MC, setup)
     d = [pose_difference(mean, X) for X in each]
     return float(np.sqrt(np.mean([a * a for a, _ in d]))), float(np.sqrt(np.mean([t * t for _, t in d])))
 
@@ -266,8 +268,8 @@ def _jackknife_error(diffs: list[tuple[float, float]], k: int) -> tuple[float, f
 
 def _loo_spread(
     views: list[HandEyeView],
-    X_hand: np.ndarray,
-    X_world: np.ndarray,
+    X_MC: np.ndarray,
+    X_NK: np.ndarray,
     K: np.ndarray,
     dist: np.ndarray,
     cfg: HandEyeConfig,
@@ -278,8 +280,8 @@ def _loo_spread(
     k, subsets = _leave_out_groups(views, cfg.loo_groups)
     diffs = []
     for keep in subsets:
-        H, _ = refine(keep, X_hand, X_world, K, dist, cfg.setup, cfg.loss_scale_px)
-        diffs.append(pose_difference(X_hand, H))
+        H, _ = refine(keep, X_MC, X_NK, K, dist, cfg.setup, cfg.loss_scale_px)
+        diffs.append(pose_difference(X_MC, H))
     return _jackknife_error(diffs, k)
 
 
@@ -300,8 +302,8 @@ def _linear_loo_spread(views: list[HandEyeView], setup: Setup, groups: int) -> d
 
 def _intrinsics_spread(
     views: list[HandEyeView],
-    X_hand: np.ndarray,
-    X_world: np.ndarray,
+    X_MC: np.ndarray,
+    X_NK: np.ndarray,
     K: np.ndarray,
     dist: np.ndarray,
     cfg: HandEyeConfig,
@@ -315,8 +317,8 @@ def _intrinsics_spread(
             continue
         Kp = K.copy()
         Kp[where[name]] += sigma
-        H, _ = refine(views, X_hand, X_world, Kp, dist, cfg.setup, cfg.loss_scale_px)
-        dr, dt = pose_difference(X_hand, H)
+        H, _ = refine(views, X_MC, X_NK, Kp, dist, cfg.setup, cfg.loss_scale_px)
+        dr, dt = pose_difference(X_MC, H)
         rot2 += dr * dr
         trans2 += dt * dt
     return math.sqrt(rot2), math.sqrt(trans2)
@@ -329,6 +331,71 @@ def _best_other_setup_rms(views: list[HandEyeView], K: np.ndarray, dist: np.ndar
     return min((r for r in rms if math.isfinite(r)), default=math.inf)
 
 
+def _check_motion(views: list[HandEyeView], setup: Setup) -> tuple[dict[str, float], list[str]]:
+    """(degeneracy measures, warnings): refuses too few views or rotations about parallel axes only
+    (Tsai & Lenz: two non-parallel rotation axes are needed); warns of translations in millimetres."""
+    if len(views) < 3:
+        raise ValueError(f"only {len(views)} usable views; hand-eye calibration needs at least 3")
+    deg = degeneracy(views, setup)
+    if deg["axis_spread"] < 0.02:
+        raise ValueError(
+            "degenerate motion: the robot's relative rotations are about parallel axes only "
+            f"(axis spread {deg['axis_spread']:.3f}); "
+            "rotate the gripper about at least two different axes"
+        )
+    warnings = []
+    median_t = float(np.median([np.linalg.norm(v.X_BG[:3, 3]) for v in views]))
+    if median_t > 10.0:
+        warnings.append(
+            f"robot translations look like millimetres (median |t| = {median_t:.0f}); poses must be in metres"
+        )
+    return deg, warnings
+
+
+def _linear_methods(
+    views: list[HandEyeView], K: np.ndarray, dist: np.ndarray, cfg: HandEyeConfig
+) -> list[MethodResult]:
+    """Every OpenCV method on the views, scored by reprojection RMS (failed: not finite or over
+    failure_reprojection_px); ValueError, with a hint at inverted poses, when every method failed."""
+    sols = opencv_methods(views, cfg.setup)
+    methods = []
+    for name, (X_MC, X_NK) in sols.items():
+        rms = _rms(reprojection_residuals(views, X_MC, X_NK, K, dist, cfg.setup))
+        rc, tc = _consistency(views, X_MC, cfg.setup)
+        failed = not math.isfinite(rms) or rms > cfg.failure_reprojection_px
+        note = f"failed: reprojection RMS {rms:.1f} px; result not usable" if failed else ""
+        methods.append(MethodResult(name, X_MC, X_NK, rms, rc, tc, failed, note))
+    for name in (*HAND_EYE_METHODS, *RWHE_METHODS):
+        if name not in sols:
+            nan = np.full((4, 4), math.nan)
+            note = "failed: OpenCV raised an error or returned NaN on these poses"
+            methods.append(MethodResult(name, nan, nan, math.nan, math.nan, math.nan, True, note))
+    if not any(not m.failed for m in methods):
+        alt = _best_other_setup_rms(views, K, dist, cfg.setup)
+        hint = (
+            f"; inverted, the poses fit ({alt:.2f} px): are they X_GB instead of X_BG, or is the setup the other one?"
+            if alt < cfg.failure_reprojection_px
+            else ": wrong units, intrinsics or board?"
+        )
+        raise ValueError(
+            f"every hand-eye method failed (reprojection RMS over {cfg.failure_reprojection_px:g} px){hint}"
+        )
+    return methods
+
+
+def _outlier_views(views: list[HandEyeView], X_MC: np.ndarray, X_NK: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                   cfg: HandEyeConfig) -> list[tuple[int, str]]:  # fmt: skip
+    """(index, reason) of the views whose reprojection RMS exceeds outlier_factor x the median (and
+    the median by 1 px); none when dropping them would leave fewer than 3."""
+    per_view = [float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+                for r in reprojection_residuals(views, X_MC, X_NK, K, dist, cfg.setup)]  # fmt: skip
+    med = float(np.median(per_view))
+    bad = [i for i, e in enumerate(per_view) if e > cfg.outlier_factor * med and e > med + 1.0]
+    if len(views) - len(bad) < 3:
+        return []
+    return [(i, f"outlier: reprojection RMS {per_view[i]:.2f} px vs median {med:.2f} px") for i in bad]
+
+
 def solve(
     views: list[HandEyeView],
     K: np.ndarray,
@@ -339,60 +406,17 @@ def solve(
     """Every method, the refinement, outlier views, the LOO spread; chooses by reprojection error."""
     cfg = cfg or HandEyeConfig()
     rejected = list(rejected or [])
-    warnings: list[str] = []
     views = sorted(views, key=lambda v: v.name)  # the result must not depend on input order
-    if len(views) < 3:
-        raise ValueError(f"only {len(views)} usable views; hand-eye calibration needs at least 3")
-    deg = degeneracy(views, cfg.setup)
-    if deg["axis_spread"] < 0.02:
-        raise ValueError(
-            "degenerate motion: the robot's relative rotations are about parallel axes only "
-            f"(axis spread {deg['axis_spread']:.3f}); "
-            "rotate the gripper about at least two different axes"
-        )
-    median_t = float(np.median([np.linalg.norm(v.X_BG[:3, 3]) for v in views]))
-    if median_t > 10.0:
-        warnings.append(
-            f"robot translations look like millimetres (median |t| = {median_t:.0f}); poses must be in metres"
-        )
-    for _ in range(3):
-        sols = opencv_methods(views, cfg.setup)
-        methods = []
-        for name, (H, Wd) in sols.items():
-            rms = _rms(reprojection_residuals(views, H, Wd, K, dist, cfg.setup))
-            rc, tc = _consistency(views, H, cfg.setup)
-            failed = not math.isfinite(rms) or rms > cfg.failure_reprojection_px
-            note = f"failed: reprojection RMS {rms:.1f} px; result not usable" if failed else ""
-            methods.append(MethodResult(name, H, Wd, rms, rc, tc, failed, note))
-        for name in (*HAND_EYE_METHODS, *RWHE_METHODS):
-            if name not in sols:
-                nan = np.full((4, 4), math.nan)
-                note = "failed: OpenCV raised an error or returned NaN on these poses"
-                methods.append(MethodResult(name, nan, nan, math.nan, math.nan, math.nan, True, note))
-        ok = [m for m in methods if not m.failed]
-        if not ok:
-            alt = _best_other_setup_rms(views, K, dist, cfg.setup)
-            hint = (
-                f"; inverted, the poses fit ({alt:.2f} px): "
-                "are they X_GB instead of X_BG, or is the setup the other one?"
-                if alt < cfg.failure_reprojection_px
-                else ": wrong units, intrinsics or board?"
-            )
-            raise ValueError(
-                f"every hand-eye method failed (reprojection RMS over {cfg.failure_reprojection_px:g} px){hint}"
-            )
-        start = min(ok, key=lambda m: m.reprojection_rms_px)
-        H, Wd = refine(views, start.X_hand, start.X_world, K, dist, cfg.setup, cfg.loss_scale_px)
-        per_view = [
-            float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
-            for r in reprojection_residuals(views, H, Wd, K, dist, cfg.setup)
-        ]
-        med = float(np.median(per_view))
-        bad = [i for i, e in enumerate(per_view) if e > cfg.outlier_factor * med and e > med + 1.0]
-        if not bad or len(views) - len(bad) < 3:
+    deg, warnings = _check_motion(views, cfg.setup)
+    for _ in range(3):  # linear methods, refinement from the best; drop outlier views and again
+        methods = _linear_methods(views, K, dist, cfg)
+        start = min((m for m in methods if not m.failed), key=lambda m: m.reprojection_rms_px)
+        X_MC, X_NK = refine(views, start.X_MC, start.X_NK, K, dist, cfg.setup, cfg.loss_scale_px)
+        bad = _outlier_views(views, X_MC, X_NK, K, dist, cfg)
+        if not bad:
             break
-        for i in sorted(bad, reverse=True):
-            rejected.append((views[i].name, f"outlier: reprojection RMS {per_view[i]:.2f} px vs median {med:.2f} px"))
+        for i, why in sorted(bad, reverse=True):
+            rejected.append((views[i].name, why))
             del views[i]
     alt = _best_other_setup_rms(views, K, dist, cfg.setup)
     if alt < 0.5 * start.reprojection_rms_px:
@@ -400,34 +424,43 @@ def solve(
             f"the robot poses fit far better inverted ({alt:.2f} px vs {start.reprojection_rms_px:.2f} px): "
             "are they X_GB instead of X_BG, or is the setup the other one?"
         )
-    rms = _rms(reprojection_residuals(views, H, Wd, K, dist, cfg.setup))
-    rc, tc = _consistency(views, H, cfg.setup)
+    every, best = _choose(views, methods, start.name, X_MC, X_NK, K, dist, cfg)
+    return HandEyeReport(
+        setup=cfg.setup, chosen=best.name, X_MC=best.X_MC, X_NK=best.X_NK,
+        reprojection_rms_px=best.reprojection_rms_px, loo_spread_deg=best.loo_spread_deg,
+        loo_spread_m=best.loo_spread_m, methods=every, views_used=tuple(v.name for v in views),
+        views_rejected=tuple(rejected), degeneracy=deg, warnings=tuple(warnings),
+    )  # fmt: skip
+
+
+def _choose(
+    views: list[HandEyeView],
+    methods: list[MethodResult],
+    start: str,
+    X_MC: np.ndarray,
+    X_NK: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    cfg: HandEyeConfig,
+) -> tuple[tuple[MethodResult, ...], MethodResult]:
+    """(every method with its jackknife spread, and the refined result; the chosen one, least
+    reprojection RMS). The chosen one's spread adds the intrinsics' uncertainty (cfg.intrinsics_std)."""
+    rms = _rms(reprojection_residuals(views, X_MC, X_NK, K, dist, cfg.setup))
+    rc, tc = _consistency(views, X_MC, cfg.setup)
     lin_spread = _linear_loo_spread(views, cfg.setup, cfg.loo_groups)
     methods = [
         dataclasses.replace(m, loo_spread_deg=lin_spread.get(m.name, (math.nan,) * 2)[0],
                             loo_spread_m=lin_spread.get(m.name, (math.nan,) * 2)[1])
         for m in methods
     ]  # fmt: skip
-    refined = MethodResult(f"refined (from {start.name})", H, Wd, rms, rc, tc)
+    refined = MethodResult(f"refined (from {start})", X_MC, X_NK, rms, rc, tc)
     best = min((m for m in (*methods, refined) if not m.failed), key=lambda m: m.reprojection_rms_px)
-    loo_deg, loo_m = _loo_spread(views, best.X_hand, best.X_world, K, dist, cfg)
-    k_deg, k_m = _intrinsics_spread(views, best.X_hand, best.X_world, K, dist, cfg)
+    loo_deg, loo_m = _loo_spread(views, best.X_MC, best.X_NK, K, dist, cfg)
+    k_deg, k_m = _intrinsics_spread(views, best.X_MC, best.X_NK, K, dist, cfg)
     loo_deg, loo_m = math.hypot(loo_deg, k_deg), math.hypot(loo_m, k_m)
     if best is refined:
         refined = dataclasses.replace(refined, loo_spread_deg=loo_deg, loo_spread_m=loo_m)
         best = refined
-    all_methods = (*methods, refined)
-    return HandEyeReport(
-        setup=cfg.setup,
-        chosen=best.name,
-        X_hand=best.X_hand,
-        X_world=best.X_world,
-        reprojection_rms_px=best.reprojection_rms_px,
-        loo_spread_deg=loo_deg,
-        loo_spread_m=loo_m,
-        methods=all_methods,
-        views_used=tuple(v.name for v in views),
-        views_rejected=tuple(rejected),
-        degeneracy=deg,
-        warnings=tuple(warnings),
-    )
+    else:
+        best = dataclasses.replace(best, loo_spread_deg=loo_deg, loo_spread_m=loo_m)
+    return (*methods, refined), best

@@ -307,6 +307,132 @@ def unlike_table(hsv: np.ndarray, table: TableModel) -> np.ndarray:
     return cv2.bitwise_not(like)
 
 
+@dataclass
+class _FrameState:
+    """One frame's shared state between the steps of ``segment`` (coarse masks, heights, the robot's
+    pixels found so far, debug accumulators)."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    table: TableModel
+    cfg: SegmentConfig
+    kernel: np.ndarray
+    above: np.ndarray  # (H, W) uint8: clearly above the table plane
+    rough: np.ndarray  # (H, W) uint8: the coarse mask inside the table's region
+    above_out: np.ndarray  # (H, W) uint8: raised, outside the table's image region (robot, torso)
+    height: np.ndarray | None  # the filtered heights (noisy depth) or None (computed per window)
+    robot: np.ndarray | None = None  # the robot's pixels beyond the table region, found by the flood
+    flood: _Flood | None = None
+    debug: dict[str, np.ndarray] | None = None  # "fine", "a", "b" accumulators when debugging
+
+    def height_window(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        if self.height is not None:
+            return self.height[y0:y1, x0:x1]
+        return self.table.height_window_m(self.depth, x0, y0, x1, y1)
+
+
+def _coarse(rgb: np.ndarray, depth_m: np.ndarray, missing: np.ndarray, table: TableModel,
+            cfg: SegmentConfig) -> _FrameState:  # fmt: skip
+    """Step 2, over the whole image: clearly above the table plane, inside the table's region."""
+    depth = depth_m.astype(np.float32, copy=False)
+    smooth = table.smooth_px(cfg)
+    if smooth > 1:  # noisy depth: the coarse step needs the filtered height everywhere
+        height: np.ndarray | None = table.height_m(depth, smooth)
+        above = _gt(height, cfg.min_height_m)  # type: ignore[arg-type]
+    else:  # one comparison with a per-pixel depth limit; heights only where a window needs them
+        height = None
+        above = cv2.compare(depth, table.depth_limit_m(cfg.min_height_m), cv2.CMP_LT)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
+    # missing depth is unknown, not table: it joins the rough mask (an object whose depth is lost is
+    # then reported with the loss measured and flagged; a patch with no top face of its own is dropped)
+    rough = cv2.morphologyEx(cv2.bitwise_and(cv2.bitwise_or(above, missing), table.region), cv2.MORPH_OPEN, k)
+    # what rises above the table outside its image region (the robot, the torso) is not on the table
+    above_out = cv2.bitwise_and(above, table.outside)
+    return _FrameState(rgb, depth, table, cfg, k, above, rough, above_out, height)
+
+
+def _blob_roi(f: _FrameState, blob: np.ndarray) -> tuple[tuple[int, int, int, int], np.ndarray] | None:
+    """The ROI (x0, y0, x1, y1) around one coarse blob and its rough mask there, grown by the raised
+    surfaces it continues into beyond the table's region; None when the blob is mostly the robot."""
+    H, W = f.rough.shape
+    m = f.cfg.roi_margin_px
+    x, y, w, h = cv2.boundingRect(blob)
+    x0, y0, x1, y1 = max(x - m, 0), max(y - m, 0), min(x + w + m, W), min(y + h + m, H)
+    roi_rough = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.drawContours(roi_rough, [blob], -1, 255, thickness=cv2.FILLED, offset=(-x0, -y0))
+    roi_rough = cv2.bitwise_and(roi_rough, f.rough[y0:y1, x0:x1])
+    touching = cv2.bitwise_and(cv2.dilate(roi_rough, _K7), f.above_out[y0:y1, x0:x1])
+    if not cv2.countNonZero(touching):
+        return (x0, y0, x1, y1), roi_rough
+    # it continues beyond the table's image region: the robot / torso (large, tall, or running off the
+    # image: its parts are dropped below, an object cut from it by a depth edge stays), or an object
+    # standing near the table's edge whose top sticks out (taken in)
+    if f.flood is None:
+        f.robot = np.zeros_like(f.above)
+        f.flood = _Flood(f.above, f.height_window, f.robot, f.cfg)
+    found = f.flood.pieces(touching, (x0, y0))
+    assert f.robot is not None
+    if 2 * cv2.countNonZero(cv2.bitwise_and(roi_rough, f.robot[y0:y1, x0:x1])) > cv2.countNonZero(roi_rough):
+        return None  # the blob is mostly the robot's own surface
+    if found is None:  # it leads only to the robot (or to nothing new)
+        return (x0, y0, x1, y1), roi_rough
+    pieces, (px0, py0, px1, py1) = found
+    nx0, ny0, nx1, ny1 = min(x0, px0 - m), min(y0, py0 - m), max(x1, px1 + m), max(y1, py1 + m)
+    nx0, ny0, nx1, ny1 = max(nx0, 0), max(ny0, 0), min(nx1, W), min(ny1, H)
+    grown = np.zeros((ny1 - ny0, nx1 - nx0), np.uint8)
+    grown[y0 - ny0 : y1 - ny0, x0 - nx0 : x1 - nx0] = roi_rough
+    grown |= pieces[ny0:ny1, nx0:nx1]
+    return (nx0, ny0, nx1, ny1), grown
+
+
+def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.ndarray) -> list[Region]:
+    """Steps 1 and 3-7 in one ROI: the objects' regions."""
+    cfg, (x0, y0, x1, y1) = f.cfg, roi
+    # 1. grey -> RGB -> HSV, in the ROI; chroma unlike the table's
+    hsv = cv2.cvtColor(f.rgb[y0:y1, x0:x1], cv2.COLOR_RGB2HSV)
+    coloured = unlike_table(hsv, f.table)
+    # 3. fine
+    hroi = f.height_window(x0, y0, x1, y1)
+    # the table's local level around the region (the plane model is global; tables sag, sensors
+    # drift) and a threshold just above it: the side faces' low parts are kept
+    around = hroi[roi_rough == 0]
+    level = quantile(around, 0.5) if len(around) > 20 else 0.0
+    fine_h = _gt(hroi, level + cfg.fine_height_m)
+    # colour may extend the region by up to grow_px beyond the depth mask (the side faces' lowest
+    # millimetres, too low for depth to tell from the table)
+    near = cv2.dilate(roi_rough, np.ones((2 * cfg.grow_px + 1,) * 2, np.uint8))
+    fine = cv2.bitwise_and(near, cv2.bitwise_or(fine_h, coloured))
+    # 4. morphology -> mask A
+    mask_a = cv2.dilate(cv2.morphologyEx(fine, cv2.MORPH_OPEN, f.kernel), f.kernel)
+    mask_a = cv2.bitwise_and(mask_a, near)
+    # 6 (first half). 3D edges (a height step) and hue edges between saturated neighbours (shading
+    # changes brightness, not hue) cut touching objects apart
+    cut = cv2.bitwise_or(_depth_edges(hroi, cfg.depth_edge_m), _hue_edges(hsv, cfg.hue_edge))
+    mask_c = cv2.subtract(mask_a, cut)  # 0/255 masks: a AND NOT b
+    # ... and where one region still holds two top faces (flush side faces), a watershed on the
+    # height map grown from the tops draws the line between them
+    tops = _top_faces(hroi, mask_c, level, cfg)
+    split = _split_by_tops(hroi, mask_c, tops, cfg)
+    if split is not None:
+        cut = cv2.bitwise_or(cut, split)
+        mask_c = cv2.subtract(mask_c, split)
+    if f.debug is not None:
+        np.bitwise_or(f.debug["fine"][y0:y1, x0:x1], fine, out=f.debug["fine"][y0:y1, x0:x1])
+        np.bitwise_or(f.debug["a"][y0:y1, x0:x1], mask_a, out=f.debug["a"][y0:y1, x0:x1])
+    parts, _ = cv2.findContours(mask_c, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cut_a = cv2.bitwise_and(mask_a, cut)
+    regions = []
+    for c in parts:
+        if len(c) < 16:  # a speck: its area is below min_area_px anyway
+            continue
+        reg = _region(c, roi, mask_a, cut_a, tops, hroi, hsv, f.rgb, f.robot, f.table, cfg, f.rough.shape)
+        if reg is not None:
+            regions.append(reg)
+            if f.debug is not None:
+                f.debug["b"][y0:y1, x0:x1][reg.mask] = 255
+    return regions
+
+
 def segment(
     rgb: np.ndarray,
     depth_m: np.ndarray,
@@ -321,115 +447,24 @@ def segment(
     missing = check_frame(rgb, depth_m, intr)
     if table is None:
         table = table_model(rgb, depth_m, intr, cfg)
-    depth = depth_m.astype(np.float32, copy=False)
+    f = _coarse(rgb, depth_m, missing, table, cfg)
     dbg: dict[str, np.ndarray] = {}
-    # 2. coarse, over the whole image: clearly above the table plane, inside the table's region
-    smooth = table.smooth_px(cfg)
-    if smooth > 1:  # noisy depth: the coarse step needs the filtered height everywhere
-        filtered = table.height_m(depth, smooth)
-        above = _gt(filtered, cfg.min_height_m)
-        height: np.ndarray | None = filtered
-    else:  # one comparison with a per-pixel depth limit; heights only where a window needs them
-        height = None
-        above = cv2.compare(depth, table.depth_limit_m(cfg.min_height_m), cv2.CMP_LT)
-
-    def height_window(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-        if height is not None:
-            return height[y0:y1, x0:x1]
-        return table.height_window_m(depth, x0, y0, x1, y1)
-
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
-    # missing depth is unknown, not table: it joins the rough mask (an object whose depth is lost is
-    # then reported with the loss measured and flagged; a patch with no top face of its own is dropped)
-    rough = cv2.morphologyEx(cv2.bitwise_and(cv2.bitwise_or(above, missing), table.region), cv2.MORPH_OPEN, k)
-    # what rises above the table outside its image region (the robot, the torso) is not on the table
-    above_out = cv2.bitwise_and(above, table.outside)
-    robot: np.ndarray | None = None  # the robot's pixels beyond the table region, found by the flood
-    pieces: tuple[np.ndarray, tuple[int, int, int, int]] | None = None
-    flood: _Flood | None = None
     if debug:
         hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         dbg |= {"1_undistorted": intr.undistort(rgb), "1_hsv_saturation": hsv_full[..., 1]}
-        dbg |= {"2_colour_unlike_table": unlike_table(hsv_full, table), "2_above_table": above, "2_rough": rough}
-        fine_dbg = np.zeros_like(rough)
-        a_dbg = np.zeros_like(rough)
-        b_dbg = np.zeros_like(rough)
-    H, W = rough.shape
-    m = cfg.roi_margin_px
-    blobs, _ = cv2.findContours(rough, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        dbg |= {"2_colour_unlike_table": unlike_table(hsv_full, table), "2_above_table": f.above, "2_rough": f.rough}
+        f.debug = {name: np.zeros_like(f.rough) for name in ("fine", "a", "b")}
     regions: list[Region] = []
-    for blob in blobs:
+    for blob in cv2.findContours(f.rough, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]:
         if cv2.contourArea(blob) < cfg.min_area_px // 2:
             continue
-        x, y, w, h = cv2.boundingRect(blob)
-        x0, y0, x1, y1 = max(x - m, 0), max(y - m, 0), min(x + w + m, W), min(y + h + m, H)
-        roi_rough = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        cv2.drawContours(roi_rough, [blob], -1, 255, thickness=cv2.FILLED, offset=(-x0, -y0))
-        roi_rough = cv2.bitwise_and(roi_rough, rough[y0:y1, x0:x1])
-        touching = cv2.bitwise_and(cv2.dilate(roi_rough, _K7), above_out[y0:y1, x0:x1])
-        if cv2.countNonZero(touching):
-            # it continues beyond the table's image region: the robot / torso (large, tall, or running
-            # off the image: its parts are dropped below, an object cut from it by a depth edge stays),
-            # or an object standing near the table's edge whose top sticks out (taken in)
-            if flood is None:
-                robot = np.zeros_like(above)
-                flood = _Flood(above, height_window, robot, cfg)
-            pieces = flood.pieces(touching, (x0, y0))
-            assert robot is not None
-            if 2 * cv2.countNonZero(cv2.bitwise_and(roi_rough, robot[y0:y1, x0:x1])) > cv2.countNonZero(roi_rough):
-                continue  # the blob is mostly the robot's own surface
-        if cv2.countNonZero(touching) and pieces is not None:
-            px0, py0, px1, py1 = pieces[1]
-            nx0, ny0, nx1, ny1 = min(x0, px0 - m), min(y0, py0 - m), max(x1, px1 + m), max(y1, py1 + m)
-            nx0, ny0, nx1, ny1 = max(nx0, 0), max(ny0, 0), min(nx1, W), min(ny1, H)
-            grown = np.zeros((ny1 - ny0, nx1 - nx0), np.uint8)
-            grown[y0 - ny0 : y1 - ny0, x0 - nx0 : x1 - nx0] = roi_rough
-            grown |= pieces[0][ny0:ny1, nx0:nx1]
-            x0, y0, x1, y1, roi_rough = nx0, ny0, nx1, ny1, grown
-        # 1. grey -> RGB -> HSV, in the ROI; chroma unlike the table's
-        hsv = cv2.cvtColor(rgb[y0:y1, x0:x1], cv2.COLOR_RGB2HSV)
-        coloured = unlike_table(hsv, table)
-        # 3. fine
-        hroi = height_window(x0, y0, x1, y1)
-        # the table's local level around the region (the plane model is global; tables sag, sensors
-        # drift) and a threshold just above it: the side faces' low parts are kept
-        around = hroi[roi_rough == 0]
-        level = quantile(around, 0.5) if len(around) > 20 else 0.0
-        fine_h = _gt(hroi, level + cfg.fine_height_m)
-        # colour may extend the region by up to grow_px beyond the depth mask (the side faces' lowest
-        # millimetres, too low for depth to tell from the table)
-        near = cv2.dilate(roi_rough, np.ones((2 * cfg.grow_px + 1,) * 2, np.uint8))
-        fine = cv2.bitwise_and(near, cv2.bitwise_or(fine_h, coloured))
-        # 4. morphology -> mask A
-        mask_a = cv2.dilate(cv2.morphologyEx(fine, cv2.MORPH_OPEN, k), k)
-        mask_a = cv2.bitwise_and(mask_a, near)
-        # 6 (first half). 3D edges (a height step) and hue edges between saturated neighbours (shading
-        # changes brightness, not hue) cut touching objects apart
-        cut = cv2.bitwise_or(_depth_edges(hroi, cfg.depth_edge_m), _hue_edges(hsv, cfg.hue_edge))
-        mask_c = cv2.subtract(mask_a, cut)  # 0/255 masks: a AND NOT b
-        # ... and where one region still holds two top faces (flush side faces), a watershed on the
-        # height map grown from the tops draws the line between them
-        tops = _top_faces(hroi, mask_c, level, cfg)
-        split = _split_by_tops(hroi, mask_c, tops, cfg)
-        if split is not None:
-            cut = cv2.bitwise_or(cut, split)
-            mask_c = cv2.subtract(mask_c, split)
-        if debug:
-            np.bitwise_or(fine_dbg[y0:y1, x0:x1], fine, out=fine_dbg[y0:y1, x0:x1])
-            np.bitwise_or(a_dbg[y0:y1, x0:x1], mask_a, out=a_dbg[y0:y1, x0:x1])
-        parts, _ = cv2.findContours(mask_c, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        cut_a = cv2.bitwise_and(mask_a, cut)
-        for c in parts:
-            if len(c) < 16:  # a speck: its area is below min_area_px anyway
-                continue
-            reg = _region(c, (x0, y0, x1, y1), mask_a, cut_a, tops, hroi, hsv, rgb, robot, table, cfg, (H, W))
-            if reg is not None:
-                regions.append(reg)
-                if debug:
-                    b_dbg[y0:y1, x0:x1][reg.mask] = 255
-    if debug:
-        dbg |= {"3_fine": fine_dbg, "4_mask_a": a_dbg, "5_mask_b": b_dbg, "6_mask_c": cv2.bitwise_and(a_dbg, b_dbg)}
-    return Segmentation(tuple(regions), table, depth, height, smooth, dbg)
+        roi = _blob_roi(f, blob)
+        if roi is not None:
+            regions += _fine_regions(f, *roi)
+    if f.debug is not None:
+        a, b = f.debug["a"], f.debug["b"]
+        dbg |= {"3_fine": f.debug["fine"], "4_mask_a": a, "5_mask_b": b, "6_mask_c": cv2.bitwise_and(a, b)}
+    return Segmentation(tuple(regions), table, f.depth, f.height, table.smooth_px(cfg), dbg)
 
 
 def _region(

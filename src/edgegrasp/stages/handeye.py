@@ -57,8 +57,8 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
     except ValueError as exc:
         damage = "" if complete else " (handeye_capture.mcap is damaged: only its intact part was read)"
         raise ValueError(f"{exc}{damage}") from None
-    rot, trans = pose_difference(rep.X_hand, scenario.X_BC)
-    w_rot, w_trans = pose_difference(rep.X_world, scenario.X_GK)
+    rot, trans = pose_difference(rep.X_MC, scenario.X_BC)
+    w_rot, w_trans = pose_difference(rep.X_NK, scenario.X_GK)
     errors = {
         "X_BC_rotation_deg": rot,
         "X_BC_translation_m": trans,
@@ -66,9 +66,9 @@ def handeye_run(run_dir: str, config: HandEyeConfig | None = None) -> tuple[Hand
         "X_GK_translation_m": w_trans,
     }
     per_method = {
-        m.name: dict(zip(("rotation_deg", "translation_m"), pose_difference(m.X_hand, scenario.X_BC), strict=True))
+        m.name: dict(zip(("rotation_deg", "translation_m"), pose_difference(m.X_MC, scenario.X_BC), strict=True))
         for m in rep.methods
-        if np.all(np.isfinite(m.X_hand))
+        if np.all(np.isfinite(m.X_MC))
     }
     out = run.path("handeye")
     with output_dir(out) as tmp:
