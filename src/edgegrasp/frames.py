@@ -110,9 +110,10 @@ def rotation_angle_rad(R: np.ndarray) -> float:
 
 
 def pose_error(X_est: np.ndarray, X_true: np.ndarray) -> tuple[float, float]:
-    """Pose discrepancy as (rotation angle rad, distance m) of X_est @ inv(X_true)."""
+    """The one pose discrepancy: (rotation angle rad of R_est^T R_true, distance m between the origins).
+    (The angle of R_est^T R_true equals that of X_est inv(X_true)'s rotation: conjugate rotations.)"""
     d = X_est[:3, 3] - X_true[:3, 3]
-    return rotation_angle_rad(X_est[:3, :3] @ X_true[:3, :3].T), math.sqrt(float(d @ d))
+    return rotation_angle_rad(X_est[:3, :3].T @ X_true[:3, :3]), math.sqrt(float(d @ d))
 
 
 # --- PyBullet -----------------------------------------------------------------------------------
@@ -150,3 +151,37 @@ def twist_from_pin(vector_lin_ang: np.ndarray) -> np.ndarray:
     """
     v = np.asarray(vector_lin_ang)
     return np.concatenate([v[3:6], v[0:3]], axis=0)
+
+
+# --- OpenCV -------------------------------------------------------------------------------------
+
+
+def R_from_rvec(rvec: np.ndarray) -> np.ndarray:
+    """OpenCV's rotation vector (3,) or (3, 1) (axis * angle, rad) -> R (3, 3) (cv2.Rodrigues)."""
+    import cv2
+
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
+    return R  # type: ignore[no-any-return]
+
+
+def rvec_from_R(R: np.ndarray) -> np.ndarray:
+    """R (3, 3) -> OpenCV's rotation vector (3,) (axis * angle, rad)."""
+    import cv2
+
+    rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=float))
+    return rvec.ravel()  # type: ignore[no-any-return]
+
+
+def X_from_rvec_tvec(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    """OpenCV's (rvec, tvec) of a pose that maps points of frame a into frame b: our X_ba (4, 4)."""
+    return make_X(R_from_rvec(rvec), np.asarray(tvec, dtype=float).ravel())
+
+
+def project_points(p_A: np.ndarray, X_CA: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Pixels (n, 2) of points p_A (n, 3) m in frame A, seen by the camera C at X_CA (the pose of A in
+    C), through K (3, 3) and Brown-Conrady distortion (k1, k2, p1, p2, k3) (cv2.projectPoints)."""
+    import cv2
+
+    pts = np.asarray(p_A, dtype=float).reshape(-1, 1, 3)
+    uv, _ = cv2.projectPoints(pts, rvec_from_R(X_CA[:3, :3]), X_CA[:3, 3], K, np.asarray(dist, dtype=float))
+    return uv.reshape(-1, 2)  # type: ignore[no-any-return]

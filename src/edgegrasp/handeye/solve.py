@@ -28,7 +28,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from edgegrasp.frames import inv_X, make_X, rotation_angle_rad
+from edgegrasp.frames import X_from_rvec_tvec, inv_X, make_X, pose_error, rvec_from_R
 
 Setup = Literal["eye-in-hand", "eye-to-hand"]
 HAND_EYE_METHODS = {
@@ -99,13 +99,12 @@ class HandEyeReport:
 
 
 def _to_params(X: np.ndarray) -> np.ndarray:
-    rvec, _ = cv2.Rodrigues(X[:3, :3])
-    return np.concatenate([rvec.ravel(), X[:3, 3]])
+    """(6,): rotation vector (rad) and translation (m) of X."""
+    return np.concatenate([rvec_from_R(X[:3, :3]), X[:3, 3]])
 
 
 def _from_params(p: np.ndarray) -> np.ndarray:
-    R, _ = cv2.Rodrigues(np.asarray(p[:3], dtype=float))
-    return make_X(R, p[3:6])
+    return X_from_rvec_tvec(p[:3], p[3:6])
 
 
 def average_pose(Xs: list[np.ndarray]) -> np.ndarray:
@@ -116,8 +115,9 @@ def average_pose(Xs: list[np.ndarray]) -> np.ndarray:
 
 
 def pose_difference(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
-    """(rotation deg, translation m) between two poses."""
-    return math.degrees(rotation_angle_rad(A[:3, :3].T @ B[:3, :3])), float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
+    """(rotation deg, translation m) between two poses: frames.pose_error in the hand-eye report's units."""
+    rot_rad, dist_m = pose_error(A, B)
+    return math.degrees(rot_rad), dist_m
 
 
 # --- the model: which chain each setup uses -------------------------------------------------------
@@ -231,10 +231,10 @@ def degeneracy(views: list[HandEyeView], setup: Setup) -> dict[str, float]:
     for i in range(len(robot)):
         for j in range(i + 1, len(robot)):
             R = robot[i][:3, :3].T @ robot[j][:3, :3]
-            rvec, _ = cv2.Rodrigues(R)
+            rvec = rvec_from_R(R)
             a = float(np.linalg.norm(rvec))
             if a > math.radians(1.0):
-                axes.append(rvec.ravel() / a)
+                axes.append(rvec / a)
                 angles.append(a)
     if len(axes) < 2:
         return {"axis_spread": 0.0, "median_angle_deg": 0.0, "condition": math.inf}

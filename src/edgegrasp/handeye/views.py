@@ -15,7 +15,7 @@ import numpy as np
 
 from edgegrasp.camera.board import BoardSpec, detect
 from edgegrasp.camera.calibration import CameraIntrinsics
-from edgegrasp.frames import inv_X, make_X, quat_xyzw_to_R, rotation_angle_rad
+from edgegrasp.frames import X_from_rvec_tvec, inv_X, make_X, quat_xyzw_to_R, rotation_angle_rad
 from edgegrasp.handeye.solve import HandEyeView, Setup
 
 POSE_COLUMNS = ["image", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw"]
@@ -69,8 +69,7 @@ def _pnp(obj: np.ndarray, img: np.ndarray, intr: CameraIntrinsics) -> np.ndarray
     )
     if not ok:
         return None
-    R, _ = cv2.Rodrigues(rvec)
-    return make_X(R, tvec.ravel())
+    return X_from_rvec_tvec(rvec, tvec)  # object (board) points into the camera: X_CK
 
 
 def _relative_angle(A: np.ndarray, B: np.ndarray) -> float:

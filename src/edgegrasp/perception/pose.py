@@ -1,7 +1,7 @@
 """Position, attitude and size of each segmented object, in the camera and then in the base frame.
 
 The top face is the set of the object's pixels whose (filtered) height above the table lies within a
-band of the highest (``TOP_BAND_M``, wider with noisy depth); h is their median height. Each top pixel's
+band of the highest (``SegmentConfig.top_band_m``, wider with noisy depth); h is their median height. Each top pixel's
 undistorted ray is intersected with the plane parallel to the table at height h, so the face's shape
 and centre come from pixels and calibration and depth noise enters only through h. The slope of the raw
 heights across the face gives the tilt. p_CO = top centre - h/2 n: O is the object's centre (n the
@@ -20,13 +20,11 @@ import numpy as np
 
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
-from edgegrasp.perception.segment import Segmentation, quantile
+from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, quantile
 from edgegrasp.scenario import ObjectSpec
 
-TOP_BAND_M = 0.004
 _K3 = np.ones((3, 3), np.uint8)
 SQUARE_TOL_M = 0.005  # a box whose sides differ by less than this is treated as square (yaw mod pi/2)
-MAX_TILT_DEG = 10.0  # a top face tilted more than this is not resting flat: flagged
 
 
 @dataclass(frozen=True)
@@ -66,85 +64,126 @@ def long_side_yaw(xy: np.ndarray) -> tuple[float, float, float]:
 
 
 def locate(
-    seg: Segmentation, intr: CameraIntrinsics, X_BC: np.ndarray, gripper_stroke_m: float = 0.085
+    seg: Segmentation,
+    intr: CameraIntrinsics,
+    X_BC: np.ndarray,
+    gripper_stroke_m: float = 0.085,
+    cfg: SegmentConfig | None = None,
 ) -> list[Detection]:
     """One Detection per segmented region; what cannot be trusted is flagged with the reason."""
-    n_C = seg.plane_C[:3]
-    R_BC, p_BC = X_BC[:3, :3], X_BC[:3, 3]
+    cfg = cfg or SegmentConfig()
+    band = max(cfg.top_band_m, 3.0 * seg.table.noise_m / seg.smooth_px)
     out = []
-    band = max(TOP_BAND_M, 3.0 * seg.table.noise_m / seg.smooth_px)
-    d_plane = float(seg.plane_C[3])
-    W = seg.depth_m.shape[1]
-    rays_all, gain_all = seg.table.rays.reshape(-1, 2), seg.table.gain.ravel()
-    depth_all = seg.depth_m.ravel()
-    height_all = None if seg.height_m is None else seg.height_m.ravel()  # filtered, or z * gain + d below
     for r in seg.regions:
-        x0, y0, _, _ = r.roi
-        ys, xs = np.nonzero(r.mask)
-        idx = (ys + y0) * W + (xs + x0)  # the region's pixels, flat indices into the full image
-        z = depth_all[idx].astype(np.float64)
-        ok = np.isfinite(z)  # the height map has no NaN (missing depth reads as the table)
-        missing = 1.0 - float(np.count_nonzero(ok)) / len(z)
-        if missing > 0.0:
-            idx, z, ys, xs = idx[ok], z[ok], ys[ok], xs[ok]
-        if len(z) < 10:
-            continue
-        if height_all is None:  # float32 as TableModel.height_window_m computes it
-            h = (depth_all[idx] * gain_all[idx] + np.float32(d_plane)).astype(np.float64)
-        else:
-            h = height_all[idx].astype(np.float64)
-        # the top face: the highest band of (filtered) heights; its height is their median
-        sel = h > quantile(h, 0.95) - band
-        idx, z, fy, fx = idx[sel], z[sel], ys[sel], xs[sel]
-        height = quantile(h[sel], 0.5)
-        gain = gain_all[idx].astype(np.float64)
-        # each top pixel's ray meets the plane parallel to the table at that height: the face's geometry
-        # comes from pixels and the calibration, depth noise enters only through one median height
-        t = (height - d_plane) / gain
-        m = len(t)
-        top = np.empty((m, 3))
-        np.multiply(rays_all[idx], t[:, None], out=top[:, :2])
-        top[:, 2] = t
-        centre_C = np.full(m, 1.0 / m) @ top  # the top face's centre (a mean as one product)
-        p_BO = R_BC @ (centre_C - 0.5 * height * n_C) + p_BC
-        # the face in the table plane's x_B, y_B, about its centre (m, 2)
-        dxy = (top - centre_C) @ R_BC[:2].T
-        xy_mm = ((dxy + (R_BC[:2] @ centre_C + p_BC[:2])) * 1000).astype(np.float32)
-        # tilt: least-squares slope of the raw heights across the face (centred coordinates: a 2 x 2
-        # system; dxy sums to zero, so the heights need no centring)
-        S = dxy.T @ dxy
-        b = dxy.T @ (z * gain)
-        det = S[0, 0] * S[1, 1] - S[0, 1] ** 2
-        if det > 1e-18 * max(S[0, 0] * S[1, 1], 1e-300):
-            sx, sy = (S[1, 1] * b[0] - S[0, 1] * b[1]) / det, (S[0, 0] * b[1] - S[0, 1] * b[0]) / det
-        else:  # a degenerate (line-like) face: no slope to speak of
-            sx = sy = 0.0
-        tilt = math.atan(math.hypot(sx, sy))
-        # the face's hull (and its minimum-area rectangle) from its outline pixels only: an interior pixel,
-        # surrounded by its 8 neighbours, stays inside their hull under the smooth pixel -> plane map
-        face = np.zeros(r.mask.shape, np.uint8)
-        face[fy, fx] = 1
-        inner = cv2.erode(face, _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        hull_mm = cv2.convexHull(xy_mm[inner[fy, fx] == 0])
-        yaw, length_mm, width_mm = long_side_yaw(hull_mm)
-        roundness = float(cv2.contourArea(hull_mm) / max(length_mm * width_mm, 1e-9))  # disc pi/4
-        is_round = roundness < 0.85
-        size = (length_mm / 1000 + 0.002, width_mm / 1000 + 0.002, height)  # + a pixel's worth at the edges
-        flags = []
-        if r.touches_border:
-            flags.append("cut by the image border")
-        if min(size[0], size[1]) > gripper_stroke_m:
-            flags.append(f"too large for the gripper ({min(size[0], size[1]) * 1000:.0f} mm > stroke)")
-        if math.degrees(tilt) > MAX_TILT_DEG:
-            flags.append(f"not resting flat (top tilted {math.degrees(tilt):.0f} deg)")
-        if missing > 0.3:
-            flags.append(f"depth missing on {missing:.0%} of the region")
-        conf = float(min(1.0, r.rectangularity) * min(1.0, len(t) / 50) * (1.0 - missing))
-        if conf < 0.5:
-            flags.append(f"low confidence ({conf:.2f})")
-        centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
-        out.append(Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, tuple(flags), r.contour_px))
+        d = _locate_region(seg, r, X_BC, band, gripper_stroke_m, cfg)
+        if d is not None:
+            out.append(d)
     return out
+
+
+def _locate_region(seg: Segmentation, r: Region, X_BC: np.ndarray, band_m: float, gripper_stroke_m: float,
+                   cfg: SegmentConfig) -> Detection | None:  # fmt: skip
+    """The region's object: its top face at the median height of its highest band of heights, each
+    top pixel's ray met with the plane parallel to the table there (module docstring); None when too
+    few of its pixels have depth."""
+    px = _region_heights(seg, r, cfg.min_depth_pixels)
+    if px is None:
+        return None
+    idx, z, ys, xs, h, missing_a = px
+    missing = float(missing_a)
+    n_C, d_plane = seg.plane_C[:3], float(seg.plane_C[3])
+    R_BC, p_BC = X_BC[:3, :3], X_BC[:3, 3]
+    # the top face: the highest band of (filtered) heights; its height is their median
+    sel = h > quantile(h, cfg.top_quantile) - band_m
+    idx, z, fy, fx = idx[sel], z[sel], ys[sel], xs[sel]
+    height = quantile(h[sel], 0.5)
+    gain = seg.table.gain.ravel()[idx].astype(np.float64)
+    # each top pixel's ray meets the plane parallel to the table at that height: the face's geometry
+    # comes from pixels and the calibration, depth noise enters only through one median height
+    t = (height - d_plane) / gain
+    m = len(t)
+    top = np.empty((m, 3))
+    np.multiply(seg.table.rays.reshape(-1, 2)[idx], t[:, None], out=top[:, :2])
+    top[:, 2] = t
+    centre_C = np.full(m, 1.0 / m) @ top  # the top face's centre (a mean as one product)
+    p_BO = R_BC @ (centre_C - 0.5 * height * n_C) + p_BC
+    # the face in the table plane's x_B, y_B, about its centre (m, 2)
+    dxy = (top - centre_C) @ R_BC[:2].T
+    xy_mm = ((dxy + (R_BC[:2] @ centre_C + p_BC[:2])) * 1000).astype(np.float32)
+    tilt = _tilt_rad(dxy, z * gain)
+    yaw, length_mm, width_mm, is_round = _outline(r.mask.shape, fy, fx, xy_mm, cfg)
+    pad = cfg.edge_pad_m  # a pixel's worth at the edges
+    size = (length_mm / 1000 + pad, width_mm / 1000 + pad, height)
+    conf = float(min(1.0, r.rectangularity) * min(1.0, len(t) / cfg.full_confidence_px) * (1.0 - missing))
+    flags = _flags(r, size, tilt, missing, conf, gripper_stroke_m, cfg)
+    x0, y0, _, _ = r.roi
+    centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
+    return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px)
+
+
+def _outline(shape: tuple[int, ...], fy: np.ndarray, fx: np.ndarray, xy_mm: np.ndarray,
+             cfg: SegmentConfig) -> tuple[float, float, float, bool]:  # fmt: skip
+    """(yaw rad, length mm, width mm, round) of the top face from its outline pixels only: an interior
+    pixel, surrounded by its 8 neighbours, stays inside their hull under the smooth pixel -> plane map."""
+    face = np.zeros(shape, np.uint8)
+    face[fy, fx] = 1
+    inner = cv2.erode(face, _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    hull_mm = cv2.convexHull(xy_mm[inner[fy, fx] == 0])
+    yaw, length_mm, width_mm = long_side_yaw(hull_mm)
+    roundness = float(cv2.contourArea(hull_mm) / max(length_mm * width_mm, 1e-9))  # disc pi/4
+    return yaw, length_mm, width_mm, roundness < cfg.round_below
+
+
+def _flags(r: Region, size_m: tuple[float, float, float], tilt_rad: float, missing: float, conf: float,
+           gripper_stroke_m: float, cfg: SegmentConfig) -> tuple[str, ...]:  # fmt: skip
+    """Why a detection cannot be trusted (empty: it can)."""
+    flags = []
+    if r.touches_border:
+        flags.append("cut by the image border")
+    if min(size_m[0], size_m[1]) > gripper_stroke_m:
+        flags.append(f"too large for the gripper ({min(size_m[0], size_m[1]) * 1000:.0f} mm > stroke)")
+    if math.degrees(tilt_rad) > cfg.max_tilt_deg:
+        flags.append(f"not resting flat (top tilted {math.degrees(tilt_rad):.0f} deg)")
+    if missing > cfg.max_missing_fraction:
+        flags.append(f"depth missing on {missing:.0%} of the region")
+    if conf < cfg.min_confidence:
+        flags.append(f"low confidence ({conf:.2f})")
+    return tuple(flags)
+
+
+def _region_heights(seg: Segmentation, r: Region, min_pixels: int) -> tuple[np.ndarray, ...] | None:
+    """(flat indices, depth z, row, column, height above the table) of the region's pixels with depth,
+    and the fraction without; None when fewer than min_pixels have depth."""
+    x0, y0, _, _ = r.roi
+    W = seg.depth_m.shape[1]
+    ys, xs = np.nonzero(r.mask)
+    idx = (ys + y0) * W + (xs + x0)  # the region's pixels, flat indices into the full image
+    depth_all = seg.depth_m.ravel()
+    z = depth_all[idx].astype(np.float64)
+    ok = np.isfinite(z)  # the height map has no NaN (missing depth reads as the table)
+    missing = 1.0 - float(np.count_nonzero(ok)) / len(z)
+    if missing > 0.0:
+        idx, z, ys, xs = idx[ok], z[ok], ys[ok], xs[ok]
+    if len(z) < min_pixels:
+        return None
+    if seg.height_m is None:  # float32 as TableModel.height_window_m computes it
+        h = (depth_all[idx] * seg.table.gain.ravel()[idx] + np.float32(seg.plane_C[3])).astype(np.float64)
+    else:  # filtered
+        h = seg.height_m.ravel()[idx].astype(np.float64)
+    return idx, z, ys, xs, h, np.array(missing)
+
+
+def _tilt_rad(dxy: np.ndarray, z_gain: np.ndarray) -> float:
+    """Least-squares slope of the raw heights z_gain (m,) across the face dxy (m, 2) (centred: a 2 x 2
+    system; dxy sums to zero, so the heights need no centring), as a tilt angle."""
+    S = dxy.T @ dxy
+    b = dxy.T @ z_gain
+    det = S[0, 0] * S[1, 1] - S[0, 1] ** 2
+    if det > 1e-18 * max(S[0, 0] * S[1, 1], 1e-300):
+        sx, sy = (S[1, 1] * b[0] - S[0, 1] * b[1]) / det, (S[0, 0] * b[1] - S[0, 1] * b[0]) / det
+    else:  # a degenerate (line-like) face: no slope to speak of
+        sx = sy = 0.0
+    return math.atan(math.hypot(sx, sy))
 
 
 def yaw_error_rad(obj: ObjectSpec, yaw_rad: float) -> float | None:

@@ -57,6 +57,17 @@ class SegmentConfig:
     colour_k_sigma: float = 5.0  # the table's colour range: median +- k sigma (with floors below)
     subpixel: bool = True
     seed: int = 0
+    # locating (perception/pose.py): the top face is the band of heights within top_band_m (wider with
+    # noisy depth) of the top_quantile height; a region needs min_depth_pixels with depth
+    top_band_m: float = 0.004
+    top_quantile: float = 0.95
+    min_depth_pixels: int = 10
+    round_below: float = 0.85  # hull area / min-area rectangle below this: round (a disc is pi/4)
+    edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges
+    max_tilt_deg: float = 10.0  # a top face tilted more than this is not resting flat: flagged
+    max_missing_fraction: float = 0.3  # flagged when depth is missing on more of the region
+    full_confidence_px: int = 50  # top-face pixels for full confidence (fewer scale it down)
+    min_confidence: float = 0.5  # flagged below
 
 
 @dataclass(frozen=True)

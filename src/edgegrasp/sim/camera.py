@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edgegrasp.frames import inv_X
+from edgegrasp.frames import inv_X, project_points
 
 _GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
@@ -139,7 +139,4 @@ def distort(
 
 def project(K: np.ndarray, dist: np.ndarray, X_CW: np.ndarray, p_W: np.ndarray) -> np.ndarray:
     """Pixels (n, 2) of world points (n, 3) through the camera (OpenCV projectPoints)."""
-    R, t = X_CW[:3, :3], X_CW[:3, 3]
-    rvec, _ = cv2.Rodrigues(R)
-    uv, _ = cv2.projectPoints(np.asarray(p_W, float).reshape(-1, 1, 3), rvec, t, K, np.asarray(dist, float))
-    return uv.reshape(-1, 2)
+    return project_points(p_W, X_CW, K, dist)

@@ -101,7 +101,7 @@ def evaluate(
                 if table is None:  # the fixed camera learns its table once per condition
                     table = table_model(frame.rgb, frame.depth_m, intr, cfg)
                 t0 = time.perf_counter()
-                dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC)
+                dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg)
                 ms = (time.perf_counter() - t0) * 1e3
                 used: set[int] = set()
                 for o in objs:

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from edgegrasp.atomic import atomic_write_bytes, atomic_write_text, output_dir
-from edgegrasp.frames import inv_X
+from edgegrasp.frames import inv_X, project_points
 from edgegrasp.perception.pose import Detection, locate
 from edgegrasp.perception.segment import SegmentConfig, segment, table_model
 from edgegrasp.recording import tables
@@ -116,8 +116,7 @@ def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: b
 
     def project(p_B: np.ndarray) -> np.ndarray:
         p_C = X_CB[:3, :3] @ p_B + X_CB[:3, 3]
-        uv, _ = cv2.projectPoints(p_C.reshape(1, 3), np.zeros(3), np.zeros(3), intr.K, intr.dist)
-        return uv.reshape(2)
+        return project_points(p_C.reshape(1, 3), np.eye(4), intr.K, intr.dist).reshape(2)
 
     rows: dict[str, list] = {k: [] for k in (
         "frame", "object", "u_px", "v_px", "area_px", "x_B_m", "y_B_m", "z_B_m", "yaw_rad", "tilt_rad",
@@ -134,7 +133,7 @@ def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: b
                 except ValueError as e:  # a bad frame is flagged and skipped, never a crash
                     rec.record("/perception/skipped", {"frame": fi, "reason": str(e)}, t)
                     continue
-                dets = locate(seg, intr, X_BC)
+                dets = locate(seg, intr, X_BC, cfg=cfg)
                 for i, d in enumerate(dets):
                     for k, v in zip(rows, (fi, i, d.centroid_px[0], d.centroid_px[1], d.area_px, *d.p_BO_m,
                                            d.yaw_rad, d.tilt_rad, *d.size_m, d.round, d.confidence,

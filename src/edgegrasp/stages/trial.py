@@ -128,7 +128,7 @@ def perceive(
 
     inp.table.warm(seg_cfg)  # the fixed camera's per-pixel set-up: once, not per frame
     t0 = time.perf_counter()
-    dets = locate(segment(rgb, depth_m, inp.intr, inp.table, seg_cfg), inp.intr, inp.X_BC)
+    dets = locate(segment(rgb, depth_m, inp.intr, inp.table, seg_cfg), inp.intr, inp.X_BC, cfg=seg_cfg)
     return dets, (time.perf_counter() - t0) * 1e3
 
 
