@@ -438,7 +438,7 @@ def perceive(
 
     with output_lock(_run_root(run), "perceive"):
         summary = perceive_run(str(run), debug_images=debug_images)
-    _print({"run": str(run), "out": str(Path(run) / "perception"), **summary})
+    _print({"run": str(run), "out": str(Path(run) / "perception"), **summary.to_json_dict()})
 
 
 @app.command("eval-perception")

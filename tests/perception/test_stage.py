@@ -32,9 +32,9 @@ def perceived(sim_run):
 def test_outputs_are_written_and_read_back(perceived):
     run, summary = perceived
     out = run.path("perception")
-    assert summary["recall"] == 1.0 and summary["position_error_median_m"] < 0.003
+    assert summary.recall == 1.0 and summary.position_error_median_m < 0.003
     t = pq.read_table(out / "detections.parquet")
-    assert t.num_rows == summary["detections"] == 2 * 3  # 2 scene frames x 3 objects
+    assert t.num_rows == summary.detections == 2 * 3  # 2 scene frames x 3 objects
     assert units_of(t)["x_B_m"] == "m" and units_of(t)["yaw_rad"] == "rad"
     assert set(t.column("flags").to_pylist()) == {""}
     counts = summary_counts(out / "perception.mcap")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -24,6 +25,7 @@ from edgegrasp.perception.segment import SegmentConfig, segment, table_model
 from edgegrasp.recording import tables
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.recording.mcap_io import Recorder, pose_msg, read_topics, timestamp
+from edgegrasp.records import to_json, to_row
 
 BASE_FRAME = "right_base"
 CAMERA_FRAME = "camera_estimated"
@@ -99,30 +101,87 @@ def _entities(t_ns: int, dets: list[Detection]) -> list:  # type: ignore[type-ar
     return out
 
 
-def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: bool = False) -> dict:
-    """Run perception on every scene frame of a run; returns the truth-error summary."""
+@dataclass(frozen=True)
+class DetectionRow:
+    """One detection of perception/detections.parquet: pixel centroid, area, p_BO, yaw, tilt, size."""
+
+    frame: int
+    object: int
+    u_px: float = field(metadata={"unit": "px"})
+    v_px: float = field(metadata={"unit": "px"})
+    area_px: int = field(metadata={"unit": "px^2"})
+    x_B_m: float = field(metadata={"unit": "m"})
+    y_B_m: float = field(metadata={"unit": "m"})
+    z_B_m: float = field(metadata={"unit": "m"})
+    yaw_rad: float = field(metadata={"unit": "rad"})
+    tilt_rad: float = field(metadata={"unit": "rad"})
+    length_m: float = field(metadata={"unit": "m"})
+    width_m: float = field(metadata={"unit": "m"})
+    height_m: float = field(metadata={"unit": "m"})
+    round: bool
+    confidence: float
+    flags: str  # "; "-joined reasons not to trust it (empty: none)
+
+    @staticmethod
+    def of(frame: int, i: int, d: Detection) -> DetectionRow:
+        (u, v), (x, y, z), (ln, w, h) = d.centroid_px, d.p_BO_m.tolist(), d.size_m
+        return DetectionRow(frame, i, float(u), float(v), int(d.area_px), x, y, z, float(d.yaw_rad),
+                            float(d.tilt_rad), float(ln), float(w), float(h), bool(d.round), float(d.confidence),
+                            "; ".join(d.flags))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PerceptionSummary:
+    """perception/truth_errors.json: detections of every scene frame against the recorded truth (a true
+    object is found when a detection lies within MATCH_M of its centre)."""
+
+    frames: int
+    detections: int
+    true_objects: int
+    recall: float | None  # None: no true object
+    position_error_median_m: float | None = field(default=None, metadata={"unit": "m"})
+    position_error_max_m: float | None = field(default=None, metadata={"unit": "m"})
+
+    def to_json_dict(self) -> dict:
+        return to_json(self)
+
+
+MATCH_M = 0.02
+
+
+def _truth_errors(dets: list[Detection], record: dict, X_BW: np.ndarray) -> tuple[int, list[float]]:
+    """(true objects in the frame's record, position errors (m) of those found within MATCH_M)."""
+    errors = []
+    objects = record.get("objects", [])
+    for o in objects:
+        p_true = (X_BW @ np.array(o["X_WO"]))[:3, 3]
+        err = min((float(np.linalg.norm(d.p_BO_m - p_true)) for d in dets), default=math.inf)
+        if err < MATCH_M:
+            errors.append(err)
+    return len(objects), errors
+
+
+def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: bool = False) -> PerceptionSummary:
+    """Run perception on every scene frame of a run (settings: cfg, default the run's recorded ones)
+    into perception/ (perception.mcap, detections.parquet, overlays, truth_errors.json)."""
     from edgegrasp.stages.run import Run
 
     run = Run.open(run_dir)
-    scenario = run.scenario()
-    intr = run.intrinsics()
-    X_BC = run.handeye().X_BC
+    intr, X_BC = run.intrinsics(), run.handeye().X_BC
     frames = scene_frames(run)
     if not frames:
         raise ValueError(f"{run_dir}: capture.mcap holds no scene frames")
     cfg = cfg or run.settings().perceive
     table = table_model(frames[0][1], frames[0][2], intr, cfg)
-    X_CB = inv_X(X_BC)
+    X_CB, X_BW = inv_X(X_BC), inv_X(run.scenario().X_WB)
 
     def project(p_B: np.ndarray) -> np.ndarray:
         p_C = X_CB[:3, :3] @ p_B + X_CB[:3, 3]
         return project_points(p_C.reshape(1, 3), np.eye(4), intr.K, intr.dist).reshape(2)
 
-    rows: dict[str, list] = {k: [] for k in (
-        "frame", "object", "u_px", "v_px", "area_px", "x_B_m", "y_B_m", "z_B_m", "yaw_rad", "tilt_rad",
-        "length_m", "width_m", "height_m", "round", "confidence", "flags")}  # fmt: skip
+    rows: list[DetectionRow] = []
     errors: list[float] = []
-    n_true = n_found = 0
+    n_true = 0
     out = run.path("perception")
     with output_dir(out) as tmp:
         with Recorder(tmp / "perception.mcap") as rec:
@@ -134,40 +193,34 @@ def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: b
                     rec.record("/perception/skipped", {"frame": fi, "reason": str(e)}, t)
                     continue
                 dets = locate(seg, intr, X_BC, cfg=cfg)
-                for i, d in enumerate(dets):
-                    for k, v in zip(rows, (fi, i, d.centroid_px[0], d.centroid_px[1], d.area_px, *d.p_BO_m,
-                                           d.yaw_rad, d.tilt_rad, *d.size_m, d.round, d.confidence,
-                                           "; ".join(d.flags)), strict=True):  # fmt: skip
-                        rows[k].append(v.item() if isinstance(v, np.generic) else v)
-                    rec.pose_in_frame(f"/perception/object_{i}", d.X_BO, BASE_FRAME, t)
-                rec.annotations("/perception/annotations", _annotations(t, dets, project), t)  # type: ignore[arg-type]
-                rec.scene("/perception/objects", _entities(t, dets), t)
-                _, png = cv2.imencode(".png", overlay(rgb, dets))
-                atomic_write_bytes(tmp / f"overlay_{fi:04d}.png", png.tobytes())
-                if debug_images:
-                    for name, im in seg.debug.items():
-                        im_bgr = cv2.cvtColor(im, cv2.COLOR_RGB2BGR) if im.ndim == 3 else im
-                        png_d = cv2.imencode(".png", im_bgr)[1].tobytes()
-                        atomic_write_bytes(tmp / "debug" / f"{fi:04d}_{name}.png", png_d)
-                X_BW = inv_X(scenario.X_WB)
-                for o in record.get("objects", []):
-                    p_true = (X_BW @ np.array(o["X_WO"]))[:3, 3]
-                    n_true += 1
-                    err = min((float(np.linalg.norm(d.p_BO_m - p_true)) for d in dets), default=math.inf)
-                    if err < 0.02:
-                        n_found += 1
-                        errors.append(err)
-        t_units = {"u_px": "px", "v_px": "px", "area_px": "px^2", "x_B_m": "m", "y_B_m": "m", "z_B_m": "m",
-                   "yaw_rad": "rad", "tilt_rad": "rad", "length_m": "m", "width_m": "m", "height_m": "m"}  # fmt: skip
-        tables.write(tmp / "detections.parquet", tables.table(rows, t_units, {"frame_B": BASE_FRAME}))
-        summary = {
-            "frames": len(frames),
-            "detections": len(rows["frame"]),
-            "true_objects": n_true,
-            "recall": n_found / n_true if n_true else None,
-            "position_error_median_m": float(np.median(errors)) if errors else None,
-            "position_error_max_m": float(np.max(errors)) if errors else None,
-        }
-        atomic_write_text(tmp / "truth_errors.json", json.dumps(summary, indent=2) + "\n")
+                rows += [DetectionRow.of(fi, i, d) for i, d in enumerate(dets)]
+                _record_frame(rec, t, dets, project)
+                _write_images(tmp, fi, rgb, dets, seg.debug if debug_images else {})
+                n, errs = _truth_errors(dets, record, X_BW)
+                n_true, errors = n_true + n, errors + errs
+        table_d = tables.records_table(DetectionRow, [to_row(r) for r in rows], {"frame_B": BASE_FRAME})
+        tables.write(tmp / "detections.parquet", table_d)
+        summary = PerceptionSummary(
+            len(frames), len(rows), n_true, len(errors) / n_true if n_true else None,
+            float(np.median(errors)) if errors else None, float(np.max(errors)) if errors else None,
+        )  # fmt: skip
+        atomic_write_text(tmp / "truth_errors.json", json.dumps(summary.to_json_dict(), indent=2) + "\n")
     run.register("perception", sorted(p for p in Path(out).rglob("*") if p.is_file()))
     return summary
+
+
+def _record_frame(rec: Recorder, t: int, dets: list[Detection], project) -> None:  # type: ignore[no-untyped-def]
+    """One frame's detections into perception.mcap: a pose per object, image annotations, scene boxes."""
+    for i, d in enumerate(dets):
+        rec.pose_in_frame(f"/perception/object_{i}", d.X_BO, BASE_FRAME, t)
+    rec.annotations("/perception/annotations", _annotations(t, dets, project), t)  # type: ignore[arg-type]
+    rec.scene("/perception/objects", _entities(t, dets), t)
+
+
+def _write_images(folder: Path, fi: int, rgb: np.ndarray, dets: list[Detection], debug: dict[str, np.ndarray]) -> None:
+    """overlay_NNNN.png (contours and poses drawn) and, when given, the debug images of the steps."""
+    _, png = cv2.imencode(".png", overlay(rgb, dets))
+    atomic_write_bytes(folder / f"overlay_{fi:04d}.png", png.tobytes())
+    for name, im in debug.items():
+        im_bgr = cv2.cvtColor(im, cv2.COLOR_RGB2BGR) if im.ndim == 3 else im
+        atomic_write_bytes(folder / "debug" / f"{fi:04d}_{name}.png", cv2.imencode(".png", im_bgr)[1].tobytes())
