@@ -16,7 +16,7 @@ from prefect.futures import PrefectFuture
 from prefect.task_runners import ProcessPoolTaskRunner
 
 from edgegrasp.safety import check_output, claim_output, write_marker
-from edgegrasp.stages.batch import list_recordings, replay_one, write_batch_summary
+from edgegrasp.stages.batch import BatchRow, list_recordings, replay_one, write_batch_summary
 from edgegrasp.stages.replay import parse_sets, replay
 
 
@@ -26,18 +26,18 @@ def replay_flow(
 ) -> dict:
     """Replay run_dir into out with settings like ["perceive.min_height_m=0.01"]."""
     rep = replay(run_dir, out, parse_sets(sets or []), execute, figures)
-    changed = [s for s, d in rep["diff"].items() if not d.get("identical", False)]
+    changed = rep.changed_stages
     create_markdown_artifact(
-        f"# replay of `{run_dir}`\n\nout: `{out}`\n\nsettings: `{rep['settings']}`\n\n"
+        f"# replay of `{run_dir}`\n\nout: `{out}`\n\nsettings: `{rep.settings}`\n\n"
         f"stages whose numbers changed: {', '.join(changed) or 'none'}\n",
         key="replay-summary",
     )
     get_run_logger().info("replayed %s -> %s; changed: %s", run_dir, out, changed or "nothing")
-    return {"out": rep["out"], "changed_stages": changed}
+    return {"out": rep.out, "changed_stages": changed}
 
 
 @task(cache_policy=NO_CACHE, task_run_name="replay-{name}")
-def replay_task(src: str, out: str, sets: dict, execute: bool, figures: bool, name: str) -> dict:
+def replay_task(src: str, out: str, sets: dict, execute: bool, figures: bool, name: str) -> BatchRow:
     return replay_one(src, out, sets, execute, figures)
 
 
@@ -63,7 +63,7 @@ def batch_rows(
     execute: bool = False,
     figures: bool = True,
     limit: int | None = None,
-) -> list[dict]:
+) -> list[BatchRow]:
     """Map the replay over the dataset with the flow's task runner, at most `limit` recordings at once;
     rows in dataset order."""
     runs = list_recordings(dataset)
@@ -93,12 +93,13 @@ def batch_flow(
         write_marker(out, "batch")
         rows = batch_rows(dataset, out, sets, execute, figures, limit)
         path = write_batch_summary(out, rows)
-    failed = [r for r in rows if not r["ok"]]
+    failed = [r for r in rows if not r.ok]
     lines = [f"# batch `{dataset}`", "", f"{len(rows) - len(failed)}/{len(rows)} recordings replayed", "",
              "| recording | ok | trials | planned | handeye rms (px) | reason |",
              "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
-    lines += [f"| {r['recording']} | {r['ok']} | {r['trials']} | {r['planned']} | {r['handeye_rms_px']:.3f} | "
-              f"{r['reason']} |" for r in rows]  # fmt: skip
+    for r in rows:
+        rms = "-" if r.handeye_rms_px is None else f"{r.handeye_rms_px:.3f}"
+        lines.append(f"| {r.recording} | {r.ok} | {r.trials} | {r.planned} | {rms} | {r.reason} |")
     create_markdown_artifact("\n".join(lines) + "\n", key="batch-summary")
     return {"summary": str(path), "recordings": len(rows), "failed": len(failed)}
 

@@ -585,20 +585,19 @@ def replay(
     sets = parse_sets(set_ or [])
     try:
         if prefect:
+            from edgegrasp.stages.replay import ReplayReport
             from pipelines.replay import replay_flow
 
             replay_flow(str(run), str(out), set_ or [], execute, figures)
-            import json as _json
-
-            rep = _json.loads((Path(out) / "replay.json").read_text())
+            rep = ReplayReport.read(Path(out) / "replay.json")
         else:
             rep = do_replay(run, out, sets, execute, figures)
     except OSError as exc:
         raise InputError(f"cannot replay {run} into {out}: {exc.strerror or exc}") from None
-    changed = {s: d for s, d in rep["diff"].items() if not d.get("identical", False)}
-    _print({"out": rep["out"], "settings": rep["settings"], "partial": rep["partial"], "damaged": rep["damaged"],
-            "trials": rep["trials"], "identical_stages": sorted(set(rep["diff"]) - set(changed)), "changed": changed,
-            "seconds": rep["seconds"]})  # fmt: skip
+    changed = {s: rep.diff[s] for s in rep.changed_stages}
+    _print({"out": rep.out, "settings": rep.settings, "partial": rep.partial, "damaged": rep.damaged,
+            "trials": rep.trials, "identical_stages": sorted(set(rep.diff) - set(changed)), "changed": changed,
+            "seconds": rep.seconds})  # fmt: skip
 
 
 @app.command()

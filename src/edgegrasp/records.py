@@ -73,6 +73,10 @@ def coerce(value: object, tp: Any, where: str) -> Any:
         if len(value) != len(args):
             raise ValueError(f"{where} must be a list of {len(args)} values, got {value!r}"[:200])
         return tuple(coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{where} must be an object, got {value!r}"[:200])
+        return value
     if origin is list:
         if not isinstance(value, list | tuple):
             raise ValueError(f"{where} must be a list, got {value!r}"[:200])

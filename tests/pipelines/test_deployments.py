@@ -106,8 +106,10 @@ def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
             env=env, capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-        report = json.loads((replay_out / "replay.json").read_text())
-        assert all(d["identical"] for d in report["diff"].values())
+        from edgegrasp.stages.replay import ReplayReport
+
+        report = ReplayReport.read(replay_out / "replay.json")
+        assert report.identical and report.source == str(REPO / "recordings" / "samples" / "sim_320x240")
         batch_out = tmp_path / "batch"
         run = subprocess.run(
             [PREFECT, "deployment", "run", "batch/default", "--param", f"out={batch_out}",

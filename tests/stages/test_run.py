@@ -48,7 +48,7 @@ def test_a_format_1_recording_replays_with_the_settings_it_was_made_with(tmp_pat
     (old / "meta" / "info.json").write_text(json.dumps(info))
     assert Run.open(old).settings() == RunSettings.from_json_dict(FORMAT_1_SETTINGS)
     rep = replay(old, tmp_path / "r", figures=False)
-    assert all(d["identical"] for d in rep["diff"].values()), rep["diff"]
+    assert all(d["identical"] for d in rep.diff.values()), rep.diff
     assert json.loads((tmp_path / "r" / "meta" / "info.json").read_text())["format_version"] == 2
 
 

@@ -6,12 +6,36 @@ listed with its reason and does not stop the others.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from edgegrasp.recording import tables
+from edgegrasp.records import from_row, to_row
 
-BATCH_UNITS = {"seconds": "s", "calibration_rms_px": "px", "handeye_rms_px": "px", "pos_err_median_mm": "mm"}
+
+@dataclass(frozen=True)
+class BatchRow:
+    """One recording of a batch (batch_summary.parquet): replayed, or failed with the reason."""
+
+    recording: str
+    ok: bool = False
+    reason: str = ""
+    partial: bool = False
+    trials: int = 0  # every recorded trial, replayed or failed (a damaged capture)
+    planned: int = 0
+    calibration_rms_px: float | None = field(default=None, metadata={"unit": "px"})
+    handeye_rms_px: float | None = field(default=None, metadata={"unit": "px"})
+    pos_err_median_mm: float | None = field(default=None, metadata={"unit": "mm"})
+    identical_to_source: bool = False
+    seconds: float = field(default=0.0, metadata={"unit": "s"})
+
+    def to_row(self) -> dict:
+        return to_row(self)
+
+    @staticmethod
+    def from_row(row: dict) -> BatchRow:
+        return from_row(BatchRow, row)
 
 
 def list_recordings(dataset: str | Path) -> list[Path]:
@@ -25,7 +49,7 @@ def list_recordings(dataset: str | Path) -> list[Path]:
     return runs
 
 
-def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: bool, figures: bool = True) -> dict:
+def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: bool, figures: bool = True) -> BatchRow:
     """One recording's row: replayed, or failed with the reason (never raises)."""
     import cv2
     import numpy as np
@@ -36,32 +60,24 @@ def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: boo
 
     cv2.setNumThreads(1)  # one worker, one core: the pool provides the parallelism
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"recording": Path(src).name, "ok": False, "reason": "", "partial": False, "trials": 0,
-                           "planned": 0, "calibration_rms_px": float("nan"), "handeye_rms_px": float("nan"),
-                           "pos_err_median_mm": float("nan"), "identical_to_source": False, "seconds": 0.0}  # fmt: skip
+    row = BatchRow(Path(src).name)
     try:
         rep = replay(src, out, sets, execute, figures)
         run = Run.open(out)
         trials = read_summary(run) if run.path("summary.parquet").is_file() else []
         errs = [t.pos_err_mm for t in trials if t.pos_err_mm is not None]
-        row |= {
-            "ok": True,
-            "partial": bool(rep["partial"]),
-            "trials": int(rep["trials"]),  # every recorded trial, replayed or failed (a damaged capture)
-            "planned": sum(t.planned for t in trials),
-            "calibration_rms_px": float(run.intrinsics().rms_px),
-            "handeye_rms_px": float(run.handeye().reprojection_rms_px),
-            "pos_err_median_mm": float(np.nanmedian(errs)) if errs else float("nan"),
-            "identical_to_source": all(d.get("identical", False) for d in rep["diff"].values()),
-        }
+        row = replace(row, ok=True, partial=rep.partial, trials=rep.trials, planned=sum(t.planned for t in trials),
+                      calibration_rms_px=float(run.intrinsics().rms_px),
+                      handeye_rms_px=float(run.handeye().reprojection_rms_px),
+                      pos_err_median_mm=float(np.median(errs)) if errs else None,
+                      identical_to_source=rep.identical)  # fmt: skip
     except (ValueError, OSError, KeyError) as exc:
-        row["reason"] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        row = replace(row, reason=str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except Exception as exc:  # a bug on one recording must not stop the batch: listed with its reason
-        row["reason"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
-    row["seconds"] = time.perf_counter() - t0
-    return row
+        row = replace(row, reason=f"{type(exc).__name__}: {exc}".splitlines()[0])
+    return replace(row, seconds=time.perf_counter() - t0)
 
 
-def write_batch_summary(out: str | Path, rows: list[dict]) -> Path:
-    cols = {k: [r.get(k) for r in rows] for k in rows[0]}
-    return tables.write(Path(out) / "batch_summary.parquet", tables.table(cols, BATCH_UNITS))
+def write_batch_summary(out: str | Path, rows: list[BatchRow]) -> Path:
+    """batch_summary.parquet: one BatchRow per recording (the schema from the class)."""
+    return tables.write(Path(out) / "batch_summary.parquet", tables.records_table(BatchRow, [r.to_row() for r in rows]))

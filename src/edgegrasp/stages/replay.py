@@ -29,6 +29,41 @@ from edgegrasp.scenario import Scenario
 from edgegrasp.stages.run import Run, RunSettings, truth_B
 from edgegrasp.stages.trial import TrialResult, with_truth
 
+
+@dataclasses.dataclass(frozen=True)
+class ReplayReport:
+    """A replay's report (replay.json): the source, the settings changed by --set, what was damaged
+    and recovered, the stages' wall times (s) and, per stage, the numbers that changed (diff_runs)."""
+
+    source: str
+    out: str
+    settings: dict[str, dict[str, Any]]
+    execute: bool
+    partial: bool
+    damaged: dict[str, str]  # source file -> what was recovered from it
+    trials: int
+    seconds: dict[str, float]
+    diff: dict[str, dict[str, Any]]
+
+    @property
+    def identical(self) -> bool:
+        """Every compared stage came out the same."""
+        return all(d.get("identical", False) for d in self.diff.values())
+
+    @property
+    def changed_stages(self) -> list[str]:
+        return [s for s, d in self.diff.items() if not d.get("identical", False)]
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def read(path: str | Path) -> ReplayReport:
+        from edgegrasp.records import from_json, read_json_file
+
+        return from_json(ReplayReport, read_json_file(path, "replay report", "edgegrasp replay"), "replay.json")
+
+
 SETTABLE = ("calibrate", "handeye", "perceive", "plan", "execute")  # RunSettings fields --set may change
 
 
@@ -123,7 +158,7 @@ def replay(
     sets: dict[str, dict[str, Any]] | None = None,
     execute: bool = False,
     figures: bool = True,
-) -> dict:
+) -> ReplayReport:
     """Replay src_dir into out (a new run directory); returns the report (also out/replay.json).
     figures: each trial's perception overlay and joint-curve plot (PNG; ~140 ms per trial, against
     ~7 ms for the rest of a replayed trial).
@@ -141,8 +176,8 @@ def replay(
     try:
         with output_folder(out, "replay", [src.root]) as tmp:
             tmp_name = str(tmp)
-            report = _replay_into(src, tmp, damaged, sets or {}, execute, figures) | {"out": str(out)}
-            atomic_write_text(tmp / "replay.json", json.dumps(report, indent=2, default=str) + "\n")
+            report = _replay_into(src, tmp, damaged, sets or {}, execute, figures, str(out))
+            atomic_write_text(tmp / "replay.json", json.dumps(report.to_json_dict(), indent=2, default=str) + "\n")
     except ValueError as exc:  # bad input: named by the source run's files, not the temporary copy's
         msg = str(exc)
         if tmp_name:  # the stages name files by absolute path; a relative --out gives a relative tmp_name
@@ -153,9 +188,15 @@ def replay(
 
 
 def _replay_into(
-    src: Run, out: Path, damaged: dict[Path, int], sets: dict[str, dict[str, Any]], execute: bool, figures: bool
-) -> dict:
-    """Every replayed stage into the new run directory out; the report (without "out")."""
+    src: Run,
+    out: Path,
+    damaged: dict[Path, int],
+    sets: dict[str, dict[str, Any]],
+    execute: bool,
+    figures: bool,
+    final_out: str,
+) -> ReplayReport:
+    """Every replayed stage into the new run directory out (renamed to final_out when complete)."""
     from edgegrasp.stages.calibrate import calibrate_run
     from edgegrasp.stages.handeye import handeye_run
     from edgegrasp.stages.online import handeye_config, stage_table, stage_workspace
@@ -194,16 +235,17 @@ def _replay_into(
     timings["trials"] = time.perf_counter() - t0
     if rows:
         write_summary(run, rows)
-    return {
-        "source": str(src.root),
-        "settings": sets,
-        "execute": execute,
-        "partial": bool(damaged),
-        "damaged": {str(p.relative_to(src.root)): f"{n} messages recovered" for p, n in damaged.items()},
-        "trials": len(rows),
-        "seconds": timings | {"total": time.perf_counter() - t_start},
-        "diff": diff_runs(src, run),
-    }
+    return ReplayReport(
+        source=str(src.root),
+        out=final_out,
+        settings=sets,
+        execute=execute,
+        partial=bool(damaged),
+        damaged={str(p.relative_to(src.root)): f"{n} messages recovered" for p, n in damaged.items()},
+        trials=len(rows),
+        seconds=timings | {"total": time.perf_counter() - t_start},
+        diff=diff_runs(src, run),
+    )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,8 +25,8 @@ def test_sample_is_small_and_intact():
 
 def test_replay_with_unchanged_settings_reproduces_the_outputs(tmp_path):
     rep = replay(SAMPLE, tmp_path / "r")
-    assert set(rep["diff"]) == {"calibrate", "handeye", "plan"}
-    assert all(d["identical"] for d in rep["diff"].values()), rep["diff"]
+    assert set(rep.diff) == {"calibrate", "handeye", "plan"}
+    assert all(d["identical"] for d in rep.diff.values()), rep.diff
     for rel in ("calibration/intrinsics.json", "handeye/handeye.json", "table/table.json"):
         assert (tmp_path / "r" / rel).read_bytes() == (SAMPLE / rel).read_bytes(), rel
     assert (tmp_path / "r" / "replay.json").is_file()
@@ -35,7 +35,7 @@ def test_replay_with_unchanged_settings_reproduces_the_outputs(tmp_path):
 
 def test_replay_without_figures_plans_the_same_and_writes_no_pictures(tmp_path):
     rep = replay(SAMPLE, tmp_path / "r", figures=False)
-    assert all(d["identical"] for d in rep["diff"].values()), rep["diff"]
+    assert all(d["identical"] for d in rep.diff.values()), rep.diff
     trial = tmp_path / "r" / "trials" / "trial_000"
     assert not list(trial.glob("*.png"))
     row = json.loads((trial / "result.json").read_text())
@@ -73,9 +73,9 @@ def test_a_trial_capture_without_the_robot_state_replays_from_the_ready_pose(tmp
 
 def test_changed_settings_are_reported_per_stage(tmp_path):
     rep = replay(SAMPLE, tmp_path / "r", parse_sets(["perceive.grow_px=0", "calibrate.max_rounds=1"]))
-    assert rep["settings"] == {"perceive": {"grow_px": 0}, "calibrate": {"max_rounds": 1}}
-    assert not rep["diff"]["plan"]["identical"]
-    changed = rep["diff"]["plan"]["trial_0"]
+    assert rep.settings == {"perceive": {"grow_px": 0}, "calibrate": {"max_rounds": 1}}
+    assert not rep.diff["plan"]["identical"]
+    changed = rep.diff["plan"]["trial_0"]
     assert changed["pos_err_mm"]["changed"] and changed["pos_err_mm"]["max_abs_change"] > 0
 
 
@@ -132,13 +132,13 @@ def test_damaged_recordings_replay_their_recoverable_messages_as_a_partial_run(t
     trial = (SAMPLE / "trials" / "trial_000" / "capture.mcap").read_bytes()
     (cut / "trials" / "trial_000" / "capture.mcap").write_bytes(trial[: len(trial) // 2])
     rep = replay(cut, tmp_path / "r", figures=False)
-    assert rep["partial"] and set(rep["damaged"]) == {"capture.mcap", "trials/trial_000/capture.mcap"}
+    assert rep.partial and set(rep.damaged) == {"capture.mcap", "trials/trial_000/capture.mcap"}
     n = sum(c for _, c in summary_counts(SAMPLE / "capture.mcap").values())
-    assert rep["damaged"]["capture.mcap"] == f"{n} messages recovered"
+    assert rep.damaged["capture.mcap"] == f"{n} messages recovered"
     assert summary_counts(tmp_path / "r" / "capture.mcap") == summary_counts(SAMPLE / "capture.mcap")
-    assert rep["diff"]["calibrate"]["identical"] and rep["diff"]["handeye"]["identical"]
-    assert rep["diff"]["plan"]["trial_0"]["replayed"]["note"] == "no frame in the trial's capture"
-    assert not rep["diff"]["plan"]["identical"]
+    assert rep.diff["calibrate"]["identical"] and rep.diff["handeye"]["identical"]
+    assert rep.diff["plan"]["trial_0"]["replayed"]["note"] == "no frame in the trial's capture"
+    assert not rep.diff["plan"]["identical"]
     row = pq.read_table(tmp_path / "r" / "summary.parquet").to_pylist()[0]
     assert row["failure_stage"] == "replay"
 
@@ -227,7 +227,7 @@ def test_replay_with_execute_resimulates_the_grasp_as_recorded(tmp_path):
     """--execute: the trial is planned and executed again in a cell built from its recorded scene;
     the plan and the outcome are the recording's."""
     rep = replay(SAMPLE, tmp_path / "r", execute=True, figures=False)
-    assert rep["execute"] and rep["diff"]["plan"]["identical"], rep["diff"]["plan"]
+    assert rep.execute and rep.diff["plan"]["identical"], rep.diff["plan"]
     a = json.loads((SAMPLE / "trials" / "trial_000" / "result.json").read_text())
     b = json.loads((tmp_path / "r" / "trials" / "trial_000" / "result.json").read_text())
     assert b["success"] is True and b["success"] == a["success"] and b["source_success"] == a["success"]
