@@ -15,10 +15,22 @@ def run(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_help_reads_well():
+    """Every command is listed, and its own --help opens with its docstring's first sentence."""
+    import typer.main
+
+    from edgegrasp.cli import app
+
+    group = typer.main.get_command(app)
+    names = sorted(group.commands)  # type: ignore[attr-defined]
+    assert {"fk", "ik", "grasp-ik", "urdf", "demo", "run", "replay", "batch", "workspace", "perceive"} <= set(names)
     r = run("--help")
     assert r.returncode == 0
-    for cmd in ("fk", "ik", "grasp-ik", "urdf", "demo"):
-        assert cmd in r.stdout
+    for cmd in names:
+        assert cmd in r.stdout, cmd
+        h = run(cmd, "--help")
+        first = (group.commands[cmd].help or "").strip().splitlines()[0]  # type: ignore[attr-defined]
+        assert h.returncode == 0 and first, cmd
+        assert " ".join(first.split()[:4]) in " ".join(h.stdout.split()), (cmd, first)
 
 
 def test_fk_prints_pose_json():

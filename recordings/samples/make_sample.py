@@ -4,7 +4,8 @@ the tests (320 x 240 camera, 8 calibration and 8 hand-eye views, one trial; unde
     .venv/bin/python recordings/samples/make_sample.py
 
 The run keeps its recordings (capture.mcap, handeye_capture.mcap, the trial's capture.mcap) and its
-small outputs (intrinsics, hand-eye, table model, the trial's result, summary.parquet), so a replay
+small outputs (intrinsics, hand-eye, table model, the scene frame's detections, the trial's result,
+summary.parquet), so a replay
 can be diffed against it; execution recordings, images and the workspace are dropped. Regenerate it
 whenever calibration, table, hand-eye, perception or planning code changes what they compute: the
 replay test asserts the sample is reproduced exactly.
@@ -21,9 +22,11 @@ from pathlib import Path
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.scenes import default_scenario
 from edgegrasp.stages.online import OnlineConfig, run_online
+from edgegrasp.stages.perceive import perceive_run
 
 KEEP = ("capture.mcap", "handeye_capture.mcap", "summary.parquet", "calibration/intrinsics.json",
-        "calibration/truth_errors.json", "handeye/handeye.json", "handeye/truth_errors.json", "table/table.json")  # fmt: skip
+        "calibration/truth_errors.json", "handeye/handeye.json", "handeye/truth_errors.json", "table/table.json",
+        "perception/detections.parquet", "perception/truth_errors.json")  # fmt: skip
 
 
 def main() -> None:
@@ -37,6 +40,7 @@ def main() -> None:
         # the trial's capture compressed: replay speed does not matter here, the 5 MB limit does
         cfg = OnlineConfig(trials=1, trial_capture_compression="zstd")
         run, _ = run_online(Path(tmp) / "run", 0, cfg, scenario_file=scen)
+        perceive_run(str(run.root))  # the scene frame's detections: a replay's perceive diff compares them
         keep = [*KEEP, "trials/trial_000/capture.mcap", "trials/trial_000/result.json"]
         shutil.rmtree(dest, ignore_errors=True)
         for rel in ["meta/info.json", *keep]:

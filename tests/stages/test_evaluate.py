@@ -2,7 +2,6 @@
 
 import math
 
-import numpy as np
 import pytest
 
 from edgegrasp.perception.pose import yaw_error_rad
@@ -48,4 +47,4 @@ def test_yaw_error_uses_the_objects_symmetry():
     assert yaw_error_rad(tall, 0.1 + math.pi / 2) == pytest.approx(0.0, abs=1e-12)
     cyl = ObjectSpec("c", "cylinder", (0.04, 0.04, 0.04), (1, 0, 0, 1), (0.3, 0.0), 0.0)
     assert yaw_error_rad(cyl, 1.0) is None
-    assert np.isfinite(yaw_error_rad(box, -3.0))
+    assert yaw_error_rad(box, -3.0) == pytest.approx(math.pi - 3.1, abs=1e-12)  # (-3.0 - 0.1) mod pi

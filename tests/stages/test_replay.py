@@ -25,7 +25,7 @@ def test_sample_is_small_and_intact():
 
 def test_replay_with_unchanged_settings_reproduces_the_outputs(tmp_path):
     rep = replay(SAMPLE, tmp_path / "r")
-    assert set(rep.diff) == {"calibrate", "handeye", "plan"}
+    assert set(rep.diff) == {"calibrate", "handeye", "perceive", "plan"}
     assert all(d["identical"] for d in rep.diff.values()), rep.diff
     for rel in ("calibration/intrinsics.json", "handeye/handeye.json", "table/table.json"):
         assert (tmp_path / "r" / rel).read_bytes() == (SAMPLE / rel).read_bytes(), rel
@@ -77,6 +77,48 @@ def test_changed_settings_are_reported_per_stage(tmp_path):
     assert not rep.diff["plan"]["identical"]
     changed = rep.diff["plan"]["trial_0"]
     assert changed["pos_err_mm"]["changed"] and changed["pos_err_mm"]["max_abs_change"] > 0
+    # one round of outlier rejection instead of three: the sample's views need no second round, and the
+    # calibrate diff says so field by field
+    cal = rep.diff["calibrate"]
+    assert cal["identical"] and {"camera_matrix", "dist_coeffs", "rms_px"} <= set(cal)
+    assert not any(cal[k]["changed"] for k in ("camera_matrix", "dist_coeffs", "rms_px"))
+    # no growing by colour: the detections' geometry changes (the perceive stage's diff)
+    per = rep.diff["perceive"]
+    assert not per["identical"] and not per["detections"]["changed"] and per["length_m"]["changed"]
+
+
+def test_a_stricter_outlier_rule_changes_the_calibration_by_a_few_pixels(tmp_path):
+    sets = parse_sets(["calibrate.outlier_factor=1.05", "calibrate.outlier_min_excess_px=0"])
+    cal = replay(SAMPLE, tmp_path / "r", sets, figures=False).diff["calibrate"]
+    assert not cal["identical"] and cal["camera_matrix"]["changed"]
+    assert 0 < cal["camera_matrix"]["max_abs_change"] < 5.0  # 8 views, some dropped: fx moves ~2 px
+
+
+def test_the_unchanged_replay_is_also_right_against_the_recorded_truth(tmp_path):
+    """Bit-identical proves determinism; beside it, the replayed trial's errors against the truth."""
+    from edgegrasp.stages.run import Run
+    from edgegrasp.stages.trial import read_summary
+
+    replay(SAMPLE, tmp_path / "r", figures=False)
+    (r,) = read_summary(Run.open(tmp_path / "r"))
+    assert r.planned and r.pos_err_mm is not None and r.pos_err_mm < 5.0
+    assert r.handeye_trans_mm is not None and r.handeye_trans_mm < 5.0 and abs(r.intrinsics_fx_rel) < 0.01
+
+
+def test_a_multi_trial_replay_whose_first_trial_fails_keeps_every_column(tmp_path):
+    """The defect: the summary took its columns from the first row, so a failed first trial (a short
+    row) dropped the others' columns. Two trials: the first's capture is unreadable, the second plans."""
+    src = tmp_path / "two"
+    shutil.copytree(SAMPLE, src)
+    shutil.copytree(src / "trials" / "trial_000", src / "trials" / "trial_001")
+    (src / "trials" / "trial_000" / "capture.mcap").write_bytes(b"not an mcap file")
+    rep = replay(src, tmp_path / "r", figures=False)
+    assert rep.trials == 2
+    t = pq.read_table(tmp_path / "r" / "summary.parquet")
+    first, second = t.to_pylist()
+    assert first["failure_stage"] == "replay" and first["pos_err_mm"] is None
+    assert second["planned"] and second["pos_err_mm"] is not None and second["q_grasp_rad"]
+    assert {"pos_err_mm", "plan_ms", "q_grasp_rad", "yaw_err_deg"} <= set(t.column_names)
 
 
 def test_perceive_settings_reach_the_trials_table_model(tmp_path):
