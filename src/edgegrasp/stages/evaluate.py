@@ -103,35 +103,15 @@ def evaluate(
                 t0 = time.perf_counter()
                 dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg)
                 ms = (time.perf_counter() - t0) * 1e3
-                used: set[int] = set()
-                for o in objs:
-                    p_true = np.array([o.xy_B_m[0], o.xy_B_m[1], scenario.table.top_z_B_m + o.size_m[2] / 2])
-                    errs = [float(np.linalg.norm(d.p_BO_m - p_true)) for d in dets]
-                    j = int(np.argmin(errs)) if errs else -1
-                    found = j >= 0 and errs[j] < MATCH_M and j not in used
-                    if found:
-                        used.add(j)
-                    yaw = yaw_error_rad(o, dets[j].yaw_rad) if found else None
-                    obj_rows.append(
-                        {
-                            "condition": c.name,
-                            "seed": s,
-                            "object": o.name,
-                            "kind": o.kind,
-                            "found": bool(found),
-                            "flagged": bool(found and dets[j].flags),
-                            "err_m": errs[j] if found else math.nan,
-                            "yaw_err_deg": math.degrees(yaw) if yaw is not None else math.nan,
-                            "height_err_m": dets[j].size_m[2] - o.size_m[2] if found else math.nan,
-                        }
-                    )
+                rows, matched = _match(c.name, s, objs, dets, scenario.table.top_z_B_m)
+                obj_rows += rows
                 scene_rows.append(
                     {
                         "condition": c.name,
                         "seed": s,
                         "n_objects": len(objs),
                         "n_detections": len(dets),
-                        "false_positives": len(dets) - len(used),
+                        "false_positives": len(dets) - matched,
                         "pipeline_ms": ms,
                     }
                 )
@@ -139,6 +119,28 @@ def evaluate(
                 if progress:
                     progress(done, total)
     return obj_rows, scene_rows
+
+
+def _match(
+    condition: str, seed: int, objs: Sequence[ObjectSpec], dets: list, top_z_B_m: float
+) -> tuple[list[dict], int]:
+    """(one row per true object: found within MATCH_M of its centre by a detection not already taken,
+    its errors; how many detections were matched)."""
+    used: set[int] = set()
+    rows = []
+    for o in objs:
+        p_true = np.array([o.xy_B_m[0], o.xy_B_m[1], top_z_B_m + o.size_m[2] / 2])
+        errs = [float(np.linalg.norm(d.p_BO_m - p_true)) for d in dets]
+        j = int(np.argmin(errs)) if errs else -1
+        found = j >= 0 and errs[j] < MATCH_M and j not in used
+        if found:
+            used.add(j)
+        yaw = yaw_error_rad(o, dets[j].yaw_rad) if found else None
+        rows.append({"condition": condition, "seed": seed, "object": o.name, "kind": o.kind, "found": bool(found),
+                     "flagged": bool(found and dets[j].flags), "err_m": errs[j] if found else math.nan,
+                     "yaw_err_deg": math.degrees(yaw) if yaw is not None else math.nan,
+                     "height_err_m": dets[j].size_m[2] - o.size_m[2] if found else math.nan})  # fmt: skip
+    return rows, len(used)
 
 
 def summarise(obj_rows: list[dict], scene_rows: list[dict]) -> list[dict]:
