@@ -306,74 +306,89 @@ def scan(path: str | Path, check_crcs: bool = False) -> tuple[list[RawMessage], 
     640 x 480 RGB-D trial capture ~1.9x slower to read (`benchmarks/run.py --only replay`), they need
     the summary, and they stop at the first damage. ValueError when the file is not an MCAP recording."""
     raw = Path(path).read_bytes()
-    buf = memoryview(raw)
-    if bytes(buf[:8]) != _MAGIC:
+    if raw[:8] != _MAGIC:
         raise ValueError(f"{path}: not an MCAP file (bad magic)")
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
-    spare: tuple[dict[int, Schema], dict[int, tuple[str, int, str]]] | None = None  # the summary's, on demand
-    out: list[RawMessage] = []
-    damaged = False
+    return _Scan(raw, str(path), check_crcs).run()
 
-    def channel(cid: int) -> tuple[str, int, str] | None:
-        nonlocal spare, damaged
-        if cid in channels:
-            return channels[cid]
-        if spare is None:
-            spare = _summary_definitions(buf)
-        found = spare[1].get(cid)
+
+class _Scan:
+    """One walk over a recording's bytes (see scan): the definitions seen so far, the messages kept,
+    whether damage was found."""
+
+    def __init__(self, raw: bytes, name: str, check_crcs: bool) -> None:
+        self.raw, self.buf, self.name, self.check_crcs = raw, memoryview(raw), name, check_crcs
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
+        self.spare: tuple[dict[int, Schema], dict[int, tuple[str, int, str]]] | None = None  # the summary's
+        self.out: list[RawMessage] = []
+        self.damaged = False
+
+    def channel(self, cid: int) -> tuple[str, int, str] | None:
+        """A channel's definition: as recorded before its messages, else from the summary (a definition
+        lost with a damaged chunk); None (and damage noted) when neither has it."""
+        if cid in self.channels:
+            return self.channels[cid]
+        if self.spare is None:
+            self.spare = _summary_definitions(self.buf)
+        found = self.spare[1].get(cid)
         if found is not None:
-            channels[cid] = found
-            if found[1] in spare[0]:
-                schemas.setdefault(found[1], spare[0][found[1]])
+            self.channels[cid] = found
+            if found[1] in self.spare[0]:
+                self.schemas.setdefault(found[1], self.spare[0][found[1]])
         else:
-            damaged = True  # a message whose channel went with a damaged chunk: skipped
+            self.damaged = True  # a message whose channel went with a damaged chunk: skipped
         return found
 
-    def walk(data: memoryview) -> None:
+    def walk(self, data: memoryview) -> None:
         """The records inside one chunk (_Truncated on garbled framing, after keeping what came before)."""
         pos = 0
         while pos < len(data):
             op, rec, pos = _record(data, pos)
-            _definition(op, rec, schemas, channels)
+            _definition(op, rec, self.schemas, self.channels)
             if op == _OP_MESSAGE:
                 cid, _, log_time, _ = struct.unpack_from("<HIQQ", rec, 0)
-                ch = channel(cid)
+                ch = self.channel(cid)
                 if ch is not None:
-                    out.append(RawMessage(ch[0], schemas.get(ch[1]), ch[2], log_time, rec[22:]))
+                    self.out.append(RawMessage(ch[0], self.schemas.get(ch[1]), ch[2], log_time, rec[22:]))
 
-    complete = False
-    pos = 8
-    while pos < len(buf):
-        try:
-            op, rec, nxt = _record(buf, pos)
-            if op == _OP_CHUNK:
-                payload = _chunk_payload(rec, check_crcs, str(path))
-                if payload is None:
-                    raise _Truncated  # its CRC does not match
-                walk(payload)
-            elif op == _OP_FOOTER:
-                complete = bytes(buf[nxt:]) == _MAGIC
-                break
-            elif op == _OP_MESSAGE:
-                walk(buf[pos:nxt])
-            else:
-                _definition(op, rec, schemas, channels)
-            pos = nxt
-        except (_Truncated, struct.error, UnicodeDecodeError, zstandard.ZstdError, RuntimeError):
-            damaged = True  # a record cut short or garbled: go on from the next valid chunk
-            tail = _truncated_chunk_prefix(buf, pos)
-            if tail is not None:  # the file ends inside a chunk: the messages before the cut
-                try:
-                    walk(tail)
-                except (_Truncated, struct.error, UnicodeDecodeError):
-                    pass
-                break
-            found = _next_chunk(raw, pos + 1)
-            if found is None:
-                break
-            pos = found
-    return out, complete and not damaged
+    def step(self, pos: int) -> tuple[int | None, bool]:
+        """Read the top-level record at pos: (the next position or None at the footer, complete)."""
+        op, rec, nxt = _record(self.buf, pos)
+        if op == _OP_CHUNK:
+            payload = _chunk_payload(rec, self.check_crcs, self.name)
+            if payload is None:
+                raise _Truncated  # its CRC does not match
+            self.walk(payload)
+        elif op == _OP_FOOTER:
+            return None, bytes(self.buf[nxt:]) == _MAGIC
+        elif op == _OP_MESSAGE:
+            self.walk(self.buf[pos:nxt])
+        else:
+            _definition(op, rec, self.schemas, self.channels)
+        return nxt, False
+
+    def resync(self, pos: int) -> int | None:
+        """After damage at pos: the messages before a cut inside the last chunk, or the next valid chunk
+        (None: nothing more to read)."""
+        self.damaged = True
+        tail = _truncated_chunk_prefix(self.buf, pos)
+        if tail is not None:  # the file ends inside a chunk: the messages before the cut
+            try:
+                self.walk(tail)
+            except (_Truncated, struct.error, UnicodeDecodeError):
+                pass
+            return None
+        return _next_chunk(self.raw, pos + 1)
+
+    def run(self) -> tuple[list[RawMessage], bool]:
+        complete = False
+        pos: int | None = 8
+        while pos is not None and pos < len(self.buf):
+            try:
+                pos, complete = self.step(pos)
+            except (_Truncated, struct.error, UnicodeDecodeError, zstandard.ZstdError, RuntimeError):
+                pos = self.resync(pos)  # type: ignore[arg-type]  # a record cut short or garbled
+        return self.out, complete and not self.damaged
 
 
 def _record(data: memoryview, pos: int) -> tuple[int, memoryview, int]:
