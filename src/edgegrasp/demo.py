@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from edgegrasp import streams
 from edgegrasp.arm.ik import IkConfig, solve_ik
 from edgegrasp.arm.kinematics import fk_X_BG
 from edgegrasp.arm.model import ArmModel
@@ -35,12 +36,14 @@ WORKSPACE_SAMPLES = 500_000
 
 
 def _ik_round_trips(arm: ArmModel, n: int, seed: int, method: str) -> dict[str, object]:
-    rng = np.random.default_rng([seed, 1])
+    rng = streams.ARM_DEMO_IK_POSES.rng(seed)
     cfg = IkConfig(method=method)  # type: ignore[arg-type]
     times, ok = [], 0
     for i in range(n):
         X = arm.fk(rng.uniform(arm.lower_rad, arm.upper_rad))
-        res = solve_ik(arm, X, rng.uniform(arm.lower_rad, arm.upper_rad), cfg, np.random.default_rng([seed, 2, i]))
+        res = solve_ik(
+            arm, X, rng.uniform(arm.lower_rad, arm.upper_rad), cfg, streams.ARM_DEMO_IK_RESTARTS.rng(seed, i)
+        )
         times.append(res.time_ms)
         ok += res.success
     return {"method": method, "poses": n, "success_rate": ok / n, "median_ms": float(np.median(times))}
@@ -61,19 +64,43 @@ def _run_demo(out: Path, samples: int, seed: int, echo: Callable[[str], None]) -
     arm = ArmModel(default_arm("right"))
     spec = arm.spec
     echo(f"edgegrasp demo: arm foundation (spec {spec.spec_hash()[:12]}, seed {seed})")
-
-    rng = np.random.default_rng([seed, 0])
-    Q = rng.uniform(spec.lower_rad, spec.upper_rad, (samples, 6))
-    d_pos = max(float(np.linalg.norm(fk_X_BG(spec, q)[:3, 3] - arm.fk(q)[:3, 3])) for q in Q)
-    echo(f"1. FK, PoE vs Pinocchio on {samples} random configurations: max TCP difference {d_pos:.2e} m")
-    q_ref = np.array([0.3, 0.4, 0.5, 1.0, -0.2, 0.6])
-    echo(f"   q = {q_ref.tolist()} -> p_BG = {np.round(arm.fk(q_ref)[:3, 3], 4).tolist()} m")
-
+    d_pos = _check_fk(arm, samples, seed, echo)
     ik_stats = [_ik_round_trips(arm, samples, seed, m) for m in ("auto", "dls")]
     echo(f"2. IK round trips on {samples} random reachable poses (random seed configuration, 5 ms budget):")
     for s in ik_stats:
         echo(f"   {s['method']:>4}: {100 * float(s['success_rate']):.1f} % solved, median {s['median_ms']:.3f} ms")  # type: ignore[arg-type]
+    reach = _check_reach(arm, echo)
+    ws = _check_workspace(out, seed, echo)
+    urdfs = {
+        "right_arm": write_urdf(arm_urdf(default_arm("right")), out / "right_arm.urdf"),
+        "left_arm": write_urdf(arm_urdf(default_arm("left")), out / "left_arm.urdf"),
+        "torso": write_urdf(torso_urdf(), out / "torso.urdf"),
+    }
+    report = {
+        "spec_hash": spec.spec_hash(),
+        "seed": seed,
+        "fk_poe_vs_pinocchio_max_m": d_pos,
+        "ik": ik_stats,
+        "reachability": reach,
+        "urdf": {k: str(v) for k, v in urdfs.items()},
+        "workspace": ws,
+    }
+    return atomic_write_text(out / "demo_report.json", json.dumps(report, indent=2) + "\n")
 
+
+def _check_fk(arm: ArmModel, samples: int, seed: int, echo: Callable[[str], None]) -> float:
+    """1. The largest TCP distance (m) between our PoE and Pinocchio's FK on random configurations."""
+    spec = arm.spec
+    Q = streams.ARM_DEMO_FK.rng(seed).uniform(spec.lower_rad, spec.upper_rad, (samples, 6))
+    d_pos = max(float(np.linalg.norm(fk_X_BG(spec, q)[:3, 3] - arm.fk(q)[:3, 3])) for q in Q)
+    echo(f"1. FK, PoE vs Pinocchio on {samples} random configurations: max TCP difference {d_pos:.2e} m")
+    q_ref = np.array([0.3, 0.4, 0.5, 1.0, -0.2, 0.6])
+    echo(f"   q = {q_ref.tolist()} -> p_BG = {np.round(arm.fk(q_ref)[:3, 3], 4).tolist()} m")
+    return d_pos
+
+
+def _check_reach(arm: ArmModel, echo: Callable[[str], None]) -> dict[str, object]:
+    """3. The grasp family's reachability over the table region (printed as a grid)."""
     xs = np.arange(TABLE_X_M[0], TABLE_X_M[1] + 1e-9, GRID_STEP_M)
     ys = np.arange(TABLE_Y_M[0], TABLE_Y_M[1] + 1e-9, GRID_STEP_M)
     yaws = np.arange(OBJECT_YAW_SAMPLES) * (math.pi / OBJECT_YAW_SAMPLES)
@@ -90,37 +117,21 @@ def _run_demo(out: Path, samples: int, seed: int, echo: Callable[[str], None]) -
         f"   mean over the region: {rmap.fraction_yaws.mean():.3f} of yaws, "
         f"{rmap.fraction_family.mean():.3f} of the family members"
     )
+    return {"z_m": GRASP_Z_M, "xs_m": xs.tolist(), "ys_m": ys.tolist(), "fraction_yaws": rmap.fraction_yaws.tolist(),
+            "fraction_family": rmap.fraction_family.tolist()}  # fmt: skip
 
+
+def _check_workspace(out: Path, seed: int, echo: Callable[[str], None]) -> dict:
+    """4. Both arms' TCP workspace and the cooperative volume (plots in out/workspace/)."""
     from edgegrasp.workspace.run import ReachConfig, run_workspace
     from edgegrasp.workspace.sampling import WorkspaceConfig
 
     t0 = time.perf_counter()
-    ws_cfg = WorkspaceConfig(samples=WORKSPACE_SAMPLES, seed=seed)
-    ws = run_workspace("dual", ws_cfg, out / "workspace", None, reach=ReachConfig())
-    right = ws["right"]
+    ws = run_workspace("dual", WorkspaceConfig(samples=WORKSPACE_SAMPLES, seed=seed), out / "workspace", None,
+                       reach=ReachConfig())  # fmt: skip
     echo(
         f"4. Workspace, Monte Carlo with {WORKSPACE_SAMPLES:,} samples per arm ({time.perf_counter() - t0:.1f} s): "
-        f"volume {right['volume_m3']:.3f} m^3 per arm, cooperative {ws['cooperative_volume_m3']:.3f} m^3; "  # type: ignore[index]
+        f"volume {ws['right']['volume_m3']:.3f} m^3 per arm, cooperative {ws['cooperative_volume_m3']:.3f} m^3; "  # type: ignore[index]
         f"plots in {out / 'workspace'}/{{right,left,dual}}/*.png"
     )
-    urdfs = {
-        "right_arm": write_urdf(arm_urdf(default_arm("right")), out / "right_arm.urdf"),
-        "left_arm": write_urdf(arm_urdf(default_arm("left")), out / "left_arm.urdf"),
-        "torso": write_urdf(torso_urdf(), out / "torso.urdf"),
-    }
-    report = {
-        "spec_hash": spec.spec_hash(),
-        "seed": seed,
-        "fk_poe_vs_pinocchio_max_m": d_pos,
-        "ik": ik_stats,
-        "reachability": {
-            "z_m": GRASP_Z_M,
-            "xs_m": xs.tolist(),
-            "ys_m": ys.tolist(),
-            "fraction_yaws": rmap.fraction_yaws.tolist(),
-            "fraction_family": rmap.fraction_family.tolist(),
-        },
-        "urdf": {k: str(v) for k, v in urdfs.items()},
-        "workspace": ws,
-    }
-    return atomic_write_text(out / "demo_report.json", json.dumps(report, indent=2) + "\n")
+    return ws

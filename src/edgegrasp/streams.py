@@ -41,7 +41,14 @@ PLACEMENT = Stream("object placement", 7, per="scene", index_first=True)
 EVALUATION_NOISE = Stream("perception evaluation sensor noise", 11, per="scene", index_first=True)
 TRIAL_NOISE = Stream("trial sensor noise", 17, per="trial")
 ALL = (CAPTURE_BOARD_POSES, CAPTURE_NOISE, HANDEYE_CONFIGURATIONS, HANDEYE_NOISE, PLACEMENT, EVALUATION_NOISE,
-       TRIAL_NOISE)  # fmt: skip
+       TRIAL_NOISE)  # fmt: skip  # a run's streams: distinct numbers
+
+# `edgegrasp demo` (the arm foundation's checks; no camera, no run directory): its own seed's streams
+ARM_DEMO_FK = Stream("arm demo FK configurations", 0)
+ARM_DEMO_IK_POSES = Stream("arm demo IK targets and seeds", 1)
+ARM_DEMO_IK_RESTARTS = Stream("arm demo IK restarts", 2, per="pose")
+# The workspace analysis draws chunk i from default_rng([workspace seed, i]) (workspace/sampling.py): a
+# seed of its own, recorded in its report, so its key has no stream number.
 
 
 def trial_scene(trial: int) -> int:
