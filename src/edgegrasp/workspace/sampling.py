@@ -252,6 +252,40 @@ def _grid_index(v: np.ndarray, lo: float, step: float, n: int) -> np.ndarray:
     return idx
 
 
+def _first_at_extreme(best: np.ndarray, key: np.ndarray, rho: np.ndarray,
+                      xyz: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:  # fmt: skip
+    """(cells, 3) position of the first sample attaining each cell's extreme rho (nan where empty)."""
+    n = len(rho)
+    hit = np.flatnonzero(rho == best[key])
+    idx = np.full(len(best), n, dtype=np.int64)
+    np.minimum.at(idx, key[hit], hit)
+    out = np.full((len(best), 3), np.nan, dtype=np.float32)
+    ok = idx < n
+    sel = idx[ok]
+    out[ok, 0], out[ok, 1], out[ok, 2] = xyz[0][sel], xyz[1][sel], xyz[2][sel]
+    return out
+
+
+def _occupancy(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, layer: np.ndarray,
+               grids: Grids) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(cells (layers, nc, nc), voxels (nv, nv, nv)) bool occupancy of shoulder-relative points."""
+    h, nc, nv = grids.half_extent_m, grids.n_cells, grids.n_voxels
+    ix = _grid_index(xs, -h, grids.grid_cell_m, nc)
+    iy = _grid_index(ys, -h, grids.grid_cell_m, nc)
+    cells = np.zeros(grids.layers * nc * nc, dtype=bool)
+    cells[(layer * nc + ix) * nc + iy] = True
+    ratio = grids.voxel_m / grids.grid_cell_m
+    if abs(ratio - round(ratio)) < 1e-9 and nv * round(ratio) >= nc:  # voxels are whole cells: reuse the indices
+        k = round(ratio)
+        vx, vy = ix // k, iy // k
+    else:
+        vx, vy = _grid_index(xs, -h, grids.voxel_m, nv), _grid_index(ys, -h, grids.voxel_m, nv)
+    vz = _grid_index(zs, -h, grids.voxel_m, nv)
+    voxels = np.zeros(nv**3, dtype=bool)
+    voxels[(vx * nv + vy) * nv + vz] = True
+    return cells.reshape(grids.layers, nc, nc), voxels.reshape(nv, nv, nv)
+
+
 def reduce_points(x: np.ndarray, y: np.ndarray, z: np.ndarray, grids: Grids) -> ChunkExtrema:
     """Per-(layer, sector) extreme points and occupancy of a cloud given as x, y, z columns (n,) in B."""
     L, S = grids.layers, grids.sectors
@@ -275,40 +309,16 @@ def reduce_points(x: np.ndarray, y: np.ndarray, z: np.ndarray, grids: Grids) -> 
     np.maximum.at(outer, key, rho)
     np.minimum.at(inner, key, rho)
 
-    def xyz_at_first(best: np.ndarray) -> np.ndarray:
-        """Position of the first sample attaining each cell's extreme (nan where empty)."""
-        hit = np.flatnonzero(rho == best[key])
-        idx = np.full(L * S, n, dtype=np.int64)
-        np.minimum.at(idx, key[hit], hit)
-        out = np.full((L * S, 3), np.nan, dtype=np.float32)
-        ok = idx < n
-        sel = idx[ok]
-        out[ok, 0], out[ok, 1], out[ok, 2] = x[sel], y[sel], z[sel]
-        return out
-
-    nc, nv = grids.n_cells, grids.n_voxels
-    ix = _grid_index(xs, -h, grids.grid_cell_m, nc)
-    iy = _grid_index(ys, -h, grids.grid_cell_m, nc)
-    cells = np.zeros(L * nc * nc, dtype=bool)
-    cells[(layer * nc + ix) * nc + iy] = True
-    ratio = grids.voxel_m / grids.grid_cell_m
-    if abs(ratio - round(ratio)) < 1e-9 and nv * round(ratio) >= nc:  # voxels are whole cells: reuse the indices
-        k = round(ratio)
-        vx, vy = ix // k, iy // k
-    else:
-        vx, vy = _grid_index(xs, -h, grids.voxel_m, nv), _grid_index(ys, -h, grids.voxel_m, nv)
-    vz = _grid_index(zs, -h, grids.voxel_m, nv)
-    voxels = np.zeros(nv**3, dtype=bool)
-    voxels[(vx * nv + vy) * nv + vz] = True
+    cells, voxels = _occupancy(xs, ys, zs, layer, grids)
     r2 = rho * rho + zs * zs
     return ChunkExtrema(
         outer_rho=outer,
-        outer_xyz=xyz_at_first(outer),
+        outer_xyz=_first_at_extreme(outer, key, rho, (x, y, z)),
         inner_rho=inner,
-        inner_xyz=xyz_at_first(inner),
+        inner_xyz=_first_at_extreme(inner, key, rho, (x, y, z)),
         count=np.bincount(key, minlength=L * S).astype(np.int64),
-        cells=cells.reshape(L, nc, nc),
-        voxels=voxels.reshape(nv, nv, nv),
+        cells=cells,
+        voxels=voxels,
         r_min_m=float(np.sqrt(r2.min())) if n else math.inf,
         r_max_m=float(np.sqrt(r2.max())) if n else -math.inf,
         z_min_m=float(z.min()) if n else math.inf,
