@@ -101,3 +101,20 @@ def test_urdf_command_writes_atomically(tmp_path):
 def test_fk_ignore_limits_flag():
     r = run("fk", "--q", "0 0 0 -1 0 0", "--ignore-limits")
     assert r.returncode == 0, r.stderr
+
+
+def test_the_arm_demo_and_make_demo_write_to_different_folders():
+    """`edgegrasp demo` and `make demo` both defaulted to recordings/demo and wrote different things there."""
+    import re
+    from pathlib import Path
+
+    import typer.main
+
+    from edgegrasp.cli import app
+
+    demo = typer.main.get_command(app).commands["demo"]  # type: ignore[attr-defined]
+    (out,) = [p.default for p in demo.params if p.name == "out"]
+    makefile = (Path(__file__).resolve().parents[1] / "Makefile").read_text()
+    make_out = re.search(r"^demo:.*\n\t.*--out (\S+)", makefile, re.M)
+    assert make_out is not None and Path(str(out)) == Path("recordings/arm_demo")
+    assert Path(make_out.group(1)) == Path("recordings/demo") != Path(str(out))
