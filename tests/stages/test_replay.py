@@ -203,7 +203,8 @@ def test_a_failed_replay_leaves_nothing_and_a_foreign_out_is_never_replaced(tmp_
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut"]
     assert run("replay", str(SAMPLE), "--out", str(tmp_path / "o"), "--no-figures").returncode == 0
     before = (tmp_path / "o" / "replay.json").read_bytes()
-    assert run("replay", str(cut), "--out", str(tmp_path / "o"), "--no-figures").returncode == 2
+    again = run("replay", str(cut), "--out", str(tmp_path / "o"), "--no-figures")
+    assert again.returncode == 2 and "no scene frame" in again.stderr and again.stderr.count("\n") == 1
     assert (tmp_path / "o" / "replay.json").read_bytes() == before
     mine = tmp_path / "mine"
     mine.mkdir()
