@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -90,7 +91,8 @@ def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         summary = json.loads((out / "summary.json").read_text())
         assert summary["samples"] == 100_000 and summary["run"]["chunks_computed"] == 4
-        grasp_out = online_run["run"].root
+        grasp_out = tmp_path / "grasp"  # its own copy: the shared run must keep its two trials for other tests
+        shutil.copytree(online_run["run"].root, grasp_out)
         run = subprocess.run(
             [PREFECT, "deployment", "run", "grasp/default", "--param", "trials=3", "--param", f"out={grasp_out}",
              "--watch"],
