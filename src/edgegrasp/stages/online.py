@@ -198,9 +198,13 @@ def run_trial(run: Run, trial: int) -> TrialResult:
     return r
 
 
+def _fmt(x: float | None, spec: str) -> str:
+    """x formatted, or a dash where there is no number (a cylinder's yaw, a trial that stopped early)."""
+    return "-" if x is None or not math.isfinite(x) else format(x, spec)
+
+
 def _f2(x: float | None) -> str:
-    """Two decimals, or a dash where there is no number (a cylinder's yaw, a trial that stopped early)."""
-    return "-" if x is None or not math.isfinite(x) else f"{x:.2f}"
+    return _fmt(x, ".2f")
 
 
 def summary_markdown(run: Run, results: list[TrialResult]) -> str:
@@ -210,11 +214,11 @@ def summary_markdown(run: Run, results: list[TrialResult]) -> str:
     lines = [f"# edgegrasp run `{run.root}`", "", f"grasp success: **{ok}/{n}**", ""]
     if results:
         r0 = results[0]
-        fx = "-" if r0.intrinsics_fx_rel is None else f"{100 * r0.intrinsics_fx_rel:+.3f}"
-        cx = "-" if r0.intrinsics_cx_px is None else f"{r0.intrinsics_cx_px:+.2f}"
+        fx = _fmt(None if r0.intrinsics_fx_rel is None else 100 * r0.intrinsics_fx_rel, "+.3f")
+        cx = _fmt(r0.intrinsics_cx_px, "+.2f")
         lines += [
             f"camera fx error {fx} %, cx {cx} px; "
-            f"hand-eye X_BC {_f2(r0.handeye_rot_deg)} deg / {_f2(r0.handeye_trans_mm)} mm", "",
+            f"hand-eye X_BC {_fmt(r0.handeye_rot_deg, '.3f')} deg / {_f2(r0.handeye_trans_mm)} mm", "",
             "| trial | target | pos err (mm) | yaw err (deg) | success | failure | perceive (ms) | plan (ms) |",
             "| --- | --- | --- | --- | --- | --- | --- | --- |",
         ]  # fmt: skip
