@@ -19,6 +19,8 @@ from edgegrasp.recording.mcap_io import Recorder
 from edgegrasp.records import read_json_file
 
 HANDEYE_FORMAT = 1
+# handeye.json's keys for (X_MC, X_NK) by setup: the camera in its mount, the board in its mount
+POSE_KEYS = {"eye-to-hand": ("X_BC", "X_GK"), "eye-in-hand": ("X_GC", "X_BK")}
 
 
 @dataclass(frozen=True)
@@ -52,7 +54,7 @@ class HandEyeResult:
             raise ValueError(f"hand-eye result {path}: format {d.get('format') if isinstance(d, dict) else None!r} "
                              f"is not supported (this edgegrasp reads {HANDEYE_FORMAT})")  # fmt: skip
         setup = d.get("setup")
-        keys = {"eye-to-hand": ("X_BC", "X_GK"), "eye-in-hand": ("X_GC", "X_BK")}.get(str(setup))
+        keys = POSE_KEYS.get(str(setup))
         if keys is None:
             raise ValueError(f"hand-eye result {path}: unknown setup {setup!r}")
         try:
@@ -67,8 +69,7 @@ class HandEyeResult:
 
 
 def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, object]:
-    eih = rep.setup == "eye-in-hand"
-    hand_key, world_key = ("X_GC", "X_BK") if eih else ("X_BC", "X_GK")
+    hand_key, world_key = POSE_KEYS[rep.setup]
     return {
         "format": HANDEYE_FORMAT,
         "setup": rep.setup,

@@ -120,9 +120,7 @@ class Run(RunDir):
 
     def settings(self) -> RunSettings:
         """The recorded settings (format 1: FORMAT_1_SETTINGS); ValueError naming a bad field."""
-        recorded = self.info.get("settings") or {}
-        if self.info.get("format_version") == 1 or not recorded:
-            recorded = FORMAT_1_SETTINGS if self.info.get("format_version") == 1 else {}
+        recorded = FORMAT_1_SETTINGS if self.info.get("format_version") == 1 else self.info.get("settings") or {}
         try:
             return RunSettings.from_json_dict(recorded)
         except ValueError as exc:
