@@ -312,9 +312,14 @@ def bench_workspace_memory(quick: bool) -> dict[str, object]:
 
 
 def bench_capture(quick: bool) -> dict[str, object]:
-    """Simulated camera and recording: PyBullet TinyRenderer's raw 640x480 frame (baseline) beside our
-    full frame (3x3 supersampling, lens distortion, noise); MCAP write and read (decode) frames/s of
-    RGB + depth; calibration time for 20 views (detection and Zhang's solve separately)."""
+    """Simulated camera and recording. Per frame: PyBullet TinyRenderer's raw 640x480 frame (the
+    baseline) beside our full frame (lens distortion, antialiasing, noise) by both renderers: the
+    "supersampled" one (every pixel 3x3, before issue 16) and the "composite" one (the default).
+    Calibration accuracy against the truth for each renderer on the same 20 seeded views (the
+    composite frames must calibrate as well: fx/fy within 0.1 %, cx/cy within 0.7 px). The capture of
+    20 views rendered serially and on 2 worker processes (the same bytes: checked). MCAP write and read
+    (decode) frames/s of RGB + depth; calibration time (detection and Zhang's solve separately)."""
+    import hashlib
     import tempfile
     from dataclasses import replace
 
@@ -328,32 +333,52 @@ def bench_capture(quick: bool) -> dict[str, object]:
     from edgegrasp.sim.camera import gl_projection_matrix, gl_view_matrix
     from edgegrasp.sim.capture import capture
     from edgegrasp.sim.cell import Cell, add_noise
-    from edgegrasp.stages.calibrate import calibration_images
+    from edgegrasp.stages.calibrate import calibrate_run, calibration_images
 
     n = 5 if quick else 15
-    sc = default_scenario(0, 3)
-    cam = sc.camera
-    with Cell(sc) as cell:
-        view, proj = gl_view_matrix(cam.X_WC), gl_projection_matrix(cam.K, cam.size_px, cam.near_m, cam.far_m)
-        raw, full = [], []
-        for i in range(n):
-            t0 = time.perf_counter()
-            pb.getCameraImage(
-                cam.width_px, cam.height_px, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=cell.client
-            )
-            raw.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            frame = add_noise(cell.render(), sc, np.random.default_rng(i))
-            full.append(time.perf_counter() - t0)
-    res: dict[str, object] = {
-        "frames": n,
-        "tiny_renderer_raw_640x480_ms": 1e3 * float(np.median(raw)),
-        "full_frame_ms": 1e3 * float(np.median(full)),
-        "full_frame_fps": 1 / float(np.median(full)),
-        "supersample": cam.supersample,
-    }
-    m = 20 if quick else 100
+    base = default_scenario(0, 3)
+    cam = base.camera
+    res: dict[str, object] = {"frames": n, "supersample": cam.supersample}
+    per_renderer: dict[str, dict] = {}
+    for renderer in ("supersampled", "composite"):
+        sc = replace(base, camera=replace(cam, renderer=renderer))
+        with Cell(sc) as cell:
+            view, proj = gl_view_matrix(cam.X_WC), gl_projection_matrix(cam.K, cam.size_px, cam.near_m, cam.far_m)
+            raw, full = [], []
+            for i in range(n):  # alternating, so both see the same machine load
+                t0 = time.perf_counter()
+                pb.getCameraImage(
+                    cam.width_px, cam.height_px, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=cell.client
+                )
+                raw.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                frame = add_noise(cell.render(), sc, np.random.default_rng(i))
+                full.append(time.perf_counter() - t0)
+        per_renderer[renderer] = {
+            "tiny_renderer_raw_640x480_ms": 1e3 * float(np.median(raw)),
+            "full_frame_ms": 1e3 * float(np.median(full)),
+            "full_over_raw": float(np.median(full) / np.median(raw)),
+        }
     with tempfile.TemporaryDirectory() as tmp:
+        for renderer, row in per_renderer.items():
+            sc = replace(base, camera=replace(cam, renderer=renderer), calibration_views=20)
+            run = RunDir.create(Path(tmp) / f"calib_{renderer}", sc.to_json_dict())
+            capture(sc, run, scene_frames=0, workers=1)
+            _, errors = calibrate_run(run.root)
+            row["calibration_truth_errors"] = errors
+        timing, digests = {}, {}
+        for workers in (1, 2):
+            sc = replace(base, calibration_views=20)
+            run = RunDir.create(Path(tmp) / f"workers_{workers}", sc.to_json_dict())
+            t0 = time.perf_counter()
+            capture(sc, run, scene_frames=1, workers=workers)
+            timing[workers] = time.perf_counter() - t0
+            digests[workers] = hashlib.sha256(run.path("capture.mcap").read_bytes()).hexdigest()
+        res["capture_21_frames"] = {
+            "serial_s": timing[1], "workers_2_s": timing[2], "speedup": timing[1] / timing[2],
+            "identical_bytes": digests[1] == digests[2],
+        }  # fmt: skip
+        m = 20 if quick else 100
         path = Path(tmp) / "bench.mcap"
         t0 = time.perf_counter()
         with Recorder(path) as rec:
@@ -367,11 +392,8 @@ def bench_capture(quick: bool) -> dict[str, object]:
         res.update(
             mcap_write_fps=m / t_write, mcap_read_decode_fps=k / t_read, mcap_mb_per_frame=path.stat().st_size / m / 1e6
         )
-        views_n = 20
-        run = RunDir.create(Path(tmp) / "run", sc.to_json_dict())
-        capture(replace(sc, calibration_views=views_n), run, scene_frames=0)
-        greys = calibration_images(run)
-        board = BoardSpec.parse(sc.board)
+        greys = calibration_images(RunDir.open(Path(tmp) / "calib_composite"))
+        board = BoardSpec.parse(base.board)
         t0 = time.perf_counter()
         views = [View(name, d) for name, g in greys.items() if (d := detect(g, board)) is not None]
         t_detect = time.perf_counter() - t0
@@ -380,18 +402,35 @@ def bench_capture(quick: bool) -> dict[str, object]:
             t0 = time.perf_counter()
             calibrate(views, board, cam.size_px)
             solves.append(time.perf_counter() - t0)
+    comp, sup = per_renderer["composite"], per_renderer["supersampled"]
+    err = comp["calibration_truth_errors"]
     res.update(
+        renderers=per_renderer,
+        composite_over_supersampled=comp["full_frame_ms"] / sup["full_frame_ms"],
         calibration_views=len(views),
         calibration_detect_s=t_detect,
         calibration_solve_s=float(np.median(solves)),
         calibration_total_s=t_detect + float(np.median(solves)),
-        targets={"calibration_20_views_s_max": 1.0},
+        targets={"calibration_20_views_s_max": 1.0, "full_over_raw_max": 3.0, "f_rel_max": 0.001, "c_px_max": 0.7},
+        meets_targets=bool(
+            comp["full_over_raw"] <= 3.0
+            and max(abs(err["fx_rel"]), abs(err["fy_rel"])) <= 0.001
+            and max(abs(err["cx_px"]), abs(err["cy_px"])) <= 0.7
+        ),
     )
+    for name, row in per_renderer.items():
+        e = row["calibration_truth_errors"]
+        print(
+            f"  capture ({name}): raw TinyRenderer {row['tiny_renderer_raw_640x480_ms']:.0f} ms, full frame "
+            f"{row['full_frame_ms']:.0f} ms ({row['full_over_raw']:.2f}x); calibration fx {100 * e['fx_rel']:+.3f} %, "
+            f"fy {100 * e['fy_rel']:+.3f} %, cx {e['cx_px']:+.2f} px, cy {e['cy_px']:+.2f} px"
+        )
+    c = res["capture_21_frames"]
     print(
-        f"  capture: raw TinyRenderer {res['tiny_renderer_raw_640x480_ms']:.0f} ms, "
-        f"full frame {res['full_frame_ms']:.0f} ms; "
-        f"MCAP write {res['mcap_write_fps']:.0f} fps, read {res['mcap_read_decode_fps']:.0f} fps; "
-        f"calibration of {len(views)} views: detect {t_detect:.2f} s + solve {res['calibration_solve_s']:.2f} s"
+        f"  capture of 21 frames: serial {c['serial_s']:.1f} s, 2 workers {c['workers_2_s']:.1f} s "
+        f"(identical bytes: {c['identical_bytes']}); MCAP write {res['mcap_write_fps']:.0f} fps, read "
+        f"{res['mcap_read_decode_fps']:.0f} fps; calibration of {len(views)} views: detect {t_detect:.2f} s + "
+        f"solve {res['calibration_solve_s']:.2f} s"
     )
     return res
 

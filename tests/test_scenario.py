@@ -21,8 +21,13 @@ def test_a_scenario_round_trips_through_its_file(tmp_path):
     p.write_text(json.dumps(sc.to_json_dict()))
     back = load_scenario(p)
     assert back == sc and back.to_json_dict() == sc.to_json_dict()
-    p.write_text(json.dumps({"format": 1, "seed": 9}))  # partial: the rest takes the defaults
+    p.write_text(json.dumps({"format": 2, "seed": 9}))  # partial: the rest takes the defaults
     assert load_scenario(p) == Scenario(seed=9)
+    p.write_text(json.dumps({"format": 1, "seed": 9}))  # format 1 was rendered before "composite" existed
+    assert load_scenario(p).camera.renderer == "supersampled"
+    p.write_text(json.dumps({"format": 3, "seed": 9}))
+    with pytest.raises(ValueError, match="unknown scenario format 3"):
+        load_scenario(p)
 
 
 def test_validation_names_the_field_and_the_estimate_grows_with_the_camera():

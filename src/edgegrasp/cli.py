@@ -354,7 +354,8 @@ def capture(
             "calibration_frames": s.calibration_frames,
             "scene_frames": s.scene_frames,
             "seconds": s.seconds,
-            "render_s_per_frame": s.render_s_per_frame,
+            "render_workers": s.render_workers,
+            "occluded_views_redrawn": s.occluded_views_redrawn,
         }
     )
 

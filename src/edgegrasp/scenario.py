@@ -19,7 +19,9 @@ import numpy as np
 from edgegrasp.arm.spec import default_arm
 from edgegrasp.frames import inv_X, make_X
 
-SCENARIO_FORMAT = 1
+SCENARIO_FORMAT = 2  # 2: CameraSpec.renderer; a format-1 scenario was rendered "supersampled"
+READABLE_SCENARIO_FORMATS = (1, 2)
+RENDERERS = ("composite", "supersampled")
 
 
 def look_at(eye_W: np.ndarray, target_W: np.ndarray, up_W: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
@@ -49,7 +51,10 @@ class CameraSpec:
     target_W_m: tuple[float, float, float] = (0.27, -0.30, 0.67)
     near_m: float = 0.05
     far_m: float = 4.0
-    supersample: int = 3  # render s x s samples per pixel (odd: depth at the exact pixel centre)
+    supersample: int = 3  # s x s colour samples per pixel (odd: depth at the exact pixel centre)
+    # "composite": 1x render, supersampled windows around the objects, the board's print computed
+    # exactly (sim/cell.py); "supersampled": every pixel rendered s x s (9x the cost at s = 3)
+    renderer: str = "composite"
     colour_noise_std: float = 1.5  # 8-bit levels
     depth_noise_m: tuple[float, float] = (0.0005, 0.0015)  # std = a + b z^2
 
@@ -164,9 +169,12 @@ class Scenario:
         number, got 'abc'``); unknown fields are refused, missing ones take their defaults."""
         if not isinstance(d, dict):
             raise ValueError(f"scenario must be a JSON object, not a {type(d).__name__}")
-        if d.get("format") != SCENARIO_FORMAT:
-            raise ValueError(f"unknown scenario format {d.get('format')!r} (expected {SCENARIO_FORMAT})")
+        fmt = d.get("format")
+        if fmt not in READABLE_SCENARIO_FORMATS:
+            raise ValueError(f"unknown scenario format {fmt!r} (readable: {READABLE_SCENARIO_FORMATS})")
         d = {k: v for k, v in d.items() if k != "format"}
+        if fmt == 1 and isinstance(d.get("camera", {}), dict):  # rendered before "composite" existed
+            d["camera"] = {"renderer": "supersampled", **d.get("camera", {})}
         parts = {}
         for name, cls in (("camera", CameraSpec), ("lighting", Lighting), ("table", TableSpec)):
             if name in d:
@@ -188,7 +196,8 @@ class Scenario:
         calibration view's grey image held for calibration, plus the ~400 MB the libraries take."""
         c = self.camera
         pixels = c.width_px * c.height_px
-        render = pixels * c.supersample**2 * 12 * 2  # PyBullet's buffers and our copy of them
+        samples = c.supersample**2 if c.renderer == "supersampled" else 2  # composite: 1x + object windows
+        render = pixels * samples * 12 * 2  # PyBullet's buffers and our copy of them
         frame = pixels * (3 + 4) * 6
         views = pixels * max(self.calibration_views, self.handeye_views)
         return int(render + frame + views + 400e6)
@@ -210,6 +219,7 @@ class Scenario:
             (1 <= c.supersample <= MAX_SUPERSAMPLE and c.supersample % 2 == 1,
              f"camera supersample must be an odd integer within 1 .. {MAX_SUPERSAMPLE} (render cost grows with "
              "its square)"),
+            (c.renderer in RENDERERS, f"camera renderer must be one of {', '.join(RENDERERS)}, got {c.renderer!r}"),
             (0 < c.near_m < c.far_m <= 100, "camera near/far clip planes must satisfy 0 < near < far <= 100 m"),
             (math.dist(c.eye_W_m, c.target_W_m) > 0.01, "camera eye and target must be at least 1 cm apart"),
             (min(c.colour_noise_std, *c.depth_noise_m) >= 0, "camera noise levels must be non-negative"),

@@ -6,10 +6,11 @@ frame Cgl looks down -z with y up: X_WCgl = X_WC @ diag(1, -1, -1, 1). Normalise
 left edge of pixel 0, so pixel centre u sits at x_ndc = 2 (u + 0.5) / W - 1 (and v at
 y_ndc = 1 - 2 (v + 0.5) / H, image rows top-down). PyBullet takes matrices column-major.
 
-Distortion: PyBullet renders an ideal pinhole image (with a margin, so every distorted pixel has a source);
-each output pixel p is mapped to its undistorted position K * undistort(p) and sampled there (bilinear for
-colour, nearest for depth and segmentation). Colour is rendered with s x s supersampling and box-filtered,
-so edges are antialiased like a real sensor's.
+Distortion: PyBullet renders an ideal pinhole image, the canvas (with a margin, so every distorted pixel
+has a source); each output pixel p is mapped to its undistorted position K * undistort(p) and sampled there
+(bilinear for colour, nearest for depth and segmentation). Colour is antialiased like a real sensor's:
+s x s samples per canvas pixel, box-filtered, either rendered whole ("supersampled") or only where they
+matter (sim/cell.py's "composite": windows around the objects, the board's print computed exactly).
 """
 
 from __future__ import annotations
@@ -63,6 +64,14 @@ def gl_projection_matrix(
     return [float(v) for v in P.T.ravel()]
 
 
+def crop_K(K: np.ndarray, u0_px: float, v0_px: float) -> np.ndarray:
+    """Intrinsics of the window of an image that starts at pixel (u0, v0): the principal point moves."""
+    Kw = np.array(K, float)
+    Kw[0, 2] -= u0_px
+    Kw[1, 2] -= v0_px
+    return Kw
+
+
 def depth_from_zbuffer(zbuf: np.ndarray, near_m: float, far_m: float) -> np.ndarray:
     """OpenGL depth buffer in [0, 1] -> depth along the optical axis z_C in metres (float32)."""
     z = np.asarray(zbuf, dtype=np.float64)
@@ -73,8 +82,9 @@ def depth_from_zbuffer(zbuf: np.ndarray, near_m: float, far_m: float) -> np.ndar
 class LensModel:
     """How to render one distorted camera: the pinhole canvas and the remap from it.
 
-    K_render / size_render: the supersampled pinhole canvas PyBullet draws (margin m px on every side
-    at 1x); map_x / map_y: for each output pixel, where to sample the 1x canvas.
+    K_canvas / size_canvas_px: the pinhole canvas at 1x (margin m px on every side); K_render /
+    size_render_px: the same canvas supersampled s x s (canvas pixel i covers samples [s i, s i + s));
+    map_x / map_y: for each output pixel, where to sample the 1x canvas.
     """
 
     K: np.ndarray
@@ -82,6 +92,8 @@ class LensModel:
     size_px: tuple[int, int]
     supersample: int
     margin_px: int
+    K_canvas: np.ndarray
+    size_canvas_px: tuple[int, int]
     K_render: np.ndarray
     size_render_px: tuple[int, int]
     map_x: np.ndarray
@@ -114,6 +126,8 @@ def lens_model(K: np.ndarray, dist: np.ndarray, size_px: tuple[int, int], supers
         size_px=(W, H),
         supersample=s,
         margin_px=margin,
+        K_canvas=K1,
+        size_canvas_px=(Wc, Hc),
         K_render=Ks,
         size_render_px=(Wc * s, Hc * s),
         map_x=(ideal[..., 0] + margin).astype(np.float32),
@@ -121,19 +135,30 @@ def lens_model(K: np.ndarray, dist: np.ndarray, size_px: tuple[int, int], supers
     )
 
 
-def distort(
+def box_filter(s: int, rgb_s: np.ndarray) -> np.ndarray:
+    """Colour rendered s x s per pixel (H s, W s, 3) -> (H, W, 3): the mean of each pixel's samples."""
+    if s == 1:
+        return rgb_s
+    h, w = rgb_s.shape[0] // s, rgb_s.shape[1] // s
+    return cv2.resize(rgb_s, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def canvas_from_supersampled(
     lens: LensModel, rgb_render: np.ndarray, depth_render_m: np.ndarray, seg_render: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Supersampled pinhole renders -> the camera's distorted colour (uint8), depth (m), segmentation."""
-    s = lens.supersample
-    Wc, Hc = lens.size_render_px[0] // s, lens.size_render_px[1] // s
-    colour = cv2.resize(rgb_render, (Wc, Hc), interpolation=cv2.INTER_AREA) if s > 1 else rgb_render
-    c = s // 2
-    depth = depth_render_m[c::s, c::s] if s > 1 else depth_render_m  # the sample at each pixel centre (s odd)
-    seg = seg_render[c::s, c::s] if s > 1 else seg_render
-    rgb = cv2.remap(colour, lens.map_x, lens.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    d = cv2.remap(depth, lens.map_x, lens.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-    sg = cv2.remap(seg.astype(np.float32), lens.map_x, lens.map_y, cv2.INTER_NEAREST).astype(np.int32)
+    """A whole supersampled render -> the 1x canvas: box-filtered colour; depth and segmentation of the
+    sample at each pixel's centre (s odd)."""
+    s, c = lens.supersample, lens.supersample // 2
+    return box_filter(s, rgb_render), depth_render_m[c::s, c::s], seg_render[c::s, c::s]
+
+
+def distort(
+    lens: LensModel, rgb_canvas: np.ndarray, depth_canvas_m: np.ndarray, seg_canvas: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 1x pinhole canvas -> the camera's distorted colour (uint8), depth (m), segmentation."""
+    rgb = cv2.remap(rgb_canvas, lens.map_x, lens.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    d = cv2.remap(depth_canvas_m, lens.map_x, lens.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    sg = cv2.remap(seg_canvas.astype(np.float32), lens.map_x, lens.map_y, cv2.INTER_NEAREST).astype(np.int32)
     return rgb, d, sg
 
 

@@ -17,6 +17,7 @@ import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +32,8 @@ from edgegrasp.recording.mcap_io import Recorder, pose_msg
 from edgegrasp.robot.interface import JointState
 from edgegrasp.scenario import Scenario
 from edgegrasp.sim.camera import project
-from edgegrasp.sim.cell import Cell, Frame, add_noise, board_extent_m
+from edgegrasp.sim.cell import Cell, Frame, add_noise, board_extent_m, object_pose_W
+from edgegrasp.sim.views import Renderer, View, render_workers
 
 FRAME_PERIOD_NS = 100_000_000  # frames are stamped 0.1 s apart
 FRAME_SCHEMA = {
@@ -91,29 +93,7 @@ def candidate_board_poses(
             yield X_WK
 
 
-def corners_visible(cell: Cell, X_WK: np.ndarray, seg: np.ndarray | None = None, min_fraction: float = 0.995) -> bool:
-    """Nothing in front of the board (arm, fingers, torso, objects): every corner's pixel, and nearly
-    every pixel inside the corners' outline, shows the board. ``seg``: a distorted frame's segmentation;
-    None renders the fast pinhole segmentation (and projects without the lens)."""
-    import cv2
-
-    cam = cell.scenario.camera
-    obj = cell.board_spec.object_points().astype(float)
-    dist = np.array(cam.dist) if seg is not None else np.zeros(5)
-    if seg is None:
-        seg = cell.pinhole_segmentation()
-    uv = project(cam.K, dist, cell.X_CW, (X_WK[:3, :3] @ obj.T).T + X_WK[:3, 3])
-    iu, iv = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-    if not np.all(seg[iv, iu] == cell.board):
-        return False
-    mask = np.zeros(seg.shape, np.uint8)
-    cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
-    inside = mask.astype(bool)
-    return bool((seg[inside] == cell.board).mean() >= min_fraction)
-
-
-def _scene_entities(cell: Cell, t_ns: int, X_WK: np.ndarray | None) -> list[fm.SceneEntity]:
-    sc = cell.scenario
+def _scene_entities(sc: Scenario, t_ns: int, X_WK: np.ndarray | None) -> list[fm.SceneEntity]:
     ts = fm.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
     t = sc.table
     centre_B = np.array([t.centre_xy_B_m[0], t.centre_xy_B_m[1], t.top_z_B_m - t.thickness_m / 2])
@@ -128,7 +108,7 @@ def _scene_entities(cell: Cell, t_ns: int, X_WK: np.ndarray | None) -> list[fm.S
             id="table",
             cubes=[
                 fm.CubePrimitive(
-                    pose=pose_msg(cell.X_WB @ make_X(np.eye(3), centre_B)),
+                    pose=pose_msg(sc.X_WB @ make_X(np.eye(3), centre_B)),
                     size=fm.Vector3(x=t.size_xy_m[0], y=t.size_xy_m[1], z=t.thickness_m),
                     color=colour(t.rgba),
                 )
@@ -137,7 +117,7 @@ def _scene_entities(cell: Cell, t_ns: int, X_WK: np.ndarray | None) -> list[fm.S
     ]
     for o in sc.objects:
         size = fm.Vector3(x=o.size_m[0], y=o.size_m[1], z=o.size_m[2])
-        pose = pose_msg(cell.object_pose_W(o))
+        pose = pose_msg(object_pose_W(sc, o))
         if o.kind == "box":
             ents.append(
                 fm.SceneEntity(
@@ -151,8 +131,7 @@ def _scene_entities(cell: Cell, t_ns: int, X_WK: np.ndarray | None) -> list[fm.S
             cyl = fm.CylinderPrimitive(pose=pose, size=size, bottom_scale=1.0, top_scale=1.0, color=colour(o.rgba))
             ents.append(fm.SceneEntity(timestamp=ts, frame_id="world", id=o.name, cylinders=[cyl]))
     if X_WK is not None:
-        b = cell.board_spec
-        x0, x1, y0, y1 = board_extent_m(b, sc.board_margin_m)
+        x0, x1, y0, y1 = board_extent_m(BoardSpec.parse(sc.board), sc.board_margin_m)
         X_board_centre = X_WK @ make_X(np.eye(3), np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.001]))
         cube = fm.CubePrimitive(
             pose=pose_msg(X_board_centre),
@@ -170,38 +149,34 @@ class CaptureSummary:
     scene_frames: int
     occluded_views_redrawn: int
     seconds: float
-    render_s_per_frame: float
+    render_workers: int
 
 
-def capture(scenario: Scenario, run: RunDir, scene_frames: int = 1) -> CaptureSummary:
-    """Render the calibration views and scene frames into ``run/capture.mcap``; register the stage."""
+def capture(scenario: Scenario, run: RunDir, scene_frames: int = 1, workers: int | None = None) -> CaptureSummary:
+    """Render the calibration views and scene frames into ``run/capture.mcap``; register the stage.
+    workers: rendering processes (None: sim/views.py's render_workers); the file is the same for any."""
     t0 = time.perf_counter()
     candidates = candidate_board_poses(scenario, streams.CAPTURE_BOARD_POSES.rng(scenario.seed))
-    render_s, renders, occluded = 0.0, 0, 0
+    n_workers = render_workers(scenario.calibration_views + scene_frames) if workers is None else workers
     cam = scenario.camera
-    with Cell(scenario) as cell, Recorder(run.path("capture.mcap")) as rec:
+    objects = [
+        {"name": o.name, "kind": o.kind, "size_m": list(o.size_m), "X_WO": object_pose_W(scenario, o).tolist()}
+        for o in scenario.objects
+    ]
+    right, left = default_arm("right"), default_arm("left")
+    with Renderer(scenario, n_workers) as renderer, Recorder(run.path("capture.mcap")) as rec:
         rec.record(
             "/meta/scenario",
             scenario.to_json_dict(),
             0,
             {"title": "edgegrasp.Scenario", "type": "object", "description": "the run's Scenario"},
         )
-        right, left = default_arm("right"), default_arm("left")
-        kinds = ["calibration"] * scenario.calibration_views + ["scene"] * scene_frames
-        for i, kind in enumerate(kinds):
+        frames = chain(
+            ((v, f, "calibration") for v, f in renderer.first(map(View, candidates), scenario.calibration_views)),
+            ((v, f, "scene") for v, f in renderer.first([View(None)] * scene_frames, scene_frames)),
+        )
+        for i, (view, clean, kind) in enumerate(frames):
             t_ns = i * FRAME_PERIOD_NS
-            X_WK = None
-            while True:
-                if kind == "calibration":
-                    X_WK = next(candidates)
-                cell.set_board(X_WK)
-                if X_WK is None or corners_visible(cell, X_WK):  # fast pinhole check first
-                    break
-                occluded += 1  # the robot or an object hides part of the board: draw another pose
-            t1 = time.perf_counter()
-            clean = cell.render()
-            render_s += time.perf_counter() - t1
-            renders += 1
             frame = add_noise(clean, scenario, streams.CAPTURE_NOISE.rng(scenario.seed, i))
             rec.transform("world", "torso", scenario.X_WT, t_ns)
             rec.transform("torso", "right_base", right.X_TB, t_ns)
@@ -211,22 +186,14 @@ def capture(scenario: Scenario, run: RunDir, scene_frames: int = 1) -> CaptureSu
             rec.camera_calibration("/sim/camera/calibration", cam.K, np.array(cam.dist), cam.size_px, "camera", t_ns)
             rec.image_rgb("/camera/image", frame.rgb, "camera", t_ns)
             rec.image_depth("/camera/depth", frame.depth_m, "camera", t_ns)
-            rec.scene("/scene", _scene_entities(cell, t_ns, X_WK), t_ns)
-            objects = [
-                {"name": o.name, "kind": o.kind, "size_m": list(o.size_m), "X_WO": cell.object_pose_W(o).tolist()}
-                for o in scenario.objects
-            ]
-            rec.record(
-                "/capture/frame",
-                {"index": i, "kind": kind, "X_WK": None if X_WK is None else X_WK.tolist(), "objects": objects},
-                t_ns,
-                FRAME_SCHEMA,
-            )
+            rec.scene("/scene", _scene_entities(scenario, t_ns, view.X_WK), t_ns)
+            X_WK = None if view.X_WK is None else view.X_WK.tolist()
+            record = {"index": i, "kind": kind, "X_WK": X_WK, "objects": objects}
+            rec.record("/capture/frame", record, t_ns, FRAME_SCHEMA)
         path = rec.close()
+        occluded = renderer.hidden
     run.register("capture", [path])
-    return CaptureSummary(
-        path, scenario.calibration_views, scene_frames, occluded, time.perf_counter() - t0, render_s / max(renders, 1)
-    )
+    return CaptureSummary(path, scenario.calibration_views, scene_frames, occluded, time.perf_counter() - t0, n_workers)
 
 
 JOINT_STATE_SCHEMA = {

@@ -3,6 +3,16 @@ calibration board, and the fixed RGB-D camera with its real lens (sim/camera.py)
 
 Everything comes from one Scenario. PyBullet's conventions (quaternions xyzw, column-major matrices)
 stay in frames.py and sim/camera.py.
+
+Rendering (camera.renderer). "supersampled": TinyRenderer draws the whole canvas s x s per pixel (9x the
+pixels at s = 3). "composite" (default, ~1/4 of the cost): TinyRenderer draws the canvas once at 1x (depth
+and segmentation are the same pixel-centre samples either way), then
+- windows around each object are drawn s x s without shadows and box-filtered into it (their edges
+  antialiased), times the canvas's shadow at each pixel centre;
+- the board is drawn plain white, so its canvas pixels hold the shading g (TinyRenderer's colour is
+  albedo x (ambient + shadow (diffuse + specular)) x light, clipped at 255); each board pixel's colour
+  is g times the print's mean albedo over s x s sub-pixel rays intersected with the board plane: the
+  print is sampled exactly (a chessboard's squares analytically), not through a texture lookup.
 """
 
 from __future__ import annotations
@@ -20,9 +30,12 @@ from edgegrasp.arm.spec import default_arm
 from edgegrasp.arm.urdf import torso_urdf, write_urdf
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.frames import X_from_pybullet, X_to_pybullet, inv_X, make_X, rot_z
-from edgegrasp.scenario import Scenario
+from edgegrasp.scenario import ObjectSpec, Scenario
 from edgegrasp.sim.camera import (
     LensModel,
+    box_filter,
+    canvas_from_supersampled,
+    crop_K,
     depth_from_zbuffer,
     distort,
     gl_projection_matrix,
@@ -79,6 +92,28 @@ def board_texture(board: BoardSpec, margin_m: float) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
 
 
+def board_albedo(board: BoardSpec, margin_m: float, x_K_m: np.ndarray, y_K_m: np.ndarray,
+                 texture: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """The print's reflectance in [0, 1] at board-plane points (x_K, y_K) (m, any shape, same shape out):
+    a chessboard's squares exactly; a ChArUco board by bilinear lookup in ``texture`` (board_texture's
+    image, made when None); white beyond the print (the board's margin)."""
+    x0, _, y0, _ = board_extent_m(board, margin_m)
+    if board.kind == "chessboard":
+        sq = board.square_m
+        ix, iy = np.floor(x_K_m / sq + 1), np.floor(y_K_m / sq + 1)
+        inside = (x_K_m >= -sq) & (x_K_m < board.cols * sq) & (y_K_m >= -sq) & (y_K_m < board.rows * sq)
+        return np.where(inside & ((ix + iy) % 2 == 0), 0.0, 1.0)
+    tex = (texture if texture is not None else board_texture(board, margin_m))[..., 0].astype(np.float32) / 255
+    ppm = TEXTURE_PX_PER_SQUARE / board.square_m
+    col = np.clip((x_K_m - x0) * ppm - 0.5, 0, tex.shape[1] - 1.001)
+    row = np.clip((y_K_m - y0) * ppm - 0.5, 0, tex.shape[0] - 1.001)
+    c0, r0 = np.floor(col).astype(int), np.floor(row).astype(int)
+    fc, fr = col - c0, row - r0
+    top = tex[r0, c0] * (1 - fc) + tex[r0, c0 + 1] * fc
+    bottom = tex[r0 + 1, c0] * (1 - fc) + tex[r0 + 1, c0 + 1] * fc
+    return top * (1 - fr) + bottom * fr
+
+
 def _write_board_mesh(path: Path, extent: tuple[float, float, float, float]) -> None:
     """A quad in the board's z = 0 plane, facing -z_K (towards a camera that sees the board's front),
     texture v running with y_K (rows top-down)."""
@@ -90,6 +125,12 @@ def _write_board_mesh(path: Path, extent: tuple[float, float, float, float]) -> 
         "f 1/1/1 3/3/1 2/2/1\nf 1/1/1 4/4/1 3/3/1\n"
     )
     path.write_text(text)
+
+
+def object_pose_W(scenario: Scenario, o: ObjectSpec) -> np.ndarray:
+    """X_WO (4, 4) of an ObjectSpec of the scenario, resting on its table (O at the object's centre)."""
+    z = scenario.table.top_z_B_m + o.size_m[2] / 2
+    return scenario.X_WB @ make_X(rot_z(o.yaw_rad), np.array([o.xy_B_m[0], o.xy_B_m[1], z]))
 
 
 class Cell:
@@ -119,22 +160,17 @@ class Cell:
         self.board_spec = BoardSpec.parse(scenario.board)
         extent = board_extent_m(self.board_spec, scenario.board_margin_m)
         tex_path = tmp / "board.png"
-        cv2.imwrite(
-            str(tex_path), cv2.cvtColor(board_texture(self.board_spec, scenario.board_margin_m), cv2.COLOR_RGB2BGR)
-        )
+        self._board_texture = board_texture(self.board_spec, scenario.board_margin_m)
+        cv2.imwrite(str(tex_path), cv2.cvtColor(self._board_texture, cv2.COLOR_RGB2BGR))
         _write_board_mesh(tmp / "board.obj", extent)
         vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(tmp / "board.obj"), physicsClientId=c)
         self.board = pb.createMultiBody(0, -1, vis, basePosition=[0, 0, -10], physicsClientId=c)
-        pb.changeVisualShape(
-            self.board,
-            -1,
-            textureUniqueId=pb.loadTexture(str(tex_path), physicsClientId=c),
-            rgbaColor=[1, 1, 1, 1],
-            physicsClientId=c,
-        )
+        self.X_WK: np.ndarray | None = None
         cam = scenario.camera
+        # composite: the board stays plain white (its print is computed exactly at render time)
+        texture = pb.loadTexture(str(tex_path), physicsClientId=c) if cam.renderer == "supersampled" else -1
+        pb.changeVisualShape(self.board, -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
         self._view = gl_view_matrix(cam.X_WC)
-        self._proj_pinhole = gl_projection_matrix(cam.K, cam.size_px, cam.near_m, cam.far_m)
 
     @functools.cached_property
     def lens(self) -> LensModel:
@@ -143,19 +179,97 @@ class Cell:
         cam = self.scenario.camera
         return lens_model(cam.K, np.array(cam.dist), cam.size_px, cam.supersample)
 
-    @functools.cached_property
-    def _proj(self) -> list[float]:
-        cam = self.scenario.camera
-        return gl_projection_matrix(self.lens.K_render, self.lens.size_render_px, cam.near_m, cam.far_m)  # type: ignore[no-any-return]
-
-    def pinhole_segmentation(self) -> np.ndarray:
-        """Fast (H, W) body-id image through the ideal pinhole K (no lens, no supersampling): for
-        visibility checks before the full render."""
-        w, h = self.scenario.camera.size_px
-        *_, seg = pb.getCameraImage(
-            w, h, self._view, self._proj_pinhole, renderer=pb.ER_TINY_RENDERER, physicsClientId=self.client
+    def _draw(self, size_px: tuple[int, int], K: np.ndarray, lit: bool = True,
+              shadows: bool = True) -> tuple[np.ndarray, ...]:  # fmt: skip
+        """TinyRenderer's (rgb uint8 (h, w, 3), depth m (h, w), segmentation (h, w)) through pinhole K
+        (OpenCV pixels, module doc of sim/camera.py), with the scenario's lights (lit) or without, its
+        shadows or none (TinyRenderer's shadow map has the image's resolution: a small window's is
+        too coarse to use)."""
+        cam, light = self.scenario.camera, self.scenario.lighting
+        w, h = size_px
+        lights = dict(
+            lightDirection=list(light.direction_W), lightColor=list(light.colour), lightDistance=3.0,
+            shadow=int(light.shadows and shadows), lightAmbientCoeff=light.ambient, lightDiffuseCoeff=light.diffuse,
+            lightSpecularCoeff=light.specular,
+        ) if lit else {}  # fmt: skip
+        proj = gl_projection_matrix(K, size_px, cam.near_m, cam.far_m)
+        _, _, rgba, zbuf, seg = pb.getCameraImage(
+            w, h, self._view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=self.client, **lights
         )
-        return np.reshape(np.asarray(seg), (h, w))
+        rgb = np.reshape(np.asarray(rgba, np.uint8), (h, w, 4))[..., :3]
+        depth = depth_from_zbuffer(np.reshape(zbuf, (h, w)), cam.near_m, cam.far_m)
+        return rgb, depth, np.reshape(np.asarray(seg), (h, w))
+
+    def pinhole_segmentation(self, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """Fast (H, W) body-id image through the ideal pinhole K (no lens, no supersampling, no lights): for
+        visibility checks before the full render. window (u0, v0, w, h) px: only that part of the image
+        (the same pixels as the whole image's), at a fraction of the cost."""
+        cam = self.scenario.camera
+        u0, v0, w, h = window if window is not None else (0, 0, *cam.size_px)
+        return self._draw((w, h), crop_K(cam.K, u0, v0), lit=False)[2]
+
+    def _object_windows(self, seg: np.ndarray, pad_px: int = 2) -> list[tuple[int, int, int, int]]:
+        """(u0, v0, w, h) canvas windows around each object's pixels (padded), clipped to the canvas."""
+        H, W = seg.shape
+        out = []
+        for body in self.objects.values():
+            vs, us = np.nonzero(seg == body)
+            if len(us):
+                u0, v0 = max(int(us.min()) - pad_px, 0), max(int(vs.min()) - pad_px, 0)
+                u1, v1 = min(int(us.max()) + pad_px + 1, W), min(int(vs.max()) + pad_px + 1, H)
+                out.append((u0, v0, u1 - u0, v1 - v0))
+        return out
+
+    def _board_rays_K(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where canvas rays through pixel positions (u, v) (any shape) meet the board plane z_K = 0:
+        (x_K, y_K) in metres."""
+        K = self.lens.K_canvas
+        X_KC = inv_X(self.X_WK) @ self.scenario.camera.X_WC  # type: ignore[arg-type]
+        R, t = X_KC[:3, :3], X_KC[:3, 3]  # a ray d = (x, y, 1) in C is t + lam R d in K
+        x, y = (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
+        lam = -t[2] / (R[2, 0] * x + R[2, 1] * y + R[2, 2])
+        return t[0] + lam * (R[0, 0] * x + R[0, 1] * y + R[0, 2]), t[1] + lam * (R[1, 0] * x + R[1, 1] * y + R[1, 2])
+
+    def _board_albedo(self, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mask (H, W) bool, albedo (n,) in [0, 1]): the canvas pixels showing the board and the print's
+        mean reflectance over s x s sub-pixel rays per pixel. Pixels whose 3 x 3 neighbourhood has one
+        albedo at its centres are uniform and take their centre's (the print's features span pixels)."""
+        mask = seg == self.board
+        if self.X_WK is None or not mask.any():
+            return mask, np.zeros(0)
+        s, margin = self.lens.supersample, self.scenario.board_margin_m
+        vs, us = np.nonzero(mask)
+        image = np.zeros(mask.shape, np.float32)
+        image[vs, us] = board_albedo(self.board_spec, margin, *self._board_rays_K(us, vs), self._board_texture)
+        kernel = np.ones((3, 3), np.uint8)
+        edge = (cv2.dilate(image, kernel) != cv2.erode(image, kernel)) & mask
+        ve, ue = np.nonzero(edge)
+        off = (np.arange(s) + 0.5) / s - 0.5
+        ou, ov = (a.ravel() for a in np.meshgrid(off, off))
+        x_K, y_K = self._board_rays_K(ue[:, None] + ou[None, :], ve[:, None] + ov[None, :])
+        image[ve, ue] = board_albedo(self.board_spec, margin, x_K, y_K, self._board_texture).mean(axis=1)
+        return mask, image[vs, us]
+
+    def _render_composite(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The 1x canvas (module doc): rgb, depth, segmentation."""
+        L, s = self.lens, self.lens.supersample
+        rgb, depth, seg = self._draw(L.size_canvas_px, L.K_canvas)
+        rgb = rgb.copy()
+        c = s // 2
+        for u0, v0, w, h in self._object_windows(seg):
+            rgb_s = self._draw((w * s, h * s), crop_K(L.K_render, u0 * s, v0 * s), shadows=False)[0]
+            # the canvas's shadows, carried over as the ratio of the canvas pixel to the same ray
+            # without shadow (the window's centre sample of that pixel): exact where a pixel is lit
+            # or shadowed throughout
+            patch = rgb[v0 : v0 + h, u0 : u0 + w].astype(np.float32)
+            centre = rgb_s[c::s, c::s].astype(np.float32)
+            shade = np.divide(patch, centre, out=np.ones_like(patch), where=centre > 0)
+            filtered = box_filter(s, rgb_s).astype(np.float32) * shade
+            rgb[v0 : v0 + h, u0 : u0 + w] = np.clip(np.round(filtered), 0, 255).astype(np.uint8)
+        mask, albedo = self._board_albedo(seg)
+        if len(albedo):
+            rgb[mask] = np.round(rgb[mask].astype(np.float32) * albedo[:, None].astype(np.float32)).astype(np.uint8)
+        return rgb, depth, seg
 
     def __enter__(self) -> Cell:
         return self
@@ -176,10 +290,9 @@ class Cell:
         pos, quat = X_to_pybullet(X_W)
         return pb.createMultiBody(0.0, col, vis, pos, quat, physicsClientId=c)
 
-    def object_pose_W(self, o) -> np.ndarray:  # type: ignore[no-untyped-def]
+    def object_pose_W(self, o: ObjectSpec) -> np.ndarray:
         """X_WO of an ObjectSpec resting on the table (O at the object's centre)."""
-        z = self.scenario.table.top_z_B_m + o.size_m[2] / 2
-        return self.X_WB @ make_X(rot_z(o.yaw_rad), np.array([o.xy_B_m[0], o.xy_B_m[1], z]))
+        return object_pose_W(self.scenario, o)
 
     def add_object(self, o) -> int:  # type: ignore[no-untyped-def]
         """Add an ObjectSpec resting on the table (0.1 kg)."""
@@ -241,26 +354,22 @@ class Cell:
 
     def set_board(self, X_WK: np.ndarray | None) -> None:
         """Place the board (frame K) in the world, or hide it (None)."""
+        self.X_WK = None if X_WK is None else np.array(X_WK, float)
         X = X_WK if X_WK is not None else make_X(np.eye(3), np.array([0.0, 0.0, -10.0]))
         pos, quat = X_to_pybullet(X)
         pb.resetBasePositionAndOrientation(self.board, pos, quat, physicsClientId=self.client)
 
     def render(self) -> Frame:
-        """The camera's frame (distorted, antialiased), without noise."""
+        """The camera's frame (distorted, antialiased; camera.renderer, module doc), without noise."""
         cam, light = self.scenario.camera, self.scenario.lighting
-        w, h = self.lens.size_render_px
-        _, _, rgba, zbuf, seg = pb.getCameraImage(
-            w, h, self._view, self._proj, lightDirection=list(light.direction_W), lightColor=list(light.colour),
-            lightDistance=3.0, shadow=int(light.shadows), lightAmbientCoeff=light.ambient,
-            lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular, renderer=pb.ER_TINY_RENDERER,
-            physicsClientId=self.client,
-        )  # fmt: skip
-        rgb = np.reshape(np.asarray(rgba, np.uint8), (h, w, 4))[..., :3]
+        if cam.renderer == "supersampled":
+            L = self.lens
+            rgb, depth, seg = canvas_from_supersampled(L, *self._draw(L.size_render_px, L.K_render))
+        else:
+            rgb, depth, seg = self._render_composite()
         if light.intensity != 1.0:
             rgb = np.clip(rgb.astype(np.float32) * light.intensity, 0, 255).astype(np.uint8)
-        depth = depth_from_zbuffer(np.reshape(zbuf, (h, w)), cam.near_m, cam.far_m)
-        rgb_d, depth_d, seg_d = distort(self.lens, rgb, depth, np.reshape(np.asarray(seg), (h, w)))
-        return Frame(rgb_d, depth_d, seg_d)
+        return Frame(*distort(self.lens, rgb, depth, seg))
 
     @property
     def X_CW(self) -> np.ndarray:

@@ -2,8 +2,9 @@
 
 Configurations are drawn uniformly within the joint limits (rng([seed, 3])) and kept when the board
 faces the camera (within 50 deg), sits 0.35 m or more in front of it, projects inside the image, and
-no part of the robot hides a corner (checked on the rendered segmentation). Every kept configuration
-is reachable by construction; the relative rotations' axis spread is reported by the solver.
+no part of the robot hides a corner (sim/views.py's corners_visible). Every kept configuration is
+reachable by construction; the relative rotations' axis spread is reported by the solver. The views
+render in worker processes when cores are free (sim/views.py: the same file either way).
 
 Writes ``handeye_capture.mcap``: /camera/image, /robot/joint_state (JSON: q_rad, X_BG from FK),
 /capture/frame (JSON: truth X_WK), /tf; registers stage "handeye_capture".
@@ -12,19 +13,23 @@ Writes ``handeye_capture.mcap``: /camera/image, /robot/joint_state (JSON: q_rad,
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 
 from edgegrasp import streams
 from edgegrasp.arm.kinematics import fk_X_BG
+from edgegrasp.arm.model import ArmModel
 from edgegrasp.arm.spec import default_arm
+from edgegrasp.camera.board import BoardSpec
 from edgegrasp.frames import inv_X
 from edgegrasp.recording.layout import RunDir
 from edgegrasp.recording.mcap_io import Recorder
 from edgegrasp.scenario import Scenario
 from edgegrasp.sim.camera import project
-from edgegrasp.sim.capture import FRAME_PERIOD_NS, corners_visible
-from edgegrasp.sim.cell import Cell, add_noise
+from edgegrasp.sim.capture import FRAME_PERIOD_NS
+from edgegrasp.sim.cell import add_noise
+from edgegrasp.sim.views import Renderer, View, render_workers
 
 JOINT_SCHEMA = {
     "title": "edgegrasp.JointState",
@@ -33,19 +38,20 @@ JOINT_SCHEMA = {
 }
 
 
-def handeye_configurations(scenario: Scenario, rng: np.random.Generator, max_tries: int = 200_000):  # type: ignore[no-untyped-def]
-    """Yield joint configurations (6,) whose board pose passes the geometric checks."""
+def handeye_configurations(
+    scenario: Scenario, rng: np.random.Generator, max_tries: int = 200_000
+) -> Iterator[np.ndarray]:
+    """Yield joint configurations (6,) rad whose board pose passes the geometric checks (module doc)."""
     spec = default_arm("right")
+    arm = ArmModel(spec)  # Pinocchio's FK: ~100x faster than the PoE per call, for the screening only
     cam = scenario.camera
     X_CB = inv_X(scenario.X_BC)
     X_GK = scenario.X_GK
-    from edgegrasp.camera.board import BoardSpec
-
     obj = BoardSpec.parse(scenario.board).object_points().astype(float)
     W, H = cam.size_px
     for _ in range(max_tries):
         q = rng.uniform(spec.lower_rad, spec.upper_rad)
-        X_CK = X_CB @ fk_X_BG(spec, q) @ X_GK
+        X_CK = X_CB @ arm.fk(q) @ X_GK
         if X_CK[2, 2] < math.cos(math.radians(50)) or X_CK[2, 3] < 0.35:
             continue
         uv = project(cam.K, np.array(cam.dist), X_CK, obj)
@@ -53,32 +59,27 @@ def handeye_configurations(scenario: Scenario, rng: np.random.Generator, max_tri
             yield q
 
 
-def capture_handeye(scenario: Scenario, run: RunDir) -> int:
-    """Render scenario.handeye_views views; returns how many candidates the robot occluded."""
+def capture_handeye(scenario: Scenario, run: RunDir, workers: int | None = None) -> int:
+    """Render scenario.handeye_views views; returns how many candidates the robot occluded.
+    workers: rendering processes (None: sim/views.py's render_workers)."""
     spec = default_arm("right")
     configs = handeye_configurations(scenario, streams.HANDEYE_CONFIGURATIONS.rng(scenario.seed))
-    occluded = 0
-    with Cell(scenario) as cell, Recorder(run.path("handeye_capture.mcap")) as rec:
-        for i in range(scenario.handeye_views):
+    X_WB = scenario.X_WB
+    views = (View(X_WB @ fk_X_BG(spec, q) @ scenario.X_GK, q) for q in configs)
+    n_workers = render_workers(scenario.handeye_views) if workers is None else workers
+    with Renderer(scenario, n_workers) as renderer, Recorder(run.path("handeye_capture.mcap")) as rec:
+        for i, (view, clean) in enumerate(renderer.first(views, scenario.handeye_views)):
             t = i * FRAME_PERIOD_NS
-            while True:
-                q = next(configs)
-                X_BG = fk_X_BG(spec, q)
-                X_WK = cell.X_WB @ X_BG @ scenario.X_GK
-                cell.set_arm("right", q)
-                cell.set_board(X_WK)
-                if corners_visible(cell, X_WK):
-                    break
-                occluded += 1
-            clean = cell.render()
+            q, X_WK = view.q_right_rad, view.X_WK
+            assert q is not None and X_WK is not None
             frame = add_noise(clean, scenario, streams.HANDEYE_NOISE.rng(scenario.seed, i))
             rec.image_rgb("/camera/image", frame.rgb, "camera", t)
-            rec.record(
-                "/robot/joint_state", {"arm": "right", "q_rad": q.tolist(), "X_BG": X_BG.tolist()}, t, JOINT_SCHEMA
-            )
+            state = {"arm": "right", "q_rad": q.tolist(), "X_BG": fk_X_BG(spec, q).tolist()}
+            rec.record("/robot/joint_state", state, t, JOINT_SCHEMA)
             rec.record("/capture/frame", {"index": i, "kind": "handeye", "X_WK": X_WK.tolist(), "objects": []}, t)
             rec.transform("world", "camera", scenario.camera.X_WC, t)
-            rec.transform("world", "right_base", cell.X_WB, t)
+            rec.transform("world", "right_base", X_WB, t)
         path = rec.close()
+        occluded = renderer.hidden
     run.register("handeye_capture", [path])
     return occluded
