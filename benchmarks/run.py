@@ -161,10 +161,7 @@ def bench_fk_vectorised(quick: bool) -> dict[str, object]:
 def bench_workspace(quick: bool) -> dict[str, object]:
     """The paper's Monte Carlo at 12,000,000 samples: FK + boundary extraction + pseudo-point removal +
     fits, in a fresh process (3 repeats, medians; peak RSS), beside a per-configuration Pinocchio loop
-    doing FK alone on the same N; accuracy against arm.md's analytic shell and sphere; and the same
-    analysis as the Prefect flow (temporary local server), whose start and overhead are reported apart."""
-    import tempfile
-
+    doing FK alone on the same N; accuracy against arm.md's analytic shell and sphere."""
     n = 2_000_000 if quick else 12_000_000
     here = Path(__file__).resolve().parent
     env = dict(os.environ, PYTHONPATH=str(here.parent))
@@ -202,27 +199,6 @@ def bench_workspace(quick: bool) -> dict[str, object]:
         done += len(q)
     t_loop = time.perf_counter() - t0
 
-    with tempfile.TemporaryDirectory() as tmp:
-        script = (
-            "import json, sys, time; t0 = time.perf_counter()\n"
-            "from pipelines.workspace import workspace_flow\n"
-            "t1 = time.perf_counter()\n"
-            f"r = workspace_flow(samples={n}, out=sys.argv[1], cache=sys.argv[2], reach=False, plots=False)\n"
-            "print('T', json.dumps({'import_s': t1 - t0, 'flow_s': time.perf_counter() - t1}))\n"
-        )
-        penv = dict(env, PREFECT_HOME=str(Path(tmp) / "home"), PREFECT_SERVER_ANALYTICS_ENABLED="false")
-        flows = []
-        for label in ("cold", "cached"):
-            t0 = time.perf_counter()
-            res = subprocess.run(
-                [sys.executable, "-c", script, str(Path(tmp) / "out"), str(Path(tmp) / "cache")],
-                capture_output=True, text=True, env=penv, check=True,
-            )  # fmt: skip
-            wall = time.perf_counter() - t0
-            line = next(ln for ln in res.stdout.splitlines() if ln.startswith("T "))
-            summary = json.loads((Path(tmp) / "out" / "summary.json").read_text())
-            flows.append({"run": label, "process_wall_s": wall, **json.loads(line[2:]), "summary_run": summary["run"]})
-    prefect_cold = flows[0]
     res: dict[str, object] = {
         "samples": n,
         "repeats": len(runs),
@@ -230,8 +206,6 @@ def bench_workspace(quick: bool) -> dict[str, object]:
         "runs": runs,
         "pinocchio_fk_loop_s": t_loop,
         "speedup_vs_pinocchio_loop": t_loop / med["target_pipeline_s"],
-        "prefect": flows,
-        "prefect_overhead_s": prefect_cold["process_wall_s"] - med["target_pipeline_s"],
         "accuracy": runs[0]["checks"],
         "targets": {"pipeline_s_max": 1.5, "speedup_min": 10.0, "peak_rss_mb_max": 1536, "outer_to_sphere_mm_max": 2.0},
     }
@@ -247,7 +221,7 @@ def bench_workspace(quick: bool) -> dict[str, object]:
         f"{med['target_pipeline_min_s']:.2f}-{med['target_pipeline_max_s']:.2f}; FK+extraction "
         f"{med['fk_and_extraction_s']:.2f} s), pinocchio FK loop {t_loop:.1f} s "
         f"(x{t_loop / med['target_pipeline_s']:.1f}), "
-        f"peak {med['peak_rss_mb']:.0f} MB, prefect cold run {prefect_cold['process_wall_s']:.1f} s"
+        f"peak {med['peak_rss_mb']:.0f} MB (the Prefect flow's figures: benchmark prefect_overhead)"
     )
     return res
 
@@ -670,6 +644,118 @@ def bench_replay(quick: bool) -> dict[str, object]:
     return res
 
 
+def _start_prefect_server(home: Path) -> tuple[subprocess.Popen, str]:
+    """`prefect server start` on a free 127.0.0.1 port with PREFECT_HOME=home, as a user runs one;
+    (process, API URL) once it answers."""
+    import socket
+    import urllib.request
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = dict(os.environ, PREFECT_HOME=str(home), PREFECT_SERVER_ANALYTICS_ENABLED="false")
+    env.pop("PREFECT_API_URL", None)
+    prefect = str(Path(sys.executable).parent / "prefect")
+    proc = subprocess.Popen(
+        [prefect, "server", "start", "--host", "127.0.0.1", "--port", str(port)], env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    api = f"http://127.0.0.1:{port}/api"
+    deadline = time.time() + 180
+    while time.time() < deadline:
+        try:
+            with urllib.request.urlopen(f"{api}/health", timeout=2) as r:
+                if r.status == 200:
+                    return proc, api
+        except OSError:
+            time.sleep(0.5)
+    proc.kill()
+    raise TimeoutError("prefect server did not start within 180 s")
+
+
+def bench_prefect_overhead(quick: bool) -> dict[str, object]:
+    """What orchestration costs: the same job as a whole process (`edgegrasp ...`), plain, as the Prefect
+    flow on the embedded temporary server, and as the flow against a running `prefect server`; each
+    cold, then rerun. Workspace (12 M samples; quick: 2 M): cold (an empty chunk cache), chunks cached
+    (a new output folder), up to date (the same folder again). Grasp (`edgegrasp run`, 3 trials): cold,
+    then rerun into the same run directory (every stage reused). Also the cost of `import prefect` and
+    of a trivial flow on each server (the embedded server's start-up, paid once per process)."""
+    import tempfile
+
+    n = 2_000_000 if quick else 12_000_000
+    trials = 1 if quick else 3
+    exe = str(Path(sys.executable).parent / "edgegrasp")
+    trivial = "from prefect import flow\n@flow\ndef trivial():\n    return 1\ntrivial()\n"
+    with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp_s:
+        tmp = Path(tmp_s)
+        server, api = _start_prefect_server(tmp / "server_home")
+        base = dict(os.environ, PREFECT_SERVER_ANALYTICS_ENABLED="false", PYTHONPATH=str(Path.cwd()))
+        base.pop("PREFECT_API_URL", None)
+        modes = {
+            "plain": ([], dict(base)),
+            "embedded": (["--prefect"], dict(base, PREFECT_HOME=str(tmp / "embedded_home"))),
+            "server": (["--prefect"], dict(base, PREFECT_HOME=str(tmp / "client_home"), PREFECT_API_URL=api)),
+        }
+        try:
+            res: dict[str, object] = {"samples": n, "trials": trials}
+            res["import_prefect_s"] = float(np.median([
+                _child_peak([sys.executable, "-c", "import prefect"], base)[0] for _ in range(3)
+            ]))  # fmt: skip
+            res["trivial_flow_process_s"] = {
+                m: float(np.median([_child_peak([sys.executable, "-c", trivial], env)[0] for _ in range(2)]))
+                for m, (_, env) in modes.items() if m != "plain"
+            }  # fmt: skip
+            ws: dict[str, dict[str, float]] = {}
+            for i, (m, (flag, env)) in enumerate(modes.items()):
+                cache, out = tmp / f"cache_{m}", tmp / f"ws_{m}"
+                cmd = [exe, "workspace", "--samples", str(n), "--seed", str(100 + i), "--cache", str(cache), *flag]
+                ws[m] = {
+                    "cold_s": _child_peak([*cmd, "--out", str(out)], env)[0],
+                    "chunks_cached_s": _child_peak([*cmd, "--out", str(tmp / f"ws_{m}_again")], env)[0],
+                    "up_to_date_s": _child_peak([*cmd, "--out", str(out)], env)[0],
+                }
+            gr: dict[str, dict[str, float]] = {}
+            for m, (flag, env) in modes.items():
+                out = tmp / f"grasp_{m}"
+                cmd = [exe, "run", "--seed", "0", "--trials", str(trials), "--out", str(out), *flag]
+                gr[m] = {"cold_s": _child_peak(cmd, env)[0], "rerun_s": _child_peak(cmd, env)[0]}
+        finally:
+            server.terminate()
+            try:
+                server.wait(30)
+            except subprocess.TimeoutExpired:
+                server.kill()
+    plain_ws, plain_gr = ws["plain"]["cold_s"], gr["plain"]["cold_s"]
+    startup = res["trivial_flow_process_s"]["embedded"] - res["trivial_flow_process_s"]["server"]  # type: ignore[index]
+    res.update(
+        workspace=ws,
+        grasp=gr,
+        embedded_server_startup_s=startup,
+        ratios={
+            "workspace_server_cold_over_plain_cold": ws["server"]["cold_s"] / plain_ws,
+            "workspace_server_cached_over_plain_cold": ws["server"]["up_to_date_s"] / plain_ws,
+            "workspace_embedded_cold_minus_startup_over_plain_cold": (ws["embedded"]["cold_s"] - startup) / plain_ws,
+            "grasp_server_cold_over_plain_cold": gr["server"]["cold_s"] / plain_gr,
+            "grasp_embedded_cold_minus_startup_over_plain_cold": (gr["embedded"]["cold_s"] - startup) / plain_gr,
+        },
+        targets={"cold_over_plain_max": 1.3, "workspace_cached_rerun_s_max": 2.0},
+    )
+    r = res["ratios"]
+    res["meets_targets"] = bool(
+        r["workspace_server_cold_over_plain_cold"] <= 1.3  # type: ignore[index]
+        and ws["server"]["up_to_date_s"] <= 2.0
+        and ws["server"]["up_to_date_s"] < plain_ws
+        and r["grasp_embedded_cold_minus_startup_over_plain_cold"] <= 1.3  # type: ignore[index]
+    )
+    print(f"  import prefect {res['import_prefect_s']:.2f} s; embedded server start-up {startup:.1f} s")
+    print("  | job | plain | embedded | running server |")
+    print("  | --- | --- | --- | --- |")
+    for job, table in (("workspace", ws), ("grasp", gr)):
+        for k in table["plain"]:
+            print(f"  | {job} {k} | " + " | ".join(f"{table[m][k]:.1f} s" for m in modes) + " |")
+    return res
+
+
 def bench_batch(quick: bool) -> dict[str, object]:
     """Batch of 8 recordings (2 trials each) on 1 and then 2 local worker processes (Prefect's process
     pool, one thread per worker), against one Prefect server started here for both runs (as a user's
@@ -714,6 +800,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "grasp": bench_grasp,
     "replay": bench_replay,
     "batch": bench_batch,
+    "prefect_overhead": bench_prefect_overhead,
 }
 
 

@@ -1,16 +1,22 @@
 """Prefect flow ``workspace``: the offline Monte Carlo workspace analysis as cached, resumable tasks.
 
-One task per chunk; the chunk store (``edgegrasp.workspace.store``, keyed by arm spec hash, seed, chunk
-index and size, reference point, grid geometry, code version) is the cache: a task finds its chunk
-there or computes and stores it, and returns a small record. Nothing is persisted through Prefect's
-result storage (its default serializer is a pickle, and a record file names its own serializer), so no
-file in a shared cache folder is ever unpickled. A killed run started again reuses every finished chunk
-and produces the same bytes. Each arm's analysis, the
+Two caches, both plain files, neither a pickle:
+- the output folder: when ``out`` already holds this analysis (its ``manifest.json`` names the same
+  inputs key and every file matches its sha256; edgegrasp.workspace.run), the flow returns the
+  recorded report at once, with no task;
+- the chunk store (``edgegrasp.workspace.store``: NumPy ``.npz`` loaded with ``allow_pickle=False``,
+  keyed by arm spec hash, seed, chunk index and size, reference point, grid geometry, code version):
+  a few large tasks per arm (``chunk_tasks``, a contiguous share of the chunks each) find each chunk
+  there or compute and store it as it finishes, and return small records (path, sha256, counts).
+Nothing goes through Prefect's result storage (every task has ``persist_result=False``: its default
+serializer is a pickle), so nothing in a shared folder can make a worker run code. A killed run
+started again reuses every finished chunk and produces the same bytes. Each arm's analysis, the
 dual-arm intersection and the final atomic rename are thin tasks over ``edgegrasp.workspace``.
 
-Running the chunks elsewhere: the tasks only need the chunk store path, so a Dask cluster can run them
+Running the chunks elsewhere: the tasks only need the chunk store path, so a Dask cluster runs them
 with ``workspace_flow.with_options(task_runner=DaskTaskRunner(address=...))`` from prefect-dask, given a
-store folder (and result storage) that every worker and the flow can reach, e.g. a shared mount.
+store folder that every worker and the flow can reach, e.g. a shared mount (tests/pipelines: a
+LocalCluster of 2 worker processes writes the same bytes as a local run).
 """
 
 from __future__ import annotations
@@ -31,7 +37,14 @@ from edgegrasp.safety import check_output, output_folder
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, merge_chunks
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import write_dual, write_summary
-from edgegrasp.workspace.run import ReachConfig, arm_specs, write_arm_folder
+from edgegrasp.workspace.run import (
+    ReachConfig,
+    arm_specs,
+    outputs_key,
+    up_to_date,
+    write_arm_folder,
+    write_manifest,
+)
 from edgegrasp.workspace.sampling import ChunkExtrema, WorkspaceConfig, chunk_key, compute_chunk, make_grids
 from edgegrasp.workspace.store import ChunkStore, default_store_dir
 
@@ -49,19 +62,32 @@ class ChunkRecord:
     reused: bool
 
 
-@task(cache_policy=NO_CACHE, persist_result=False, task_run_name="chunk-{side}-{index}")
-def chunk_task(side: str, cfg: WorkspaceConfig, index: int, key: str, store: str) -> ChunkRecord:
-    """Find one chunk in the store (checked: it loads, has the grid's shapes and sample count) or
-    compute and store it; returns its record."""
+@task(cache_policy=NO_CACHE, persist_result=False, task_run_name="chunks-{side}-{first}-{last}")
+def chunks_task(side: str, cfg: WorkspaceConfig, first: int, last: int, store: str) -> list[ChunkRecord]:
+    """Chunks first .. last - 1 of one arm, each found in the store (checked: it loads, has the grid's
+    shapes and sample count) or computed and stored as soon as it is done; returns their records."""
     st = ChunkStore(store)
     spec = default_arm(side)
-    hit = st.get_valid(key, make_grids(spec, cfg), cfg.chunk_samples(index))
-    if hit is not None:
-        blob = st.path(key).read_bytes()
-        return ChunkRecord(key, str(st.path(key)), hashlib.sha256(blob).hexdigest(), hit.samples, True)
-    ch = compute_chunk(spec, cfg, index)
-    path, sha = st.put(key, ch)
-    return ChunkRecord(key, str(path), sha, ch.samples, False)
+    grids = make_grids(spec, cfg)
+    records = []
+    for index in range(first, last):
+        key = chunk_key(spec, cfg, index)
+        hit = st.get_valid(key, grids, cfg.chunk_samples(index))
+        if hit is not None:
+            sha = hashlib.sha256(st.path(key).read_bytes()).hexdigest()
+            records.append(ChunkRecord(key, str(st.path(key)), sha, hit.samples, True))
+            continue
+        ch = compute_chunk(spec, cfg, index)
+        path, sha = st.put(key, ch)
+        records.append(ChunkRecord(key, str(path), sha, ch.samples, False))
+    return records
+
+
+def chunk_ranges(n_chunks: int, tasks: int) -> list[tuple[int, int]]:
+    """Contiguous [first, last) shares of n_chunks for ``tasks`` tasks (at most one per chunk)."""
+    k = max(1, min(tasks, n_chunks))
+    bounds = [round(i * n_chunks / k) for i in range(k + 1)]
+    return [(bounds[i], bounds[i + 1]) for i in range(k)]
 
 
 def _load(record: ChunkRecord, spec: ArmSpec, cfg: WorkspaceConfig, index: int) -> tuple[ChunkExtrema, bool]:
@@ -75,7 +101,7 @@ def _load(record: ChunkRecord, spec: ArmSpec, cfg: WorkspaceConfig, index: int) 
     return compute_chunk(spec, cfg, index), False
 
 
-@task(task_run_name="analyse-{side}", cache_policy=NO_CACHE)
+@task(task_run_name="analyse-{side}", cache_policy=NO_CACHE, persist_result=False)
 def analyse_task(side: str, cfg: WorkspaceConfig, records: list[ChunkRecord]) -> WorkspaceAnalysis:
     """Merge the chunks one at a time (memory flat in N), then analyse."""
     spec = default_arm(side)
@@ -90,7 +116,7 @@ def analyse_task(side: str, cfg: WorkspaceConfig, records: list[ChunkRecord]) ->
     return analyse(spec, cfg, merge_chunks(cfg, chunks()))
 
 
-@task(task_run_name="write-{side}", cache_policy=NO_CACHE)
+@task(task_run_name="write-{side}", cache_policy=NO_CACHE, persist_result=False)
 def write_task(
     side: str,
     cfg: WorkspaceConfig,
@@ -107,7 +133,7 @@ def write_task(
     return run
 
 
-@task(cache_policy=NO_CACHE)
+@task(cache_policy=NO_CACHE, persist_result=False)
 def dual_task(right: WorkspaceAnalysis, left: WorkspaceAnalysis, folder: str, plots: bool) -> float:
     from edgegrasp.arm.urdf import LinkGeometry
 
@@ -144,7 +170,17 @@ def _artifact(report: dict, analyses: dict[str, WorkspaceAnalysis]) -> None:
     create_markdown_artifact("\n".join(lines), key="workspace-summary", description="Workspace analysis summary")
 
 
-@flow(name="workspace", task_runner=ThreadPoolTaskRunner(max_workers=2))
+def _up_to_date_artifact(report: dict) -> None:
+    lines = [f"# Workspace analysis: {report['arm']} arm, {report['samples']:,} samples, seed {report['seed']}", "",
+             f"Output folder: `{report['out']}` was up to date (its manifest names the same inputs and every "
+             "file matches its digest): nothing was recomputed.", ""]  # fmt: skip
+    for side in ("right", "left"):
+        if isinstance(report.get(side), dict):
+            lines.append(f"- {side} arm: volume {report[side]['volume_m3']:.4f} m³")
+    create_markdown_artifact("\n".join(lines), key="workspace-summary", description="Workspace analysis summary")
+
+
+@flow(name="workspace", task_runner=ThreadPoolTaskRunner(max_workers=2), persist_result=False)
 def workspace_flow(
     samples: int = 500_000,
     seed: int = 0,
@@ -160,8 +196,10 @@ def workspace_flow(
     keep_points: bool = False,
     reach: bool = True,
     plots: bool = True,
+    chunk_tasks: int = 2,
 ) -> dict:
-    """The workspace analysis of design/arm.md's arm(s); writes ``out`` atomically, returns a report."""
+    """The workspace analysis of design/arm.md's arm(s); writes ``out`` atomically, returns a report.
+    chunk_tasks: tasks per arm sharing its chunks (the task runner's parallelism; more on a cluster)."""
     cfg = WorkspaceConfig(
         samples=samples, seed=seed, point=point, layers=layers, sectors=sectors,  # type: ignore[arg-type]
         chunk_size=chunk_size, pseudo_factor=pseudo_factor, fit=fit,  # type: ignore[arg-type]
@@ -169,16 +207,22 @@ def workspace_flow(
     specs = arm_specs(arm)
     store = str(Path(cache) if cache else default_store_dir())
     check_output(out, "workspace", [store])  # before any chunk is submitted
-    chunk = chunk_task
+    reach_cfg = ReachConfig() if reach else None
+    key = outputs_key(arm, cfg, reach_cfg, keep_points, plots)
+    if (done := up_to_date(out, key)) is not None:
+        get_run_logger().info("%s is up to date: nothing recomputed", out)
+        _up_to_date_artifact(done)
+        return done
     t0 = time.perf_counter()
     futures = {
-        s.side: [chunk.submit(s.side, cfg, i, chunk_key(s, cfg, i), store) for i in range(cfg.n_chunks)] for s in specs
+        s.side: [chunks_task.submit(s.side, cfg, a, b, store) for a, b in chunk_ranges(cfg.n_chunks, chunk_tasks)]
+        for s in specs
     }
     report: dict = {"out": out, "arm": arm, "samples": samples, "seed": seed}
     analyses: dict[str, WorkspaceAnalysis] = {}
     with output_folder(out, "workspace", [store]) as tmp:
         for spec in specs:
-            records = [f.result() for f in futures[spec.side]]
+            records = [r for f in futures[spec.side] for r in f.result()]
             reused = sum(1 for r in records if r.reused)
             t1 = time.perf_counter()
             an = analyse_task(spec.side, cfg, records)
@@ -188,7 +232,7 @@ def workspace_flow(
                 "timings_s": {"chunks": t1 - t0, "analyse": time.perf_counter() - t1, **an.timings_s},
             }
             folder = tmp / spec.side if arm == "dual" else tmp
-            run = write_task(spec.side, cfg, an, str(folder), run, ReachConfig() if reach else None, keep_points, plots)
+            run = write_task(spec.side, cfg, an, str(folder), run, reach_cfg, keep_points, plots)
             analyses[spec.side] = an
             report[spec.side] = {
                 "volume_m3": an.volume_fit_m3,
@@ -196,5 +240,6 @@ def workspace_flow(
             }
         if arm == "dual":
             report["cooperative_volume_m3"] = dual_task(analyses["right"], analyses["left"], str(tmp / "dual"), plots)
+        write_manifest(tmp, key, report)
     _artifact(report, analyses)
     return report

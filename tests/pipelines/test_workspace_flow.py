@@ -91,6 +91,7 @@ def test_killed_run_resumes_with_identical_outputs(tmp_path):
     proc.wait()
     assert 4 <= done_at_kill < 64, f"kill did not land mid-run ({done_at_kill} chunks finished)"
     assert not out.exists()  # nothing half-written
+    finished = len(list(cache.glob("*.npz")))  # every chunk stored before the kill (written atomically)
     res = subprocess.run(
         [sys.executable, "-c", SCRIPT, str(out), str(cache)],
         env=_env(home),
@@ -102,10 +103,37 @@ def test_killed_run_resumes_with_identical_outputs(tmp_path):
     report = json.loads(next(ln for ln in res.stdout.splitlines() if ln.startswith("REPORT "))[7:])
     r = report["right"]
     assert r["chunks_computed"] + r["chunks_reused"] == 64
-    assert r["chunks_reused"] >= done_at_kill - 2  # a chunk written just before the kill may not be recorded
+    assert r["chunks_reused"] == finished  # every finished chunk, not only those Prefect saw complete
     cfg = WorkspaceConfig(samples=6_400_000, seed=9, chunk_size=100_000)
     run_workspace("right", cfg, tmp_path / "engine", None, reach=None, plots=False)
     _same_outputs(out, tmp_path / "engine")
+
+
+def test_an_up_to_date_folder_is_returned_without_work_and_a_damaged_one_is_redone(prefect_harness, tmp_path):
+    from pipelines.workspace import workspace_flow
+
+    kw = dict(samples=200_000, seed=5, out=str(tmp_path / "out"), cache=str(tmp_path / "cache"), reach=False,
+              plots=False)  # fmt: skip
+    first = workspace_flow(**kw)
+    before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "out").iterdir()}
+    again = workspace_flow(**kw)
+    assert again["up_to_date"] is True and "up_to_date" not in first
+    assert again["right"]["volume_m3"] == first["right"]["volume_m3"]
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "out").iterdir()} == before  # not rewritten
+    (tmp_path / "out" / "fit.json").write_text("{}")  # damaged: its digest no longer matches
+    redone = workspace_flow(**kw)
+    assert "up_to_date" not in redone and redone["right"]["chunks_reused"] == 4
+    assert json.loads((tmp_path / "out" / "fit.json").read_text()) != {}
+    other = workspace_flow(**{**kw, "pseudo_factor": 4.0})  # another input: recomputed from the chunks
+    assert "up_to_date" not in other and other["right"]["chunks_computed"] == 0
+
+
+def test_chunk_ranges_cover_every_chunk_once():
+    from pipelines.workspace import chunk_ranges
+
+    for n, k in ((24, 2), (5, 8), (1, 2), (7, 3)):
+        ranges = chunk_ranges(n, k)
+        assert [i for a, b in ranges for i in range(a, b)] == list(range(n)) and len(ranges) == min(n, k)
 
 
 @pytest.mark.parametrize("bad", [{"samples": 0}, {"arm": "both"}, {"layers": -1}])

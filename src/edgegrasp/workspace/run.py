@@ -2,21 +2,28 @@
 
 ``run_workspace`` samples every chunk (reusing stored ones), analyses each arm, optionally the dual-arm
 cooperative workspace and the grasp-reachability map, and writes everything atomically to one folder.
+
+The folder ends with ``manifest.json`` (JSON: the key of everything the outputs depend on, the run's
+report, the sha256 of every file). A rerun whose key matches a folder whose files all match their
+digests returns the recorded report without any work (``up_to_date``): the folder is the cache.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from edgegrasp.arm.spec import ArmSpec, default_arm
-from edgegrasp.safety import output_folder
+from edgegrasp.atomic import atomic_write_text
+from edgegrasp.safety import check_output, output_folder
 from edgegrasp.workspace.analysis import WorkspaceAnalysis, analyse, iter_chunks, merge_chunks
 from edgegrasp.workspace.dual import cooperative
 from edgegrasp.workspace.outputs import (
@@ -26,7 +33,7 @@ from edgegrasp.workspace.outputs import (
     write_reachability,
     write_summary,
 )
-from edgegrasp.workspace.sampling import WorkspaceConfig, sample_points
+from edgegrasp.workspace.sampling import WorkspaceConfig, chunk_key, sample_points
 from edgegrasp.workspace.store import ChunkStore
 
 ArmChoice = Literal["right", "left", "dual"]
@@ -53,6 +60,55 @@ class ReachConfig:
         xs = np.arange(self.x_range_m[0], self.x_range_m[1] + 1e-9, self.step_m)
         lo, hi = self.y_range_m if side == "right" else (-self.y_range_m[1], -self.y_range_m[0])
         return xs, np.arange(lo, hi + 1e-9, self.step_m)
+
+
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = 1
+
+
+def outputs_key(arm: str, cfg: WorkspaceConfig, reach: ReachConfig | None, keep_points: bool, plots: bool) -> str:
+    """sha256 of everything an output folder depends on: each arm's first chunk key (its spec hash, the
+    sampling settings, the code version), the whole config (fit and pseudo settings act after the
+    merge), the reach grid and the options."""
+    parts = {
+        "arm": arm,
+        "chunks": [chunk_key(spec, cfg, 0) for spec in arm_specs(arm)],
+        "config": asdict(cfg),
+        "reach": asdict(reach) if reach is not None else None,
+        "keep_points": keep_points,
+        "plots": plots,
+    }
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name != MANIFEST
+    }
+
+
+def write_manifest(folder: Path, key: str, report: dict[str, object]) -> Path:
+    """manifest.json of a finished output folder (written last, into the temporary folder)."""
+    text = json.dumps({"format": MANIFEST_FORMAT, "key": key, "report": report, "files": _digests(folder)}, indent=1)
+    return atomic_write_text(folder / MANIFEST, text + "\n")
+
+
+def up_to_date(out: str | Path, key: str) -> dict[str, object] | None:
+    """The recorded report (with "up_to_date": True) when ``out`` holds the outputs of ``key`` intact:
+    its manifest names the key and every file it lists has its digest; else None (recompute)."""
+    folder = Path(out)
+    try:
+        m = json.loads((folder / MANIFEST).read_text())
+        if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT or m.get("key") != key:
+            return None
+        listed = m["files"]
+        if _digests(folder) != listed or not isinstance(m["report"], dict):
+            return None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return {**m["report"], "up_to_date": True}
 
 
 def arm_specs(arm: str) -> list[ArmSpec]:
@@ -120,10 +176,16 @@ def run_workspace(
 ) -> dict[str, object]:
     """Analyse ``arm`` (right, left or dual) and write the results to ``out``; returns a short report.
     ``out`` is claimed first (edgegrasp.safety): an existing folder that is not a workspace output, or
-    one that is or holds the chunk cache, is refused before any work."""
+    one that is or holds the chunk cache, is refused before any work. An up-to-date ``out`` (module
+    doc) is left as it is and its report returned."""
     specs = arm_specs(arm)
+    inputs = [store.root] if store is not None else []
+    check_output(out, "workspace", inputs)
+    key = outputs_key(arm, cfg, reach, keep_points, plots)
+    if (done := up_to_date(out, key)) is not None:
+        return done
     report: dict[str, object] = {"out": str(out), "arm": arm, "samples": cfg.samples, "seed": cfg.seed}
-    with output_folder(out, "workspace", [store.root] if store is not None else []) as tmp:
+    with output_folder(out, "workspace", inputs) as tmp:
         analyses = []
         for spec in specs:
             t0 = time.perf_counter()
@@ -154,4 +216,5 @@ def run_workspace(
             dual = cooperative(analyses[0], analyses[1], specs[0], specs[1])
             write_dual(dual, tmp / "dual", (torso[0], torso[1]), plots)
             report["cooperative_volume_m3"] = dual.volume_m3
+        write_manifest(tmp, key, report)
     return report
