@@ -689,7 +689,8 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
     with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp_s:
         tmp = Path(tmp_s)
         server, api = _start_prefect_server(tmp / "server_home")
-        base = dict(os.environ, PREFECT_SERVER_ANALYTICS_ENABLED="false", PYTHONPATH=str(Path.cwd()))
+        base = dict(os.environ, PREFECT_SERVER_ANALYTICS_ENABLED="false", PYTHONPATH=str(Path.cwd()),
+                    PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS="180")  # fmt: skip
         base.pop("PREFECT_API_URL", None)
         modes = {
             "plain": ([], dict(base)),

@@ -256,6 +256,14 @@ def workspace(
     store_dir = cache or default_store_dir()
     reach_cfg = ReachConfig() if reach else None
     try:
+        from edgegrasp.safety import check_output
+        from edgegrasp.workspace.run import outputs_key, up_to_date
+
+        check_output(out, "workspace", [store_dir])
+        done = up_to_date(out, outputs_key(arm, cfg, reach_cfg, keep_points, plots))
+        if done is not None:  # the folder is the answer: no flow run, no sampling (Prefect not even imported)
+            _print(done)
+            return
         if prefect:
             from pipelines.workspace import workspace_flow
 

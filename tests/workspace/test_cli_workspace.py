@@ -17,8 +17,8 @@ def test_workspace_cli_runs_and_reuses_its_cache(tmp_path):
     assert rep["right"]["chunks_computed"] == 4 and (tmp_path / "o" / "layers.png").is_file()
     r = subprocess.run([*CLI, *args, "--no-plots"], capture_output=True, text=True, timeout=300)
     assert json.loads(r.stdout)["right"]["chunks_reused"] == 4 and "up_to_date" not in json.loads(r.stdout)
-    r = subprocess.run([*CLI, *args, "--no-plots"], capture_output=True, text=True, timeout=300)
-    assert json.loads(r.stdout)["up_to_date"] is True  # the same inputs again: the folder is the answer
+    r = subprocess.run([*CLI, *args, "--no-plots", "--prefect"], capture_output=True, text=True, timeout=300)
+    assert json.loads(r.stdout)["up_to_date"] is True  # the same inputs again: the folder is the answer, at once
 
 
 @pytest.mark.parametrize(
