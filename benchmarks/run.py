@@ -673,6 +673,31 @@ def _start_prefect_server(home: Path) -> tuple[subprocess.Popen, str]:
     raise TimeoutError("prefect server did not start within 180 s")
 
 
+def _workspace_on_dask(n: int, tmp: Path, api: str) -> dict[str, float]:
+    """The workspace flow (no reach map, no plots: the chunks dominate) on a distributed LocalCluster of
+    1 and of 2 worker processes (prefect-dask's DaskTaskRunner, 4 chunk tasks, a fresh store each):
+    the flow's seconds and the 2-worker speed-up."""
+    from distributed import LocalCluster
+    from prefect_dask import DaskTaskRunner
+
+    from pipelines.workspace import workspace_flow
+
+    os.environ["PREFECT_API_URL"] = api
+    walls: dict[str, float] = {}
+    try:
+        for workers in (1, 2):
+            with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                              host="127.0.0.1") as cluster:  # fmt: skip
+                flow = workspace_flow.with_options(task_runner=DaskTaskRunner(address=cluster.scheduler_address))
+                t0 = time.perf_counter()
+                out, store = str(tmp / f"dask_{workers}"), str(tmp / f"dask_store_{workers}")
+                flow(samples=n, seed=300 + workers, out=out, cache=store, reach=False, plots=False, chunk_tasks=4)
+                walls[f"workers_{workers}_s"] = time.perf_counter() - t0
+    finally:
+        os.environ.pop("PREFECT_API_URL", None)
+    return {**walls, "speedup_2_workers": walls["workers_1_s"] / walls["workers_2_s"]}
+
+
 def bench_prefect_overhead(quick: bool) -> dict[str, object]:
     """What orchestration costs: the same job as a whole process (`edgegrasp ...`), plain, as the Prefect
     flow on the embedded temporary server, and as the flow against a running `prefect server`; each
@@ -715,6 +740,7 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
                     "chunks_cached_s": _child_peak([*cmd, "--out", str(tmp / f"ws_{m}_again")], env)[0],
                     "up_to_date_s": _child_peak([*cmd, "--out", str(out)], env)[0],
                 }
+            res["dask"] = _workspace_on_dask(n, tmp, api)
             gr: dict[str, dict[str, float]] = {}
             for m, (flag, env) in modes.items():
                 out = tmp / f"grasp_{m}"
@@ -749,6 +775,9 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
         and r["grasp_embedded_cold_minus_startup_over_plain_cold"] <= 1.3  # type: ignore[index]
     )
     print(f"  import prefect {res['import_prefect_s']:.2f} s; embedded server start-up {startup:.1f} s")
+    dk = res["dask"]
+    print(f"  workspace flow on a Dask LocalCluster: 1 worker {dk['workers_1_s']:.1f} s, 2 workers "  # type: ignore[index]
+          f"{dk['workers_2_s']:.1f} s (x{dk['speedup_2_workers']:.2f})")  # type: ignore[index]  # fmt: skip
     print("  | job | plain | embedded | running server |")
     print("  | --- | --- | --- | --- |")
     for job, table in (("workspace", ws), ("grasp", gr)):

@@ -128,6 +128,25 @@ def test_an_up_to_date_folder_is_returned_without_work_and_a_damaged_one_is_redo
     assert "up_to_date" not in other and other["right"]["chunks_computed"] == 0
 
 
+def test_the_flow_on_a_local_dask_cluster_writes_the_local_bytes(prefect_harness, tmp_path):
+    """prefect-dask's DaskTaskRunner on a LocalCluster of 2 worker processes (started here), the chunk
+    store a folder both see: every chunk computed on the cluster, the outputs those of a local run."""
+    from distributed import LocalCluster
+    from prefect_dask import DaskTaskRunner
+
+    from pipelines.workspace import workspace_flow
+
+    kw = dict(samples=400_000, seed=6, reach=False, plots=False, chunk_tasks=4)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      host="127.0.0.1") as cluster:  # fmt: skip
+        flow = workspace_flow.with_options(task_runner=DaskTaskRunner(address=cluster.scheduler_address))
+        report = flow(out=str(tmp_path / "dask"), cache=str(tmp_path / "shared_store"), **kw)
+    assert report["right"]["chunks_computed"] == 4
+    local = workspace_flow(out=str(tmp_path / "local"), cache=str(tmp_path / "own_store"), **kw)
+    assert local["right"]["chunks_computed"] == 4
+    _same_outputs(tmp_path / "dask", tmp_path / "local")
+
+
 def test_chunk_ranges_cover_every_chunk_once():
     from pipelines.workspace import chunk_ranges
 
