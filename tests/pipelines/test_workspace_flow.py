@@ -63,17 +63,22 @@ print("REPORT " + json.dumps(r))
 
 
 def _env(home: Path) -> dict[str, str]:
+    """A flow process against the session's running Prefect server (as against a user's `prefect server`)."""
+    from prefect.settings import PREFECT_API_URL
+
     env = dict(os.environ)
     env.update(
         PREFECT_HOME=str(home),
         PREFECT_SERVER_ANALYTICS_ENABLED="false",
         PYTHONPATH=str(Path(__file__).resolve().parents[2]),
+        PREFECT_API_URL=str(PREFECT_API_URL.value()),
     )
-    env.pop("PREFECT_API_URL", None)  # each process runs its own temporary server on this PREFECT_HOME
     return env
 
 
-def test_killed_run_resumes_with_identical_outputs(tmp_path):
+def test_killed_run_resumes_with_identical_outputs(prefect_harness, tmp_path):
+    """kill -9 of the flow's process mid-run (the server lives on, as a user's does), then the same run:
+    every chunk stored before the kill is reused and the outputs are the bytes of an uninterrupted run."""
     out, cache, home = tmp_path / "out", tmp_path / "cache", tmp_path / "home"
     home.mkdir()
     proc = subprocess.Popen(
@@ -87,7 +92,7 @@ def test_killed_run_resumes_with_identical_outputs(tmp_path):
         if done_at_kill >= 4 or proc.poll() is not None:
             break
         time.sleep(0.01)
-    os.killpg(proc.pid, signal.SIGKILL)  # the flow and its temporary Prefect server, mid-run
+    os.killpg(proc.pid, signal.SIGKILL)  # the flow, mid-run
     proc.wait()
     assert 4 <= done_at_kill < 64, f"kill did not land mid-run ({done_at_kill} chunks finished)"
     assert not out.exists()  # nothing half-written
