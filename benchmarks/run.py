@@ -678,13 +678,13 @@ def _workspace_on_dask(n: int, tmp: Path, api: str) -> dict[str, float]:
     1 and of 2 worker processes (prefect-dask's DaskTaskRunner, 4 chunk tasks, a fresh store each):
     the flow's seconds and the 2-worker speed-up."""
     from distributed import LocalCluster
+    from prefect.settings import PREFECT_API_URL, temporary_settings
     from prefect_dask import DaskTaskRunner
 
     from pipelines.workspace import workspace_flow
 
-    os.environ["PREFECT_API_URL"] = api
     walls: dict[str, float] = {}
-    try:
+    with temporary_settings(updates={PREFECT_API_URL: api}):  # the running server, not a temporary one
         for workers in (1, 2):
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                               host="127.0.0.1") as cluster:  # fmt: skip
@@ -693,8 +693,6 @@ def _workspace_on_dask(n: int, tmp: Path, api: str) -> dict[str, float]:
                 out, store = str(tmp / f"dask_{workers}"), str(tmp / f"dask_store_{workers}")
                 flow(samples=n, seed=300 + workers, out=out, cache=store, reach=False, plots=False, chunk_tasks=4)
                 walls[f"workers_{workers}_s"] = time.perf_counter() - t0
-    finally:
-        os.environ.pop("PREFECT_API_URL", None)
     return {**walls, "speedup_2_workers": walls["workers_1_s"] / walls["workers_2_s"]}
 
 
