@@ -79,3 +79,30 @@ def test_render_workers_follow_the_cores_and_the_environment(monkeypatch):
     monkeypatch.setenv(WORKERS_ENV, "many")
     with pytest.raises(ValueError, match=WORKERS_ENV):
         render_workers(20)
+
+
+def test_a_views_frame_does_not_depend_on_the_candidates_checked_before_it():
+    """The property the parallel capture rests on: a worker that saw other candidates first renders a
+    view as a fresh world does (TinyRenderer's colour after a window draw depends on earlier window
+    draws' poses; the checks run in a second world, so the rendering world never sees them)."""
+    from edgegrasp import streams
+    from edgegrasp.arm.kinematics import fk_X_BG
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.sim.handeye_capture import handeye_configurations
+    from edgegrasp.sim.views import View, render_view
+
+    sc = _small(8)
+    spec = default_arm("right")
+    qs = handeye_configurations(sc, streams.HANDEYE_CONFIGURATIONS.rng(sc.seed))
+    views = [View(sc.X_WB @ fk_X_BG(spec, q) @ sc.X_GK, q) for q, _ in zip(qs, range(12), strict=False)]
+
+    def digest(frame):
+        return None if frame is None else hashlib.sha256(frame.rgb.tobytes() + frame.depth_m.tobytes()).hexdigest()
+
+    with Cell(sc) as cell, Cell(sc) as checker:
+        in_order = [digest(render_view(cell, v, checker)) for v in views]
+    fresh = []
+    for v in views:
+        with Cell(sc) as cell, Cell(sc) as checker:
+            fresh.append(digest(render_view(cell, v, checker)))
+    assert sum(d is not None for d in fresh) >= 2 and in_order == fresh

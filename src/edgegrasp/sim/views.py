@@ -67,12 +67,16 @@ def corners_visible(cell: Cell, X_WK: np.ndarray, seg: np.ndarray | None = None,
     return bool((seg[inside] == cell.board).mean() >= min_fraction)
 
 
-def render_view(cell: Cell, view: View) -> Frame | None:
-    """The clean frame of a view, or None when something hides its board (corners_visible)."""
-    if view.q_right_rad is not None:
-        cell.set_arm("right", view.q_right_rad)
-    cell.set_board(view.X_WK)
-    if view.X_WK is not None and not corners_visible(cell, view.X_WK):
+def render_view(cell: Cell, view: View, checker: Cell | None = None) -> Frame | None:
+    """The clean frame of a view, or None when something hides its board (corners_visible, drawn in
+    ``checker``, a second world of the same scenario). Measured: TinyRenderer's colour after a window
+    draw depends on the poses of earlier window draws, so the checks stay out of the rendering world,
+    whose frames then depend on the view alone (not on which candidates a process saw before)."""
+    for c in (cell, checker) if checker is not None else (cell,):
+        if view.q_right_rad is not None:
+            c.set_arm("right", view.q_right_rad)
+        c.set_board(view.X_WK)
+    if view.X_WK is not None and not corners_visible(checker or cell, view.X_WK):
         return None
     return cell.render()
 
@@ -89,17 +93,18 @@ def render_workers(frames: int) -> int:
     return 1 if frames < MIN_PARALLEL_FRAMES or cores < 2 else min(cores, MAX_WORKERS)
 
 
-_WORKER_CELL: Cell | None = None
+_WORKER_CELLS: tuple[Cell, Cell] | None = None
 
 
 def _start_worker(scenario_json: str) -> None:
-    global _WORKER_CELL
-    _WORKER_CELL = Cell(Scenario.from_json_dict(json.loads(scenario_json)))
+    global _WORKER_CELLS
+    sc = Scenario.from_json_dict(json.loads(scenario_json))
+    _WORKER_CELLS = (Cell(sc), Cell(sc))
 
 
 def _render_in_worker(view: View) -> Frame | None:
-    assert _WORKER_CELL is not None, "worker started without its cell"
-    return render_view(_WORKER_CELL, view)
+    assert _WORKER_CELLS is not None, "worker started without its cells"
+    return render_view(_WORKER_CELLS[0], view, _WORKER_CELLS[1])
 
 
 class Renderer:
@@ -111,9 +116,10 @@ class Renderer:
         self.hidden = 0
         self.scenario = scenario
         self._cell: Cell | None = None
+        self._checker: Cell | None = None
         self._pool: ProcessPoolExecutor | None = None
         if self.workers == 1:
-            self._cell = Cell(scenario)
+            self._cell, self._checker = Cell(scenario), Cell(scenario)
         else:
             ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(["edgegrasp.sim.views"])
@@ -128,9 +134,10 @@ class Renderer:
         self.close()
 
     def close(self) -> None:
-        if self._cell is not None:
-            self._cell.close()
-            self._cell = None
+        for c in (self._cell, self._checker):
+            if c is not None:
+                c.close()
+        self._cell = self._checker = None
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -155,7 +162,7 @@ class Renderer:
                 except BrokenProcessPool:  # workers could not start (e.g. a script without a main guard)
                     self._go_serial()
                     pending = deque((v, self._submit(v)) for v, _ in pending)
-                    frame = render_view(self._cell, view)  # type: ignore[arg-type]
+                    frame = render_view(self._cell, view, self._checker)  # type: ignore[arg-type]
                 if frame is None:
                     self.hidden += 1
                     continue
@@ -172,12 +179,12 @@ class Renderer:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
         self.workers = 1
-        self._cell = Cell(self.scenario)
+        self._cell, self._checker = Cell(self.scenario), Cell(self.scenario)
 
     def _submit(self, view: View) -> Future[Frame | None]:
         if self._pool is not None:
             return self._pool.submit(_render_in_worker, view)
         assert self._cell is not None
         done: Future[Frame | None] = Future()
-        done.set_result(render_view(self._cell, view))
+        done.set_result(render_view(self._cell, view, self._checker))
         return done
