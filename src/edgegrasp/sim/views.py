@@ -44,20 +44,18 @@ class View:
     q_right_rad: np.ndarray | None = None
 
 
-def corners_visible(cell: Cell, X_WK: np.ndarray, seg: np.ndarray | None = None, min_fraction: float = 0.995) -> bool:
+def corners_visible(cell: Cell, X_WK: np.ndarray, min_fraction: float = 0.995) -> bool:
     """Nothing in front of the board (arm, fingers, torso, objects): every corner's pixel, and nearly
-    every pixel inside the corners' outline, shows the board. ``seg``: a distorted frame's segmentation;
-    None renders the fast pinhole segmentation of the corners' window (and projects without the lens)."""
+    every pixel inside the corners' outline, shows the board, in the fast pinhole segmentation of the
+    corners' window (projected without the lens)."""
     cam = cell.scenario.camera
     obj = cell.board_spec.object_points().astype(float)
-    dist = np.array(cam.dist) if seg is not None else np.zeros(5)
-    uv = project(cam.K, dist, cell.X_CW, (X_WK[:3, :3] @ obj.T).T + X_WK[:3, 3])
-    if seg is None:  # only the window around the corners is drawn
-        W, H = cam.size_px
-        u0, v0 = max(int(np.floor(uv[:, 0].min())) - 1, 0), max(int(np.floor(uv[:, 1].min())) - 1, 0)
-        u1, v1 = min(int(np.ceil(uv[:, 0].max())) + 2, W), min(int(np.ceil(uv[:, 1].max())) + 2, H)
-        seg = np.full((H, W), -1, np.int32)
-        seg[v0:v1, u0:u1] = cell.pinhole_segmentation((u0, v0, u1 - u0, v1 - v0))
+    uv = project(cam.K, np.zeros(5), cell.X_CW, (X_WK[:3, :3] @ obj.T).T + X_WK[:3, 3])
+    W, H = cam.size_px
+    u0, v0 = max(int(np.floor(uv[:, 0].min())) - 1, 0), max(int(np.floor(uv[:, 1].min())) - 1, 0)
+    u1, v1 = min(int(np.ceil(uv[:, 0].max())) + 2, W), min(int(np.ceil(uv[:, 1].max())) + 2, H)
+    seg = np.full((H, W), -1, np.int32)
+    seg[v0:v1, u0:u1] = cell.pinhole_segmentation((u0, v0, u1 - u0, v1 - v0))
     iu, iv = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
     if not np.all(seg[iv, iu] == cell.board):
         return False
