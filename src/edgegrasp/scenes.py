@@ -60,14 +60,14 @@ def place_objects(seed: int, scene: int, n: int, table: TableSpec, reachable=Non
 def grasp_reachable():  # type: ignore[no-untyped-def]
     """A ``reachable`` test for place_objects: the grasp family of arm.md finds a feasible grasp at
     the object's centre (right arm, closed-form IK)."""
-    from edgegrasp.arm.ik import solve_grasp_ik
+    from edgegrasp.arm.ik import grasp_feasible
     from edgegrasp.arm.model import ArmModel
 
     arm = ArmModel(default_arm("right"))
 
     def ok(x: float, y: float, z: float, yaw: float, kind: str) -> bool:
         symmetry = "cylinder" if kind == "cylinder" else "box"
-        return solve_grasp_ik(arm, np.array([x, y, z]), yaw, symmetry).success  # type: ignore[arg-type]
+        return grasp_feasible(arm, np.array([x, y, z]), yaw, symmetry)  # type: ignore[arg-type]
 
     return ok
 

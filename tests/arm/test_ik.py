@@ -10,6 +10,7 @@ from edgegrasp.arm.ik import (
     GraspFamilyConfig,
     IkConfig,
     grasp_candidates,
+    grasp_feasible,
     solve_grasp_ik,
     solve_ik,
 )
@@ -147,6 +148,20 @@ def test_grasp_ik_feasible_in_front_of_the_shoulder(right_arm):
     rot, dist = pose_error(fk_X_BG(right_arm.spec, res.q_rad), res.X_BG)
     assert rot < 1e-9 and dist < 1e-9
     assert _within_limits(right_arm, res.q_rad) and 0 <= res.margin <= 0.5
+
+
+def test_grasp_feasible_answers_as_the_full_grasp_search(right_arm):
+    """The placement check stops at the first solution: it must agree with solve_grasp_ik everywhere,
+    over a region that holds feasible, infeasible and out-of-reach points."""
+    rng = np.random.default_rng(5)
+    answers = []
+    for _ in range(60):
+        p = np.array([rng.uniform(0.05, 0.6), rng.uniform(-0.5, 0.3), rng.uniform(-0.45, -0.15)])
+        yaw, symmetry = float(rng.uniform(0, math.pi)), ("box", "cylinder")[int(rng.integers(2))]
+        full = solve_grasp_ik(right_arm, p, yaw, symmetry).success  # type: ignore[arg-type]
+        assert grasp_feasible(right_arm, p, yaw, symmetry) == full  # type: ignore[arg-type]
+        answers.append(full)
+    assert 0 < sum(answers) < len(answers)  # both answers were exercised
 
 
 def test_grasp_ik_reports_why_not(right_arm):
