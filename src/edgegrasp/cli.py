@@ -11,6 +11,7 @@ import math
 import os
 import sys
 import time
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated
 
@@ -265,13 +266,15 @@ def workspace(
             _print(done)
             return
         if prefect:
-            from pipelines.workspace import workspace_flow
+            with _prefect_api() as api:  # its server boots during the flow's imports
+                from pipelines.workspace import workspace_flow
 
-            report = workspace_flow(
-                samples=samples, seed=seed, out=str(out), arm=arm, point=point, layers=layers, sectors=sectors,
-                fit=fit, pseudo_factor=pseudo_factor, chunk_size=chunk_size, cache=str(store_dir),
-                keep_points=keep_points, reach=reach, plots=plots,
-            )  # fmt: skip
+                with api.ready():
+                    report = workspace_flow(
+                        samples=samples, seed=seed, out=str(out), arm=arm, point=point, layers=layers,
+                        sectors=sectors, fit=fit, pseudo_factor=pseudo_factor, chunk_size=chunk_size,
+                        cache=str(store_dir), keep_points=keep_points, reach=reach, plots=plots,
+                    )  # fmt: skip
         else:
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -541,29 +544,33 @@ def run_cmd(
     ] = False,
 ) -> None:
     """The online pipeline: capture, calibrate, hand-eye, then trials of perceive, plan and execute."""
-    from edgegrasp.stages.online import OnlineConfig, run_online, scenario_for, summary_markdown
+    with ExitStack() as stack:
+        # the temporary Prefect server (when no PREFECT_API_URL) boots on the other core during the imports
+        api = stack.enter_context(_prefect_api()) if prefect else None
+        from edgegrasp.stages.online import OnlineConfig, run_online, scenario_for, summary_markdown
 
-    try:
-        cfg = OnlineConfig(trials=trials, objects_per_trial=objects)
-    except ValueError as exc:
-        raise InputError(str(exc).replace("trials", "--trials").replace("objects_per_trial", "--objects")) from None
-    scenario_for(seed, cfg, scenario)  # validate before any stage runs (raises ValueError -> exit 2)
-    t0 = time.perf_counter()
-    try:
-        if prefect:
-            from pipelines.grasp import grasp_flow
+        try:
+            cfg = OnlineConfig(trials=trials, objects_per_trial=objects)
+        except ValueError as exc:
+            raise InputError(str(exc).replace("trials", "--trials").replace("objects_per_trial", "--objects")) from None
+        scenario_for(seed, cfg, scenario)  # validate before any stage runs (raises ValueError -> exit 2)
+        t0 = time.perf_counter()
+        try:
+            if api is not None:
+                from pipelines.grasp import grasp_flow
 
-            grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects,
-                       scenario_file=None if scenario is None else str(scenario), force=force)  # fmt: skip
-            from edgegrasp.stages.run import Run
-            from edgegrasp.stages.trial import read_summary
+                with api.ready():
+                    grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects,
+                               scenario_file=None if scenario is None else str(scenario), force=force)  # fmt: skip
+                from edgegrasp.stages.run import Run
+                from edgegrasp.stages.trial import read_summary
 
-            run = Run.open(out)
-            rows = read_summary(run)
-        else:
-            run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario, force=force)
-    except OSError as exc:
-        raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
+                run = Run.open(out)
+                rows = read_summary(run)
+            else:
+                run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario, force=force)
+        except OSError as exc:
+            raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
     typer.echo("")
     typer.echo(summary_markdown(run, rows))
     typer.echo(f"recording: {run.root} (summary.parquet, trials/*/execution.mcap) in {time.perf_counter() - t0:.1f} s")
@@ -594,10 +601,12 @@ def replay(
     sets = parse_sets(set_ or [])
     try:
         if prefect:
-            from edgegrasp.stages.replay import ReplayReport
-            from pipelines.replay import replay_flow
+            with _prefect_api() as api:
+                from edgegrasp.stages.replay import ReplayReport
+                from pipelines.replay import replay_flow
 
-            replay_flow(str(run), str(out), set_ or [], execute, figures)
+                with api.ready():
+                    replay_flow(str(run), str(out), set_ or [], execute, figures)
             rep = ReplayReport.read(Path(out) / "replay.json")
         else:
             rep = do_replay(run, out, sets, execute, figures)
@@ -655,6 +664,13 @@ def demo(
     except OSError as exc:
         raise InputError(f"--out: cannot write to {out}: {exc.strerror}") from None
     sys.stdout.write(f"\nwrote {report} in {time.perf_counter() - t0:.1f} s\n")
+
+
+def _prefect_api():  # type: ignore[no-untyped-def]
+    """pipelines.temporary_server.prefect_api, its messages on stderr."""
+    from pipelines.temporary_server import prefect_api
+
+    return prefect_api(lambda line: typer.echo(line, err=True))
 
 
 def main(argv: list[str] | None = None) -> int:
