@@ -1,10 +1,11 @@
 """Eye-to-hand capture: the board on the gripper, shown to the fixed camera at M robot poses.
 
 Configurations are drawn uniformly within the joint limits (rng([seed, 3])) and kept when the board
-faces the camera (within 50 deg), sits 0.35 m or more in front of it, projects inside the image, and
-no part of the robot hides a corner (sim/views.py's corners_visible). Every kept configuration is
-reachable by construction; the relative rotations' axis spread is reported by the solver. The views
-render in worker processes when cores are free (sim/views.py: the same file either way).
+faces the camera (its normal within 50 deg of the line of sight to its centre), sits 0.35 m or more in
+front of it, projects inside the image, and no part of the robot hides a corner (sim/views.py's
+corners_visible). Every kept configuration is reachable by construction; the relative rotations' axis
+spread is reported by the solver. The views render in worker processes when cores are free
+(sim/views.py: the same file either way).
 
 Writes ``handeye_capture.mcap``: /camera/image, /robot/joint_state (JSON: q_rad, X_BG from FK),
 /capture/frame (JSON: truth X_WK), /tf; registers stage "handeye_capture".
@@ -38,6 +39,9 @@ JOINT_SCHEMA = {
 }
 
 
+MAX_VIEW_TILT_DEG = 50.0  # the board's normal from the line of sight to its centre
+
+
 def handeye_configurations(
     scenario: Scenario, rng: np.random.Generator, max_tries: int = 200_000
 ) -> Iterator[np.ndarray]:
@@ -48,11 +52,17 @@ def handeye_configurations(
     X_CB = inv_X(scenario.X_BC)
     X_GK = scenario.X_GK
     obj = BoardSpec.parse(scenario.board).object_points().astype(float)
+    p_K_centre = obj.mean(axis=0)
     W, H = cam.size_px
     for _ in range(max_tries):
         q = rng.uniform(spec.lower_rad, spec.upper_rad)
         X_CK = X_CB @ arm.fk(q) @ X_GK
-        if X_CK[2, 2] < math.cos(math.radians(50)) or X_CK[2, 3] < 0.35:
+        p_C_centre = X_CK[:3, :3] @ p_K_centre + X_CK[:3, 3]
+        # the board's tilt from the line of sight to its centre (not from the optical axis: near the image
+        # edge a board square to the axis is seen 30 deg more obliquely, and the detector loses it)
+        if X_CK[:3, 2] @ p_C_centre < math.cos(math.radians(MAX_VIEW_TILT_DEG)) * np.linalg.norm(p_C_centre):
+            continue
+        if X_CK[2, 3] < 0.35:
             continue
         uv = project(cam.K, np.array(cam.dist), X_CK, obj)
         if np.all((uv[:, 0] > 12) & (uv[:, 0] < W - 12) & (uv[:, 1] > 12) & (uv[:, 1] < H - 12)):
