@@ -209,10 +209,15 @@ def refine(
     """Minimise the corners' reprojection error over both unknowns (Huber loss)."""
     from scipy.optimize import least_squares
 
+    # the same products as predicted_X_CK, in the same order (the same bits), with the per-view robot
+    # inverses hoisted out of the solver's ~900 evaluations
+    inv_robot = [inv_X(_robot(v, setup)) for v in views]
+
     def fun(p: np.ndarray) -> np.ndarray:
-        return np.concatenate(
-            reprojection_residuals(views, _from_params(p[:6]), _from_params(p[6:]), K, dist, setup)
-        ).ravel()
+        X_CM, X_NK = inv_X(_from_params(p[:6])), _from_params(p[6:])
+        res = [project(K, dist, X_CM @ Xr @ X_NK, v.board_pts_m) - v.corners_px
+               for v, Xr in zip(views, inv_robot, strict=True)]  # fmt: skip
+        return np.concatenate(res).ravel()
 
     p0 = np.concatenate([_to_params(X_MC), _to_params(X_NK)])
     sol = least_squares(fun, p0, loss="huber", f_scale=loss_scale_px, x_scale="jac", method="trf")
