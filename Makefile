@@ -13,8 +13,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
+# --force: a demo run made by an older version (another scenario format) is moved aside, never deleted
 demo: $(STAMP)
-	$(BIN)/edgegrasp run --prefect --seed 0 --trials 3 --out recordings/demo
+	$(BIN)/edgegrasp run --prefect --seed 0 --trials 3 --out recordings/demo --force
 
 test: $(STAMP)
 	$(BIN)/ruff check src pipelines tests benchmarks

@@ -193,6 +193,24 @@ def test_run_refuses_a_run_of_another_scenario_and_force_moves_it_aside(capsys, 
     assert len(aside) == 1 and snapshot(aside[0]) == before and "moved the run aside" in lines[0]
 
 
+def test_a_run_of_the_same_seed_made_by_another_version_is_refused_naming_what_differs(tmp_path):
+    """After an upgrade the seed is the same and the scenario is not (here: the renderer): the refusal
+    must say what differs, not only "another scenario (seed 0)"."""
+    import dataclasses
+
+    from edgegrasp.safety import OutputRefused
+    from edgegrasp.stages.online import claim_run
+
+    out = tmp_path / "run"
+    old = Scenario(seed=0)
+    old = dataclasses.replace(old, camera=dataclasses.replace(old.camera, renderer="supersampled"))
+    RunDir.create(out, old.to_json_dict())
+    write_marker(out, "run")
+    with pytest.raises(OutputRefused, match=r'camera\.renderer: "supersampled" there, "composite" here'):
+        with claim_run(out, Scenario(seed=0)):
+            pass
+
+
 def test_run_with_fewer_trials_keeps_only_those_and_a_replay_replays_only_those(online_run, tmp_path, capsys):
     import pyarrow.parquet as pq
 

@@ -39,6 +39,28 @@ def same_scenario(run: Run, scenario: Scenario) -> bool:
     return json.dumps(run.info["scenario"], sort_keys=True) == json.dumps(scenario.to_json_dict(), sort_keys=True)
 
 
+def first_difference(a: object, b: object, path: str = "") -> str:
+    """Where two JSON values first differ: 'camera.renderer: "supersampled" there, "composite" here'
+    ("" when equal), so a refusal says what changed (an upgrade's new field, another seed, ...)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            where = f"{path}.{k}" if path else str(k)
+            if k not in a or k not in b:
+                return f"{where}: {'present' if k in a else 'missing'} there, {'present' if k in b else 'missing'} here"
+            if found := first_difference(a[k], b[k], where):
+                return found
+        return ""
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            if found := first_difference(x, y, f"{path}[{i}]"):
+                return found
+        return ""
+    if a == b:
+        return ""
+    short = [v if len(v) <= 40 else v[:37] + "..." for v in (json.dumps(a), json.dumps(b))]
+    return f"{path or 'value'}: {short[0]} there, {short[1]} here"
+
+
 @contextmanager
 def claim_run(out: str | Path, scenario: Scenario, settings: RunSettings | None = None, force: bool = False,
               echo=print) -> Iterator[Run]:  # type: ignore[no-untyped-def]  # fmt: skip
@@ -58,7 +80,14 @@ def claim_run(out: str | Path, scenario: Scenario, settings: RunSettings | None 
             except ValueError as exc:
                 problem = f"holds a run that cannot be read ({exc})"
             if run is not None and not same_scenario(run, scenario):
-                problem = f"holds a run of another scenario (seed {run.info['scenario'].get('seed')})"
+                there, here = run.info["scenario"], scenario.to_json_dict()
+                seeds = there.get("seed"), here.get("seed")
+                diff = (
+                    f"seed {seeds[0]} there, seed {seeds[1]} here"
+                    if seeds[0] != seeds[1]
+                    else first_difference(there, here)
+                )
+                problem = f"holds a run of another scenario ({diff})"
                 run = None
         if problem and not force:
             raise OutputRefused(f"--out {out} {problem}; use another --out, or --force to move that run aside")
