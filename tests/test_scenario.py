@@ -25,9 +25,13 @@ def test_a_scenario_round_trips_through_its_file(tmp_path):
     assert load_scenario(p) == Scenario(seed=9)
     p.write_text(json.dumps({"format": 1, "seed": 9}))  # format 1 was rendered before "composite" existed
     assert load_scenario(p).camera.renderer == "supersampled"
-    p.write_text(json.dumps({"format": 3, "seed": 9}))
-    with pytest.raises(ValueError, match="unknown scenario format 3"):
+    p.write_text(json.dumps({"format": 2, "seed": 9}))  # formats 1-2 had the kind sensor and matte objects
+    assert load_scenario(p).sensor.model == "gaussian"
+    p.write_text(json.dumps({"format": 4, "seed": 9}))
+    with pytest.raises(ValueError, match="unknown scenario format 4"):
         load_scenario(p)
+    p.write_text(json.dumps({"format": 3, "seed": 9, "sensor": {"model": "active_stereo", "baseline_m": 0.06}}))
+    assert load_scenario(p).sensor.baseline_m == 0.06
 
 
 def test_validation_names_the_field_and_the_estimate_grows_with_the_camera():

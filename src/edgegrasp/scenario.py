@@ -19,8 +19,11 @@ import numpy as np
 from edgegrasp.arm.spec import default_arm
 from edgegrasp.frames import inv_X, make_X
 
-SCENARIO_FORMAT = 2  # 2: CameraSpec.renderer; a format-1 scenario was rendered "supersampled"
-READABLE_SCENARIO_FORMATS = (1, 2)
+# 2: CameraSpec.renderer (a format-1 scenario was rendered "supersampled"); 3: Scenario.sensor, .suite
+# and ObjectSpec.gloss (formats 1-2 read as the "gaussian" sensor, no suite and matte objects: what they
+# were made with)
+SCENARIO_FORMAT = 3
+READABLE_SCENARIO_FORMATS = (1, 2, 3)
 RENDERERS = ("composite", "supersampled")
 
 
@@ -76,6 +79,44 @@ class CameraSpec:
         return np.array([[f, 0.0, self.width_px / 2], [0.0, f, self.height_px / 2], [0.0, 0.0, 1.0]])
 
 
+SENSOR_MODELS = ("gaussian", "active_stereo")
+SUITE_NAMES = ("easy", "clutter", "dark", "reflective", "edge", "large")  # edgegrasp.suites
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """The RGB-D sensor's failure model (sim/sensor.py: the effects, the sources of these numbers).
+    "gaussian": colour and depth noise only (camera.colour_noise_std, camera.depth_noise_m), the
+    kind world of formats 1-2; "active_stereo": every effect whose flag is on."""
+
+    model: str = "gaussian"
+    baseline_m: float = 0.050  # projector / second view along +x_C
+    quantise: bool = True
+    disparity_step_px: float = 0.125
+    dark: bool = True
+    min_return: float = 0.06  # albedo (1 - gloss) cos(incidence) (z_ref / z)^2 below this: no depth
+    return_ref_z_m: float = 1.0
+    specular: bool = True
+    specular_half_angle_deg: float = 12.0
+    occlusion: bool = True
+    grazing: bool = True
+    grazing_deg: float = 78.0
+    flying: bool = True
+    flying_jump_m: float = 0.015
+    flying_probability: float = 0.6
+    min_range_m: float = 0.28
+    max_range_m: float = 3.0
+    exposure: bool = True
+    exposure_target: float = 0.40  # mean linear signal auto-exposure aims at
+    full_well_e: float = 6000.0
+    read_noise_e: float = 5.0
+    max_exposure_ratio: float = 4.0
+    max_gain: float = 16.0
+    highlights: bool = True
+    highlight_strength: float = 0.8  # peak of the specular lobe at gloss 1 (fraction of white)
+    shininess: float = 60.0
+
+
 @dataclass(frozen=True)
 class Lighting:
     direction_W: tuple[float, float, float] = (0.4, 0.3, 1.0)  # towards the light
@@ -117,6 +158,7 @@ class ObjectSpec:
     rgba: tuple[float, float, float, float]
     xy_B_m: tuple[float, float]
     yaw_rad: float
+    gloss: float = 0.0  # 0 matte .. 1 polished metal (sim/sensor.py: highlights, specular and dark returns)
 
 
 @dataclass(frozen=True)
@@ -132,6 +174,8 @@ class Scenario:
     handeye_views: int = 18
     board_mount_offset_m: float = 0.06  # eye-to-hand: board plate on the gripper, facing +x_G, clear of the fingers
     objects: tuple[ObjectSpec, ...] = ()
+    sensor: SensorSpec = field(default_factory=SensorSpec)
+    suite: str = ""  # "": trials placed as scenes.place_objects; else edgegrasp.suites draws them
 
     @property
     def X_WT(self) -> np.ndarray:
@@ -176,7 +220,7 @@ class Scenario:
         if fmt == 1 and isinstance(d.get("camera", {}), dict):  # rendered before "composite" existed
             d["camera"] = {"renderer": "supersampled", **d.get("camera", {})}
         parts = {}
-        for name, cls in (("camera", CameraSpec), ("lighting", Lighting), ("table", TableSpec)):
+        for name, cls in (("camera", CameraSpec), ("lighting", Lighting), ("table", TableSpec), ("sensor", SensorSpec)):
             if name in d:
                 parts[name] = _typed(cls, d.pop(name), name)
         objs = d.pop("objects", [])
@@ -231,6 +275,17 @@ class Scenario:
             (all(0 < v <= 5 for v in self.table.size_xy_m), "table size must be within (0, 5] m"),
             (0 < self.table.thickness_m <= 1, "table thickness must be within (0, 1] m"),
             (self.board_margin_m >= 0, "board_margin_m must be non-negative"),
+            (self.sensor.model in SENSOR_MODELS,
+             f"sensor model must be one of {', '.join(SENSOR_MODELS)}, got {self.sensor.model!r}"),
+            (0 < self.sensor.baseline_m <= 1 and 0 < self.sensor.disparity_step_px <= 4,
+             "sensor baseline must be within (0, 1] m and its disparity step within (0, 4] px"),
+            (0 < self.sensor.min_range_m < self.sensor.max_range_m, "sensor range must satisfy 0 < min < max"),
+            (0 <= self.sensor.flying_probability <= 1, "sensor flying_probability must be within [0, 1]"),
+            (self.suite in ("", *SUITE_NAMES),
+             f"unknown suite {self.suite!r}; expected one of {', '.join(SUITE_NAMES)}"),
+            (min(self.sensor.full_well_e, self.sensor.exposure_target, self.sensor.max_exposure_ratio,
+                 self.sensor.max_gain) > 0 and self.sensor.read_noise_e >= 0,
+             "sensor exposure settings must be positive (read noise non-negative)"),
         ]  # fmt: skip
         for ok, msg in checks:
             if not ok:
@@ -250,6 +305,8 @@ class Scenario:
             if o.kind not in ("box", "cylinder") or not all(0.005 <= v <= 1.0 for v in o.size_m):
                 raise ValueError(f"scenario: {where} must be a box or cylinder with sides within 5 mm .. 1 m")
             _colour(o.rgba, f"{where} rgba")
+            if not 0 <= o.gloss <= 1:
+                raise ValueError(f"scenario: {where}: gloss must be within [0, 1], got {o.gloss}")
         return self
 
 

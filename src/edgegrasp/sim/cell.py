@@ -54,6 +54,9 @@ class Frame:
     rgb: np.ndarray
     depth_m: np.ndarray
     seg: np.ndarray
+    # per pixel, for the active-stereo sensor (sim/sensor.py): (H, W) float32 albedo and gloss in [0, 1]
+    albedo: np.ndarray | None = None
+    gloss: np.ndarray | None = None
 
 
 def board_extent_m(board: BoardSpec, margin_m: float) -> tuple[float, float, float, float]:
@@ -367,9 +370,29 @@ class Cell:
             rgb, depth, seg = canvas_from_supersampled(L, *self._draw(L.size_render_px, L.K_render))
         else:
             rgb, depth, seg = self._render_composite()
+        if self.scenario.sensor.model == "active_stereo":  # the sensor applies the light level, unclipped
+            rgb, depth, seg = distort(self.lens, rgb, depth, seg)
+            return Frame(rgb, depth, seg, *self.materials(seg))
         if light.intensity != 1.0:
             rgb = np.clip(rgb.astype(np.float32) * light.intensity, 0, 255).astype(np.uint8)
         return Frame(*distort(self.lens, rgb, depth, seg))
+
+    def materials(self, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(albedo, gloss): (H, W) float32 per pixel of a segmentation, from each body's material: an
+        object's colour (mean of its RGB) and gloss, the table's colour, the robot and the board 0.5,
+        matte; the background 0."""
+        albedo = {self.table: float(np.mean(self.scenario.table.rgba[:3])), self.robot: 0.5, self.board: 0.5}
+        gloss: dict[int, float] = {}
+        for o in self.scenario.objects:
+            body = self.objects.get(o.name)
+            if body is not None:
+                albedo[body], gloss[body] = float(np.mean(o.rgba[:3])), o.gloss
+        ids = np.arange(int(seg.max(initial=0)) + 2)
+        a_lut = np.array([albedo.get(int(i), 0.0) for i in ids], np.float32)
+        g_lut = np.array([gloss.get(int(i), 0.0) for i in ids], np.float32)
+        index = np.where(seg >= 0, seg, len(ids) - 1)  # -1 (background) reads the last entry, unused: 0
+        a_lut[-1] = g_lut[-1] = 0.0
+        return a_lut[index], g_lut[index]
 
     @property
     def X_CW(self) -> np.ndarray:
@@ -377,8 +400,16 @@ class Cell:
 
 
 def add_noise(frame: Frame, scenario: Scenario, rng: np.random.Generator) -> Frame:
-    """Sensor noise: Gaussian colour noise, depth noise with std a + b z^2 (structured-light-like)."""
+    """The sensor: scenario.sensor.model "gaussian": colour noise, depth noise with std a + b z^2;
+    "active_stereo": sim/sensor.py's model (holes, flying pixels, quantisation, exposure, highlights)."""
     cam = scenario.camera
+    if scenario.sensor.model == "active_stereo":
+        from edgegrasp.sim.sensor import apply_sensor
+
+        if frame.albedo is None or frame.gloss is None:
+            raise ValueError("the active-stereo sensor needs the frame's materials (Cell.render makes them)")
+        rgb, depth = apply_sensor(frame.rgb, frame.depth_m, frame.seg, frame.albedo, frame.gloss, scenario, rng)
+        return Frame(rgb, depth, frame.seg)
     rgb = np.clip(frame.rgb.astype(np.float32) + rng.normal(0, cam.colour_noise_std, frame.rgb.shape), 0, 255).astype(
         np.uint8
     )
