@@ -59,14 +59,17 @@ def grasp_flow(
     workspace_samples: int = 500_000,
     scenario_file: str | None = None,
     force: bool = False,
+    suite: str | None = None,
 ) -> dict:
-    """Calibrate once, then `trials` seeded placements, each perceived, planned and executed. Bad
-    parameters or a scenario file that does not validate fail the run before any stage. The run
-    directory is held for the whole flow; one of another scenario is refused (``force``: moved aside)."""
+    """Calibrate once, then `trials` seeded placements (of a scene suite: edgegrasp.suites), each
+    perceived, planned and executed. Bad parameters or a scenario file that does not validate fail the
+    run before any stage. The run directory is held for the whole flow; one of another scenario is
+    refused (``force``: moved aside)."""
     log = get_run_logger()
     cfg = online.OnlineConfig(trials=trials, objects_per_trial=objects_per_trial, workspace_samples=workspace_samples)
     settings = RunSettings(online=cfg)
-    with online.claim_run(out, online.scenario_for(seed, cfg, scenario_file), settings, force, log.info) as run:
+    scenario = online.scenario_for(seed, cfg, scenario_file, suite)
+    with online.claim_run(out, scenario, settings, force, log.info) as run:
         return _stages(run, trials)
 
 

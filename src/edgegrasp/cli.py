@@ -542,6 +542,10 @@ def run_cmd(
     force: Annotated[
         bool, typer.Option("--force", help="If --out holds a run of another scenario, move it aside (never deleted).")
     ] = False,
+    suite: Annotated[
+        str | None,
+        typer.Option("--suite", help="A scene suite: easy, clutter, dark, reflective, edge, large (edgegrasp.suites)."),
+    ] = None,
 ) -> None:
     """The online pipeline: capture, calibrate, hand-eye, then trials of perceive, plan and execute."""
     with ExitStack() as stack:
@@ -553,7 +557,7 @@ def run_cmd(
             cfg = OnlineConfig(trials=trials, objects_per_trial=objects)
         except ValueError as exc:
             raise InputError(str(exc).replace("trials", "--trials").replace("objects_per_trial", "--objects")) from None
-        scenario_for(seed, cfg, scenario)  # validate before any stage runs (raises ValueError -> exit 2)
+        scenario_for(seed, cfg, scenario, suite)  # validate before any stage runs (raises ValueError -> exit 2)
         t0 = time.perf_counter()
         try:
             if api is not None:
@@ -561,14 +565,16 @@ def run_cmd(
 
                 with api.ready():
                     grasp_flow(seed=seed, trials=trials, out=str(out), objects_per_trial=objects,
-                               scenario_file=None if scenario is None else str(scenario), force=force)  # fmt: skip
+                               scenario_file=None if scenario is None else str(scenario), force=force,
+                               suite=suite)  # fmt: skip
                 from edgegrasp.stages.run import Run
                 from edgegrasp.stages.trial import read_summary
 
                 run = Run.open(out)
                 rows = read_summary(run)
             else:
-                run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario, force=force)
+                run, rows = run_online(out, seed, cfg, echo=typer.echo, scenario_file=scenario, force=force,
+                                       suite=suite)  # fmt: skip
         except OSError as exc:
             raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
     typer.echo("")

@@ -121,6 +121,63 @@ def evaluate(
     return obj_rows, scene_rows
 
 
+def evaluate_suite(
+    scenario: Scenario,
+    intr: CameraIntrinsics,
+    X_BC: np.ndarray,
+    suite: str,
+    seeds: Sequence[int],
+    cfg: SegmentConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[list[dict], list[dict]]:
+    """evaluate()'s rows for the scenes of a suite (edgegrasp.suites: its objects, light and the
+    active-stereo sensor; scene k = streams.evaluation_scene(k) of the run's seed), seen by the run's
+    camera through the estimated intrinsics and X_BC; the table model is learnt once, from an empty
+    table under the suite's base light. Rows as evaluate()'s with condition = the suite's name, plus
+    per object ``partly_visible`` (its top face partly outside the image)."""
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.suites import suite_scenario, suite_scene
+
+    base = replace(suite_scenario(suite, scenario.seed), camera=scenario.camera, table=scenario.table)
+    obj_rows: list[dict] = []
+    scene_rows: list[dict] = []
+    with Cell(replace(base, objects=())) as cell:
+        empty = add_noise(cell.render(), base, streams.EVALUATION_NOISE.rng(scenario.seed, 10**6))
+        table = table_model(empty.rgb, empty.depth_m, intr, cfg)
+        for i, s in enumerate(seeds):
+            sc = suite_scene(base, streams.evaluation_scene(s))
+            cell.set_lighting(sc.lighting)
+            cell.set_objects(sc.objects)
+            frame = add_noise(cell.render(), sc, streams.EVALUATION_NOISE.rng(scenario.seed, s))
+            t0 = time.perf_counter()
+            dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg)
+            ms = (time.perf_counter() - t0) * 1e3
+            rows, matched = _match(suite, s, sc.objects, dets, sc.table.top_z_B_m)
+            for r, o in zip(rows, sc.objects, strict=True):
+                r["partly_visible"] = _partly_visible(sc, o)
+            obj_rows += rows
+            scene_rows.append({"condition": suite, "seed": s, "n_objects": len(sc.objects), "n_detections": len(dets),
+                               "false_positives": len(dets) - matched, "pipeline_ms": ms,
+                               "missing_depth_fraction": float(np.isnan(frame.depth_m).mean())})  # fmt: skip
+            if progress:
+                progress(i + 1, len(seeds))
+    return obj_rows, scene_rows
+
+
+def _partly_visible(sc: Scenario, o: ObjectSpec) -> bool:
+    """Whether the object's top face projects partly outside the image (truth camera)."""
+    from edgegrasp.frames import inv_X
+    from edgegrasp.sim.camera import project
+    from edgegrasp.suites import footprint_xy
+
+    fp = footprint_xy(o)
+    top = np.column_stack([fp, np.full(len(fp), sc.table.top_z_B_m + o.size_m[2])])
+    cam = sc.camera
+    uv = project(cam.K, np.array(cam.dist), inv_X(sc.X_BC), top)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width_px) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height_px)
+    return bool(inside.any() and not inside.all())
+
+
 def _match(
     condition: str, seed: int, objs: Sequence[ObjectSpec], dets: list, top_z_B_m: float
 ) -> tuple[list[dict], int]:

@@ -205,6 +205,17 @@ def stage_workspace(run: Run) -> bool:
     return True
 
 
+def trial_scenario(sc: Scenario, trial: int, n_objects: int) -> Scenario:
+    """The run's scenario with trial k's scene: its suite's (edgegrasp.suites: objects, for some suites
+    light), or n objects placed where the arm can grasp them (scenes.place_objects)."""
+    scene = streams.trial_scene(trial)
+    if sc.suite:
+        from edgegrasp.suites import suite_scene
+
+        return suite_scene(sc, scene, n_objects)
+    return replace(sc, objects=place_objects(sc.seed, scene, n_objects, sc.table, grasp_reachable()))
+
+
 def run_trial(run: Run, trial: int) -> TrialResult:
     """One seeded trial with the run's settings; its result (also trials/trial_NNN/result.json)."""
     folder = run.path(f"trials/trial_{trial:03d}")
@@ -216,11 +227,10 @@ def run_trial(run: Run, trial: int) -> TrialResult:
     if run.is_done(stage, key):
         return TrialResult.from_row(json.loads((folder / "result.json").read_text()))
     t_trial = time.perf_counter()
-    sc = run.scenario()
-    objects = place_objects(sc.seed, streams.trial_scene(trial), online.objects_per_trial, sc.table, grasp_reachable())
-    r = with_truth(TrialResult(trial=trial, seed=sc.seed, n_objects=len(objects)), run.truth_errors())
+    sc = trial_scenario(run.scenario(), trial, online.objects_per_trial)
+    r = with_truth(TrialResult(trial=trial, seed=sc.seed, n_objects=len(sc.objects)), run.truth_errors())
     with output_dir(folder) as tmp:
-        r = execute_trial(run, replace(sc, objects=objects), settings, tmp, r)
+        r = execute_trial(run, sc, settings, tmp, r)
         r = replace(r, trial_s=time.perf_counter() - t_trial)
         atomic_write_text(tmp / "result.json", json.dumps(r.to_row(), indent=2) + "\n")
     run.register(stage, sorted(p for p in folder.rglob("*") if p.is_file()), key)
@@ -261,12 +271,21 @@ def summary_markdown(run: Run, results: list[TrialResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def scenario_for(seed: int, cfg: OnlineConfig, scenario_file: str | Path | None = None) -> Scenario:
-    """The run's scenario: a validated file, or the default cell for the seed."""
+def scenario_for(seed: int, cfg: OnlineConfig, scenario_file: str | Path | None = None,
+                 suite: str | None = None) -> Scenario:  # fmt: skip
+    """The run's scenario: a validated file, a suite's (edgegrasp.suites) or the default cell for the seed."""
     from edgegrasp.scenario import check_memory, load_scenario
     from edgegrasp.scenes import default_scenario
+    from edgegrasp.suites import suite_scenario
 
-    sc = load_scenario(scenario_file) if scenario_file is not None else default_scenario(seed, cfg.objects_per_trial)
+    if scenario_file is not None and suite:
+        raise ValueError("--suite and --scenario: give one (a scenario file can name its suite itself)")
+    if scenario_file is not None:
+        sc = load_scenario(scenario_file)
+    elif suite:
+        sc = suite_scenario(suite, seed, cfg.objects_per_trial)
+    else:
+        sc = default_scenario(seed, cfg.objects_per_trial)
     check_memory(sc.validate())  # before any stage: a run that cannot fit is refused, not started
     return sc
 
@@ -279,10 +298,11 @@ def run_online(
     scenario_file: str | Path | None = None,
     force: bool = False,
     settings: RunSettings | None = None,
+    suite: str | None = None,
 ) -> tuple[Run, list[TrialResult]]:
     """The whole pipeline without Prefect (the CLI and `make demo`), holding the run directory (see
     claim_run) throughout; ``settings`` (default: the defaults) with ``cfg`` as its online part."""
-    sc = scenario_for(seed, cfg, scenario_file)
+    sc = scenario_for(seed, cfg, scenario_file, suite)
     echo(f"memory estimate: {sc.memory_estimate_bytes() / 1e6:.0f} MB")
     settings = replace(settings or RunSettings(), online=cfg)
     with claim_run(out, sc, settings, force, echo) as run:
