@@ -696,13 +696,40 @@ def _workspace_on_dask(n: int, tmp: Path, api: str) -> dict[str, float]:
     return {**walls, "speedup_2_workers": walls["workers_1_s"] / walls["workers_2_s"]}
 
 
+# figures measured on the machine that filed issue 16 (its text): a raw 640x480 TinyRenderer frame and
+# the plain `edgegrasp workspace --samples 12000000` whole process
+ISSUE_16_REFERENCE = {"raw_frame_s": 0.05, "workspace_plain_12M_s": 8.0}
+
+
+def _raw_frame_s(n: int = 9) -> float:
+    """Median seconds of one raw 640x480 TinyRenderer frame of the default cell (this machine's speed)."""
+    import pybullet as pb
+
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.camera import gl_projection_matrix, gl_view_matrix
+    from edgegrasp.sim.cell import Cell
+
+    sc = default_scenario(0, 3)
+    cam = sc.camera
+    view, proj = gl_view_matrix(cam.X_WC), gl_projection_matrix(cam.K, cam.size_px, cam.near_m, cam.far_m)
+    times = []
+    with Cell(sc) as cell:
+        for _ in range(n):
+            t0 = time.perf_counter()
+            pb.getCameraImage(cam.width_px, cam.height_px, view, proj, renderer=pb.ER_TINY_RENDERER,
+                              physicsClientId=cell.client)  # fmt: skip
+            times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
 def bench_prefect_overhead(quick: bool) -> dict[str, object]:
     """What orchestration costs: the same job as a whole process (`edgegrasp ...`), plain, as the Prefect
     flow on the embedded temporary server, and as the flow against a running `prefect server`; each
-    cold, then rerun. Workspace (12 M samples; quick: 2 M): cold (an empty chunk cache), chunks cached
-    (a new output folder), up to date (the same folder again). Grasp (`edgegrasp run`, 3 trials): cold,
-    then rerun into the same run directory (every stage reused). Also the cost of `import prefect` and
-    of a trivial flow on each server (the embedded server's start-up, paid once per process)."""
+    cold, then rerun. Workspace (12 M samples; quick: 2 M): cold (an empty chunk cache; the median of 3
+    runs alternating the modes), chunks cached (a new output folder), up to date (the same folder again).
+    Grasp (`edgegrasp run`, 3 trials): cold, then rerun into the same run directory (every stage reused).
+    Also the cost of `import prefect` and of a trivial flow on each server (the embedded server's
+    start-up, paid once per process)."""
     import tempfile
 
     n = 2_000_000 if quick else 12_000_000
@@ -725,19 +752,31 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
             res["import_prefect_s"] = float(np.median([
                 _child_peak([sys.executable, "-c", "import prefect"], base)[0] for _ in range(3)
             ]))  # fmt: skip
+            # the first trivial flow of a fresh PREFECT_HOME also creates its database: reported apart, the
+            # start-up is the median of the next three (a user's warm home, as make demo's)
+            res["trivial_flow_first_process_s"] = {
+                m: _child_peak([sys.executable, "-c", trivial], env)[0] for m, (_, env) in modes.items() if m != "plain"
+            }
             res["trivial_flow_process_s"] = {
-                m: float(np.median([_child_peak([sys.executable, "-c", trivial], env)[0] for _ in range(2)]))
+                m: float(np.median([_child_peak([sys.executable, "-c", trivial], env)[0] for _ in range(3)]))
                 for m, (_, env) in modes.items() if m != "plain"
             }  # fmt: skip
             ws: dict[str, dict[str, float]] = {}
-            for i, (m, (flag, env)) in enumerate(modes.items()):
-                cache, out = tmp / f"cache_{m}", tmp / f"ws_{m}"
-                cmd = [exe, "workspace", "--samples", str(n), "--seed", str(100 + i), "--cache", str(cache), *flag]
+            colds: dict[str, list[float]] = {m: [] for m in modes}
+            for rep in range(1 if quick else 3):  # the cold runs alternate (the same load for each), medians
+                for i, (m, (flag, env)) in enumerate(modes.items()):
+                    seed, cache = str(100 + 10 * rep + i), str(tmp / f"cache_{m}_{rep}")
+                    cmd = [exe, "workspace", "--samples", str(n), "--seed", seed, "--cache", cache, *flag]
+                    colds[m].append(_child_peak([*cmd, "--out", str(tmp / f"ws_{m}_{rep}")], env)[0])
+            for m, (flag, env) in modes.items():
+                cmd = [exe, "workspace", "--samples", str(n), "--seed", str(100 + list(modes).index(m)), "--cache",
+                       str(tmp / f"cache_{m}_0"), *flag]  # fmt: skip
                 ws[m] = {
-                    "cold_s": _child_peak([*cmd, "--out", str(out)], env)[0],
+                    "cold_s": float(np.median(colds[m])),
                     "chunks_cached_s": _child_peak([*cmd, "--out", str(tmp / f"ws_{m}_again")], env)[0],
-                    "up_to_date_s": _child_peak([*cmd, "--out", str(out)], env)[0],
+                    "up_to_date_s": _child_peak([*cmd, "--out", str(tmp / f"ws_{m}_0")], env)[0],
                 }
+                ws[m]["cold_runs_s"] = colds[m]  # type: ignore[assignment]
             res["dask"] = _workspace_on_dask(n, tmp, api)
             gr: dict[str, dict[str, float]] = {}
             for m, (flag, env) in modes.items():
@@ -752,6 +791,19 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
                 server.kill()
     plain_ws, plain_gr = ws["plain"]["cold_s"], gr["plain"]["cold_s"]
     startup = res["trivial_flow_process_s"]["embedded"] - res["trivial_flow_process_s"]["server"]  # type: ignore[index]
+    # make demo is `edgegrasp run --prefect --seed 0 --trials 3` on the embedded server (warm venv). The
+    # issue's 35 s target was set on a faster machine; its own figures give this machine's speed ratio
+    # (the smaller of the two, i.e. the less flattering scaling)
+    raw_s = _raw_frame_s()
+    speed = min(raw_s / ISSUE_16_REFERENCE["raw_frame_s"], plain_ws / ISSUE_16_REFERENCE["workspace_plain_12M_s"])
+    res["make_demo"] = {
+        "seconds": gr["embedded"]["cold_s"] if not quick else math.nan,
+        "raw_tiny_renderer_frame_s": raw_s,
+        "issue_reference": ISSUE_16_REFERENCE,
+        "this_machine_slower_by": speed if not quick else math.nan,
+        "scaled_to_the_issue_machine_s": gr["embedded"]["cold_s"] / speed if not quick else math.nan,
+        "target_s": 35.0,
+    }
     res.update(
         workspace=ws,
         grasp=gr,
@@ -762,6 +814,7 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
             "workspace_embedded_cold_minus_startup_over_plain_cold": (ws["embedded"]["cold_s"] - startup) / plain_ws,
             "grasp_server_cold_over_plain_cold": gr["server"]["cold_s"] / plain_gr,
             "grasp_embedded_cold_minus_startup_over_plain_cold": (gr["embedded"]["cold_s"] - startup) / plain_gr,
+            "grasp_embedded_cold_over_plain_cold": gr["embedded"]["cold_s"] / plain_gr,
         },
         targets={"cold_over_plain_max": 1.3, "workspace_cached_rerun_s_max": 2.0},
     )
@@ -773,13 +826,16 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
         and r["grasp_embedded_cold_minus_startup_over_plain_cold"] <= 1.3  # type: ignore[index]
     )
     print(f"  import prefect {res['import_prefect_s']:.2f} s; embedded server start-up {startup:.1f} s")
+    md = res["make_demo"]
+    print(f"  make demo's job {md['seconds']:.1f} s here; this machine is {md['this_machine_slower_by']:.2f}x slower "  # type: ignore[index]
+          f"than the issue's: {md['scaled_to_the_issue_machine_s']:.1f} s there (target 35 s)")  # type: ignore[index]  # fmt: skip
     dk = res["dask"]
     print(f"  workspace flow on a Dask LocalCluster: 1 worker {dk['workers_1_s']:.1f} s, 2 workers "  # type: ignore[index]
           f"{dk['workers_2_s']:.1f} s (x{dk['speedup_2_workers']:.2f})")  # type: ignore[index]  # fmt: skip
     print("  | job | plain | embedded | running server |")
     print("  | --- | --- | --- | --- |")
     for job, table in (("workspace", ws), ("grasp", gr)):
-        for k in table["plain"]:
+        for k in (k for k, v in table["plain"].items() if isinstance(v, float)):
             print(f"  | {job} {k} | " + " | ".join(f"{table[m][k]:.1f} s" for m in modes) + " |")
     return res
 
