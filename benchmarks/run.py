@@ -514,6 +514,100 @@ def bench_perception_eval(quick: bool) -> dict[str, object]:
     return {"summary": rep["summary"], "targets": rep["targets"], "out": str(out)}
 
 
+# the hard-world issue's targets (recall, precision, position error in mm, perception ms per frame)
+SUITE_TARGETS = {
+    "recall_clutter": 0.99, "recall_dark_reflective": 0.97, "precision": 0.99,
+    "pos_err_median_mm_dark_reflective": 3.0, "pos_err_p95_mm_dark_reflective": 8.0,
+    "pos_err_median_mm_other": 2.0, "perception_ms_clutter": 5.0,
+}  # fmt: skip
+
+
+def bench_suites(quick: bool) -> dict[str, object]:
+    """Perception on every scene suite (edgegrasp.suites, the active-stereo sensor) through an
+    estimated calibration: 50 scenes per suite (quick: 5): recall, precision, position error median /
+    p95 / max, yaw error, partly-visible objects found unflagged, missing depth, milliseconds per frame;
+    and the sensor model's cost per 640x480 frame against the render. Writes
+    benchmarks/results/suites/ (report.json, objects.parquet, suites.png). Today's pipeline: the
+    baseline the hard-world issue improves on."""
+    import json
+    import shutil
+    import tempfile
+
+    from edgegrasp.atomic import atomic_write_text
+    from edgegrasp.recording import tables
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.capture import capture
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.sim.handeye_capture import capture_handeye
+    from edgegrasp.stages.calibrate import calibrate_run
+    from edgegrasp.stages.evaluate import evaluate_suite, plot_sweep, summarise
+    from edgegrasp.stages.handeye import handeye_run
+    from edgegrasp.stages.run import Run
+    from edgegrasp.suites import SUITES, suite_scenario
+
+    n = 5 if quick else 50
+    tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
+    try:
+        sc = default_scenario(seed=0, n_objects=3)
+        rd = RunDir.create(tmp / "run", sc.to_json_dict())
+        capture(sc, rd, scene_frames=1)
+        calibrate_run(rd.root)
+        capture_handeye(sc, rd)
+        handeye_run(str(rd.root))
+        run = Run.open(rd.root)
+        intr, X_BC = run.intrinsics(), run.handeye().X_BC
+        objs: list[dict] = []
+        scenes: list[dict] = []
+        for name in SUITES:
+            o, sr = evaluate_suite(sc, intr, X_BC, name, range(n))
+            objs, scenes = objs + o, scenes + sr
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    summary = summarise(objs, scenes)
+    for row in summary:
+        mine = [r for r in objs if r["condition"] == row["condition"]]
+        dets = sum(r["n_detections"] for r in scenes if r["condition"] == row["condition"])
+        fp = row["false_positives"]
+        row["precision"] = (dets - fp) / dets if dets else float("nan")
+        row["partly_visible"] = sum(r["partly_visible"] for r in mine)
+        row["partly_visible_found_unflagged"] = sum(r["partly_visible"] and r["found"] and not r["flagged"]
+                                                    for r in mine)  # fmt: skip
+        row["missing_depth_fraction"] = float(np.mean([r["missing_depth_fraction"] for r in scenes
+                                                       if r["condition"] == row["condition"]]))  # fmt: skip
+    # the sensor's cost per frame, against the render of the same frame
+    clutter = suite_scenario("clutter", 0)
+    render_s, sensor_s = [], []
+    with Cell(clutter) as cell:
+        for i in range(3 if quick else 9):
+            t0 = time.perf_counter()
+            clean = cell.render()
+            render_s.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            add_noise(clean, clutter, np.random.default_rng(i))
+            sensor_s.append(time.perf_counter() - t0)
+    report = {
+        "scenes_per_suite": n,
+        "summary": summary,
+        "render_ms": 1e3 * float(np.median(render_s)),
+        "sensor_model_ms": 1e3 * float(np.median(sensor_s)),
+        "targets": SUITE_TARGETS,
+    }
+    out = Path("benchmarks/results/suites")
+    out.mkdir(parents=True, exist_ok=True)
+    units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m"}
+    tables.write(out / "objects.parquet", tables.table({k: [r[k] for r in objs] for k in objs[0]}, units))
+    plot_sweep(summary, out / "suites.png")
+    atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
+    print(f"  sensor model {report['sensor_model_ms']:.0f} ms per frame (render {report['render_ms']:.0f} ms)")
+    for row in summary:
+        print(f"  {row['condition']:10s} recall {row['recall']:.3f} precision {row['precision']:.3f} pos "
+              f"{row['pos_err_median_mm']:.2f}/{row['pos_err_p95_mm']:.2f} mm  partly visible "
+              f"{row['partly_visible']} ({row['partly_visible_found_unflagged']} unflagged)  "
+              f"{row['pipeline_median_ms']:.1f} ms")  # fmt: skip
+    return report
+
+
 def bench_grasp(quick: bool) -> dict[str, object]:
     """The whole online pipeline: one calibrated run (seed 0), then 200 seeded trials (3 objects each),
     each perceived through the estimated calibration, planned and executed in PyBullet. Success rate,
@@ -881,6 +975,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "capture": bench_capture,
     "perception": bench_perception,
     "perception_eval": bench_perception_eval,
+    "suites": bench_suites,
     "grasp": bench_grasp,
     "replay": bench_replay,
     "batch": bench_batch,

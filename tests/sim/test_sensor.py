@@ -143,7 +143,9 @@ def test_exposure_noise_grows_as_light_drops_and_bright_light_clips():
         sc = _scenario(intensity=intensity, exposure=True)
         rgb, _ = _run(sc, _frame(np.full((H, W), 1.0, np.float32)))
         std[intensity] = float(rgb.astype(float).std())
-    assert std[1.0] < std[0.2] < std[0.05]
+    # down to x0.2 a longer exposure (up to 4x) collects the same electrons: the same noise; below it
+    # the gain amplifies the noise
+    assert abs(std[0.2] - std[1.0]) < 0.1 * std[1.0] and std[0.05] > 1.5 * std[1.0]
     assert 1.0 < std[1.0] < 4.0  # near the gaussian model's 1.5 levels at the nominal exposure
     # auto-exposure serves the mean: a white patch in a dark scene saturates, the dark scene does not
     sc = _scenario(intensity=1.0, exposure=True)

@@ -70,36 +70,49 @@ def pixel_rays_C(cam: CameraSpec) -> np.ndarray:
     return _rays(tuple(cam.K.ravel()), tuple(cam.dist), cam.width_px, cam.height_px)
 
 
-def _one_sided(P: np.ndarray, axis: int) -> np.ndarray:
-    """Per pixel, the forward or backward difference of P along axis, whichever changes z less (so a
-    pixel beside a depth jump takes its own surface's slope, not the jump's)."""
-    d = np.diff(P, axis=axis)
-    first = np.take(d, [0], axis=axis)
-    last = np.take(d, [-1], axis=axis)
-    fwd = np.concatenate([d, last], axis=axis)
-    bwd = np.concatenate([first, d], axis=axis)
-    return np.where((np.abs(fwd[..., 2]) <= np.abs(bwd[..., 2]))[..., None], fwd, bwd)
+def _one_sided(X: np.ndarray, Y: np.ndarray, Z: np.ndarray, axis: int) -> tuple[np.ndarray, ...]:
+    """Per pixel, the forward or backward difference of the point (X, Y, Z) along axis, whichever
+    changes Z less (so a pixel beside a depth jump takes its own surface's slope, not the jump's)."""
+    out = []
+    dz = np.diff(Z, axis=axis)
+    fwd_z = np.concatenate([dz, np.take(dz, [-1], axis=axis)], axis=axis)
+    bwd_z = np.concatenate([np.take(dz, [0], axis=axis), dz], axis=axis)
+    use_fwd = np.abs(fwd_z) <= np.abs(bwd_z)
+    for C in (X, Y, Z):
+        d = np.diff(C, axis=axis)
+        fwd = np.concatenate([d, np.take(d, [-1], axis=axis)], axis=axis)
+        bwd = np.concatenate([np.take(d, [0], axis=axis), d], axis=axis)
+        out.append(np.where(use_fwd, fwd, bwd))
+    return tuple(out)
+
+
+def _normals(X: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit normal components (each (H, W)) towards the camera: the cross product of each pixel's
+    one-sided differences along u and v, the side that stays on its own surface."""
+    ax, ay, az = _one_sided(X, Y, Z, 1)
+    bx, by, bz = _one_sided(X, Y, Z, 0)
+    nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    norm = np.sqrt(nx * nx + ny * ny + nz * nz) + np.float32(1e-30)
+    sign = np.where(nx * X + ny * Y + nz * Z > 0, -1.0, 1.0).astype(np.float32) / norm  # n . p < 0
+    return nx * sign, ny * sign, nz * sign
 
 
 def normals_C(points_C: np.ndarray) -> np.ndarray:
-    """(H, W, 3) unit normals in C, towards the camera, from (H, W, 3) points: the cross product of
-    each pixel's one-sided differences along u and v, the side that stays on its own surface."""
-    n = np.cross(_one_sided(points_C, 1), _one_sided(points_C, 0))
-    n /= np.linalg.norm(n, axis=2, keepdims=True) + 1e-30
-    flip = np.sum(n * points_C, axis=2) > 0  # towards the camera: n . p < 0
-    n[flip] *= -1
-    return n
+    """(H, W, 3) unit normals in C, towards the camera, of (H, W, 3) points (see _normals)."""
+    return np.stack(_normals(points_C[..., 0], points_C[..., 1], points_C[..., 2]), axis=2)
 
 
-def stereo_occlusion(disparity_px: np.ndarray, max_shift_px: int = 96) -> np.ndarray:
-    """(H, W) bool: pixels the second view (to the right, +x_C) cannot see: some pixel k to the right
-    is nearer by more than k px of disparity (the left-right consistency rule of stereo matching)."""
-    d = np.nan_to_num(disparity_px, nan=0.0)
-    span = float(d.max() - d.min()) if d.size else 0.0
-    occluded = np.zeros(d.shape, bool)
-    for k in range(1, min(max_shift_px, math.ceil(span)) + 1):
-        occluded[:, :-k] |= d[:, k:] - d[:, :-k] > k
-    return occluded
+def stereo_occlusion(disparity_px: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels the second view (to the right, +x_C) cannot see: a pixel j to the right
+    (j > u) nearer by more than its distance, d[j] - d[u] > j - u (the left-right consistency rule of
+    stereo matching), i.e. max over j > u of (d[j] - j) above d[u] - u: a suffix maximum per row.
+    NaN disparity (no surface) occludes nothing."""
+    H, W = disparity_px.shape
+    e = np.where(np.isnan(disparity_px), -np.inf, disparity_px) - np.arange(W, dtype=np.float32)
+    acc = np.maximum.accumulate(e[:, ::-1], axis=1)[:, ::-1]  # max over j >= u
+    beyond = np.full((H, W), -np.inf, np.float32)
+    beyond[:, :-1] = acc[:, 1:]
+    return beyond > e
 
 
 def _flying(z: np.ndarray, spec: SensorSpec, rng: np.random.Generator) -> np.ndarray:
@@ -127,10 +140,10 @@ def _exposure(linear: np.ndarray, spec: SensorSpec, rng: np.random.Generator) ->
     required = spec.exposure_target / max(mean, 1e-6)
     exposure = min(required, spec.max_exposure_ratio)
     gain = float(np.clip(required / exposure, 1.0, spec.max_gain))
-    electrons = linear * (exposure * spec.full_well_e)  # collected before the well fills
-    noise = rng.standard_normal(linear.shape) * np.sqrt(electrons + spec.read_noise_e**2)
+    electrons = linear * np.float32(exposure * spec.full_well_e)  # collected before the well fills
+    noise = rng.standard_normal(linear.shape, dtype=np.float32) * np.sqrt(electrons + np.float32(spec.read_noise_e**2))
     electrons = np.clip(electrons + noise, 0.0, spec.full_well_e)  # a full well stays full
-    out = np.clip(electrons * (gain * 255.0 / spec.full_well_e), 0, 255)
+    out = np.clip(electrons * np.float32(gain * 255.0 / spec.full_well_e), 0, 255)
     return np.round(out).astype(np.uint8), exposure, gain
 
 
@@ -149,20 +162,23 @@ def _apply(rgb: np.ndarray, depth_m: np.ndarray, seg: np.ndarray, albedo: np.nda
     gens = [np.random.default_rng(s) for s in rng.integers(0, 2**63, 3)]
     z = depth_m.astype(np.float32)
     rays = pixel_rays_C(cam)
-    P = rays * z[..., None]
-    n = normals_C(P)
-    view = -P / (np.linalg.norm(P, axis=2, keepdims=True) + 1e-30)  # towards the camera
-    cos_view = np.sum(n * view, axis=2)
+    rx, ry = rays[..., 0], rays[..., 1]
+    X, Y = rx * z, ry * z
+    nx, ny, nz = _normals(X, Y, z)
+    inv_len = 1.0 / np.sqrt(rx * rx + ry * ry + 1.0)
+    vx, vy, vz = -rx * inv_len, -ry * inv_len, -inv_len  # towards the camera
+    cos_view = nx * vx + ny * vy + nz * vz
     # colour: highlights, then the exposure
-    lin = rgb.astype(np.float32) / 255.0
-    if spec.highlights:
+    lin = rgb.astype(np.float32) * np.float32(1.0 / 255.0)
+    glossy = gloss > 0
+    if spec.highlights and glossy.any():
         R_CW = inv_X(cam.X_WC)[:3, :3]
-        l_C = R_CW @ (np.asarray(light.direction_W, float) / np.linalg.norm(light.direction_W))
-        h = view + l_C.astype(np.float32)
-        h /= np.linalg.norm(h, axis=2, keepdims=True) + 1e-30
-        lobe = gloss * np.clip(np.sum(n * h, axis=2), 0, 1) ** spec.shininess
-        lin = lin + (lobe * spec.highlight_strength)[..., None] * np.asarray(light.colour, np.float32)
-    lin = lin * light.intensity
+        l_C = (R_CW @ (np.asarray(light.direction_W, float) / np.linalg.norm(light.direction_W))).astype(np.float32)
+        hx, hy, hz = vx[glossy] + l_C[0], vy[glossy] + l_C[1], vz[glossy] + l_C[2]
+        n_dot_h = (nx[glossy] * hx + ny[glossy] * hy + nz[glossy] * hz) / np.sqrt(hx * hx + hy * hy + hz * hz)
+        lobe = gloss[glossy] * np.clip(n_dot_h, 0, 1) ** spec.shininess * spec.highlight_strength
+        lin[glossy] += lobe[:, None] * np.asarray(light.colour, np.float32)
+    lin *= np.float32(light.intensity)
     if spec.exposure:
         rgb_out = _exposure(lin, spec, gens[0])[0]
     else:
