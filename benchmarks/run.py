@@ -478,6 +478,25 @@ def bench_perception(quick: bool) -> dict[str, object]:
     return res
 
 
+def _calibrated_run(tmp: Path) -> Path:
+    """A simulated run of the default cell (seed 0) in tmp/run, captured and calibrated (intrinsics and
+    hand-eye): what the perception benchmarks see through."""
+    from edgegrasp.recording.layout import RunDir
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.capture import capture
+    from edgegrasp.sim.handeye_capture import capture_handeye
+    from edgegrasp.stages.calibrate import calibrate_run
+    from edgegrasp.stages.handeye import handeye_run
+
+    sc = default_scenario(seed=0, n_objects=3)
+    run = RunDir.create(tmp / "run", sc.to_json_dict())
+    capture(sc, run, scene_frames=1)
+    calibrate_run(run.root)
+    capture_handeye(sc, run)
+    handeye_run(str(run.root))
+    return run.root
+
+
 def bench_perception_eval(quick: bool) -> dict[str, object]:
     """Perception against ground truth through an estimated calibration: a simulated run is captured
     and calibrated (intrinsics + hand-eye), then 100 seeded scenes (0-5 objects) and 30 per robustness
@@ -486,24 +505,13 @@ def bench_perception_eval(quick: bool) -> dict[str, object]:
     import shutil
     import tempfile
 
-    from edgegrasp.recording.layout import RunDir
-    from edgegrasp.scenes import default_scenario
-    from edgegrasp.sim.capture import capture
-    from edgegrasp.sim.handeye_capture import capture_handeye
-    from edgegrasp.stages.calibrate import calibrate_run
     from edgegrasp.stages.evaluate import run_evaluation
-    from edgegrasp.stages.handeye import handeye_run
 
     tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
     try:
-        sc = default_scenario(seed=0, n_objects=3)
-        run = RunDir.create(tmp / "run", sc.to_json_dict())
-        capture(sc, run, scene_frames=1)
-        calibrate_run(run.root)
-        capture_handeye(sc, run)
-        handeye_run(str(run.root))
+        run_dir = _calibrated_run(tmp)
         out = Path("benchmarks/results/perception_eval")
-        rep = run_evaluation(str(run.root), out, 10 if quick else 100, True, sweep_scenes=3 if quick else 30)
+        rep = run_evaluation(str(run_dir), out, 10 if quick else 100, True, sweep_scenes=3 if quick else 30)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     for s in rep["summary"]:
@@ -535,28 +543,16 @@ def bench_suites(quick: bool) -> dict[str, object]:
 
     from edgegrasp.atomic import atomic_write_text
     from edgegrasp.recording import tables
-    from edgegrasp.recording.layout import RunDir
-    from edgegrasp.scenes import default_scenario
-    from edgegrasp.sim.capture import capture
     from edgegrasp.sim.cell import Cell, add_noise
-    from edgegrasp.sim.handeye_capture import capture_handeye
-    from edgegrasp.stages.calibrate import calibrate_run
     from edgegrasp.stages.evaluate import evaluate_suite, plot_sweep, summarise
-    from edgegrasp.stages.handeye import handeye_run
     from edgegrasp.stages.run import Run
     from edgegrasp.suites import SUITES, suite_scenario
 
     n = 5 if quick else 50
     tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
     try:
-        sc = default_scenario(seed=0, n_objects=3)
-        rd = RunDir.create(tmp / "run", sc.to_json_dict())
-        capture(sc, rd, scene_frames=1)
-        calibrate_run(rd.root)
-        capture_handeye(sc, rd)
-        handeye_run(str(rd.root))
-        run = Run.open(rd.root)
-        intr, X_BC = run.intrinsics(), run.handeye().X_BC
+        run = Run.open(_calibrated_run(tmp))
+        sc, intr, X_BC = run.scenario(), run.intrinsics(), run.handeye().X_BC
         objs: list[dict] = []
         scenes: list[dict] = []
         for name in SUITES:
