@@ -100,3 +100,29 @@ def test_unknown_suite_and_suite_with_a_scenario_file_are_refused(tmp_path, caps
     assert main(["run", "--suite", "dark", "--scenario", str(tmp_path / "s.json"), "--out", str(tmp_path / "r")]) == 2
     assert "give one" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_a_small_dark_suite_run_replays_identically_with_its_depth_holes(tmp_path):
+    """End to end through the CLI on a small camera: a suite's run (active-stereo sensor, NaN depth
+    recorded in MCAP) calibrates, perceives and grasps, and its replay reproduces every stage."""
+    import dataclasses
+    import json
+
+    from edgegrasp.cli import main
+    from edgegrasp.recording.mcap_io import read_topics
+
+    sc = suite_scenario("dark", 2)
+    cam = dataclasses.replace(sc.camera, width_px=320, height_px=240, fx_px=300.0, fy_px=300.0, cx_px=161.25,
+                              cy_px=118.0)  # fmt: skip
+    sc = dataclasses.replace(sc, camera=cam, calibration_views=8, handeye_views=8)
+    (tmp_path / "s.json").write_text(json.dumps(sc.to_json_dict()))
+    run, again = tmp_path / "run", tmp_path / "replayed"
+    assert main(["run", "--scenario", str(tmp_path / "s.json"), "--trials", "1", "--out", str(run)]) == 0
+    info = json.loads((run / "meta" / "info.json").read_text())
+    assert info["scenario"]["sensor"]["model"] == "active_stereo" and info["scenario"]["suite"] == "dark"
+    msgs, _ = read_topics(run / "capture.mcap", ["/camera/depth"])
+    depth = next(m for _, _, m in msgs if isinstance(m, np.ndarray))
+    assert np.isnan(depth).any() and np.isfinite(depth).mean() > 0.5  # holes, recorded as NaN
+    assert main(["replay", str(run), "--out", str(again), "--no-figures"]) == 0
+    rep = json.loads((again / "replay.json").read_text())
+    assert all(d["identical"] for d in rep["diff"].values()), rep["diff"]
