@@ -4,9 +4,8 @@ Dask cluster through prefect-dask; one failing recording is listed, not fatal)."
 
 from __future__ import annotations
 
-import sys
+import os
 from collections.abc import Callable
-from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +18,7 @@ from prefect.task_runners import ProcessPoolTaskRunner
 from edgegrasp.safety import check_output, claim_output, write_marker
 from edgegrasp.stages.batch import BatchRow, list_recordings, replay_one, write_batch_summary
 from edgegrasp.stages.replay import parse_sets, replay
-from pipelines.temporary_server import prefect_api
+from pipelines.temporary_server import drain_prefect_workers
 
 
 @flow(name="replay")
@@ -146,13 +145,25 @@ def run_batch(dataset: str, out: str, workers: int = 2, dask_address: str | None
     # calibration too) sums in a thread-count-dependent order, and one thread changed std_intrinsics
     # in the last bit, hence the hand-eye spread by 3.6e-11: a batch replay must equal a direct one.
     # (OpenCV's own pool is set to one thread per worker in replay_one: it does not change results.)
-    with ExitStack() as stack:
-        if not dask_address:
-            # without a server, every worker process would start its own temporary one (~10 s each):
-            # one for the batch, whose address the workers inherit (nothing started with PREFECT_API_URL)
-            api = stack.enter_context(prefect_api(lambda line: print(line, file=sys.stderr)))
-            stack.enter_context(api.ready())
+    # Not pipelines.temporary_server.prefect_api: measured with it, the process pool's worker started a
+    # temporary server of its own (~10 s); the cause is not pinned down (perhaps ready() reading Prefect's
+    # settings before it sets PREFECT_API_URL). This code sets the address before any setting is read.
+    started = None
+    if not dask_address and not os.environ.get("PREFECT_API_URL"):
+        # without a server, every worker process would start its own temporary one (~10 s each):
+        # start one here and let the workers inherit its address
+        from prefect.server.api.server import SubprocessASGIServer
+
+        started = SubprocessASGIServer()
+        started.start()
+        os.environ["PREFECT_API_URL"] = started.api_url
+    try:
         # a local pool of `workers` is the limit itself; on a Dask cluster (shared, its size not ours)
         # --workers bounds the recordings in flight
         limit = workers if dask_address else None
         return batch_flow.with_options(task_runner=runner)(dataset, out, sets, execute, figures, limit)  # type: ignore[no-any-return]
+    finally:
+        if started is not None:
+            drain_prefect_workers()  # before the server goes: else they retry against it for ~80 s at exit
+            os.environ.pop("PREFECT_API_URL", None)
+            started.stop()
