@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 
 from edgegrasp.arm.spec import default_arm
-from edgegrasp.frames import inv_X
 from edgegrasp.scenario import Scenario
-from edgegrasp.sim.camera import project
 from edgegrasp.stages.online import trial_scenario
-from edgegrasp.suites import SUITES, footprint_xy, footprints_overlap, suite_scenario
+from edgegrasp.suites import SUITES, footprint_xy, footprints_overlap, partly_visible, suite_scenario
 
 SEEDS = range(8)
 
@@ -77,14 +75,10 @@ def test_edge_puts_objects_beyond_reach_and_partly_out_of_the_image():
     reach = default_arm("right").reach_m
     far, cut = 0, 0
     for sc in _scenes("edge"):
-        cam = sc.camera
-        X_CB = inv_X(sc.X_BC)
         for o in sc.objects:
-            top = np.column_stack([footprint_xy(o), np.full(len(footprint_xy(o)), sc.table.top_z_B_m + o.size_m[2])])
-            uv = project(cam.K, np.array(cam.dist), X_CB, top)
-            inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width_px) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height_px)
-            cut += bool(inside.any() and not inside.all())
+            cut += partly_visible(sc, o)
             far += math.hypot(*o.xy_B_m) > reach - 0.05
+    assert not any(partly_visible(sc, o) for sc in _scenes("easy") for o in sc.objects)
     assert far > 0 and cut > 0, (far, cut)
 
 

@@ -27,7 +27,7 @@ from edgegrasp.arm.spec import default_arm
 from edgegrasp.scenario import SUITE_NAMES, Lighting, ObjectSpec, Scenario, SensorSpec, TableSpec
 from edgegrasp.scenes import PALETTE, grasp_reachable, place_objects
 
-__all__ = ["SUITES", "footprint_xy", "footprints_overlap", "suite_scenario", "suite_scene"]
+__all__ = ["SUITES", "footprint_xy", "footprints_overlap", "partly_visible", "suite_scenario", "suite_scene"]
 
 SUITES = SUITE_NAMES
 RGBA = tuple[float, float, float, float]
@@ -63,6 +63,19 @@ def footprints_overlap(a: np.ndarray, b: np.ndarray, gap_m: float = 0.0) -> bool
         if np.any((pa.max(axis=0) + gap_m < pb.min(axis=0)) | (pb.max(axis=0) + gap_m < pa.min(axis=0))):
             return False
     return True
+
+
+def partly_visible(sc: Scenario, o: ObjectSpec) -> bool:
+    """Whether the object's top face projects partly outside the image (the true camera and lens)."""
+    from edgegrasp.frames import inv_X
+    from edgegrasp.sim.camera import project
+
+    fp = footprint_xy(o)
+    top = np.column_stack([fp, np.full(len(fp), sc.table.top_z_B_m + o.size_m[2])])
+    cam = sc.camera
+    uv = project(cam.K, np.array(cam.dist), inv_X(sc.X_BC), top)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width_px) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height_px)
+    return bool(inside.any() and not inside.all())
 
 
 def _on_table(o: ObjectSpec, table: TableSpec, margin_m: float = TABLE_MARGIN_M) -> bool:

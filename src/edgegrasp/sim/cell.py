@@ -387,12 +387,14 @@ class Cell:
             body = self.objects.get(o.name)
             if body is not None:
                 albedo[body], gloss[body] = float(np.mean(o.rgba[:3])), o.gloss
-        ids = np.arange(int(seg.max(initial=0)) + 2)
-        a_lut = np.array([albedo.get(int(i), 0.0) for i in ids], np.float32)
-        g_lut = np.array([gloss.get(int(i), 0.0) for i in ids], np.float32)
-        index = np.where(seg >= 0, seg, len(ids) - 1)  # -1 (background) reads the last entry, unused: 0
-        a_lut[-1] = g_lut[-1] = 0.0
-        return a_lut[index], g_lut[index]
+        ids = range(int(seg.max(initial=0)) + 1)
+        inside = np.maximum(seg, 0)
+
+        def per_pixel(values: dict[int, float]) -> np.ndarray:
+            lut = np.array([values.get(i, 0.0) for i in ids], np.float32)
+            return np.where(seg >= 0, lut[inside], np.float32(0.0))
+
+        return per_pixel(albedo), per_pixel(gloss)
 
     @property
     def X_CW(self) -> np.ndarray:

@@ -133,9 +133,9 @@ def _flying(z: np.ndarray, spec: SensorSpec, rng: np.random.Generator) -> np.nda
     return out
 
 
-def _exposure(linear: np.ndarray, spec: SensorSpec, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
-    """(uint8 image, exposure ratio, gain) of linear irradiance (H, W, 3) (1.0 = a white pixel at the
-    nominal exposure), through auto-exposure, the wells and the noise (module doc)."""
+def _exposure(linear: np.ndarray, spec: SensorSpec, rng: np.random.Generator) -> np.ndarray:
+    """The uint8 image of linear irradiance (H, W, 3) (1.0 = a white pixel at the nominal exposure),
+    through auto-exposure, the wells and the noise (module doc)."""
     mean = float(np.mean(linear))
     required = spec.exposure_target / max(mean, 1e-6)
     exposure = min(required, spec.max_exposure_ratio)
@@ -144,7 +144,7 @@ def _exposure(linear: np.ndarray, spec: SensorSpec, rng: np.random.Generator) ->
     noise = rng.standard_normal(linear.shape, dtype=np.float32) * np.sqrt(electrons + np.float32(spec.read_noise_e**2))
     electrons = np.clip(electrons + noise, 0.0, spec.full_well_e)  # a full well stays full
     out = np.clip(electrons * np.float32(gain * 255.0 / spec.full_well_e), 0, 255)
-    return np.round(out).astype(np.uint8), exposure, gain
+    return np.round(out).astype(np.uint8)
 
 
 def apply_sensor(rgb: np.ndarray, depth_m: np.ndarray, seg: np.ndarray, albedo: np.ndarray, gloss: np.ndarray,
@@ -180,7 +180,7 @@ def _apply(rgb: np.ndarray, depth_m: np.ndarray, seg: np.ndarray, albedo: np.nda
         lin[glossy] += lobe[:, None] * np.asarray(light.colour, np.float32)
     lin *= np.float32(light.intensity)
     if spec.exposure:
-        rgb_out = _exposure(lin, spec, gens[0])[0]
+        rgb_out = _exposure(lin, spec, gens[0])
     else:
         rgb_out = np.clip(np.round(lin * 255.0), 0, 255).astype(np.uint8)
     # depth: flying pixels, noise, quantisation, then the holes

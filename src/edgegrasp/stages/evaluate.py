@@ -136,7 +136,7 @@ def evaluate_suite(
     table under the suite's base light. Rows as evaluate()'s with condition = the suite's name, plus
     per object ``partly_visible`` (its top face partly outside the image)."""
     from edgegrasp.sim.cell import Cell, add_noise
-    from edgegrasp.suites import suite_scenario, suite_scene
+    from edgegrasp.suites import partly_visible, suite_scenario, suite_scene
 
     base = replace(suite_scenario(suite, scenario.seed), camera=scenario.camera, table=scenario.table)
     obj_rows: list[dict] = []
@@ -154,7 +154,7 @@ def evaluate_suite(
             ms = (time.perf_counter() - t0) * 1e3
             rows, matched = _match(suite, s, sc.objects, dets, sc.table.top_z_B_m)
             for r, o in zip(rows, sc.objects, strict=True):
-                r["partly_visible"] = _partly_visible(sc, o)
+                r["partly_visible"] = partly_visible(sc, o)
             obj_rows += rows
             scene_rows.append({"condition": suite, "seed": s, "n_objects": len(sc.objects), "n_detections": len(dets),
                                "false_positives": len(dets) - matched, "pipeline_ms": ms,
@@ -162,20 +162,6 @@ def evaluate_suite(
             if progress:
                 progress(i + 1, len(seeds))
     return obj_rows, scene_rows
-
-
-def _partly_visible(sc: Scenario, o: ObjectSpec) -> bool:
-    """Whether the object's top face projects partly outside the image (truth camera)."""
-    from edgegrasp.frames import inv_X
-    from edgegrasp.sim.camera import project
-    from edgegrasp.suites import footprint_xy
-
-    fp = footprint_xy(o)
-    top = np.column_stack([fp, np.full(len(fp), sc.table.top_z_B_m + o.size_m[2])])
-    cam = sc.camera
-    uv = project(cam.K, np.array(cam.dist), inv_X(sc.X_BC), top)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width_px) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height_px)
-    return bool(inside.any() and not inside.all())
 
 
 def _match(
