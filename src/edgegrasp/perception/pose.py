@@ -20,6 +20,7 @@ import numpy as np
 
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
+from edgegrasp.perception import outline
 from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, quantile
 from edgegrasp.scenario import ObjectSpec
 
@@ -42,6 +43,12 @@ class Detection:
     confidence: float
     flags: tuple[str, ...]
     contour_px: np.ndarray
+    # how it was located: "depth" (its top face's depth), "outline+depth" (depth missing on most of it:
+    # the outline's rays met with the table plane, the height from the depth it has), "outline" (no
+    # depth on it: the height fitted to the outline too); position_std_m: 1-sigma of p_BO's error the
+    # route expects (pixel size, depth noise, the height's uncertainty through the outline's geometry)
+    route: str = "depth"
+    position_std_m: float = math.nan
 
     @property
     def X_BO(self) -> np.ndarray:
@@ -75,20 +82,73 @@ def locate(
     band = max(cfg.top_band_m, 3.0 * seg.table.noise_m / seg.smooth_px)
     out = []
     for r in seg.regions:
-        d = _locate_region(seg, r, X_BC, band, gripper_stroke_m, cfg)
+        px = _region_heights(seg, r, cfg.min_depth_pixels)
+        lost = px is None or float(px[-1]) > cfg.max_missing_fraction
+        if cfg.outline_route and (r.route == "outline" or lost):
+            d = _locate_outline(seg, r, px, intr, X_BC, band, gripper_stroke_m, cfg)
+        else:
+            d = None if px is None else _locate_region(seg, r, px, intr, X_BC, band, gripper_stroke_m, cfg)
         if d is not None:
             out.append(d)
     return out
 
 
-def _locate_region(seg: Segmentation, r: Region, X_BC: np.ndarray, band_m: float, gripper_stroke_m: float,
+def _locate_outline(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...] | None, intr: CameraIntrinsics,
+                    X_BC: np.ndarray, band_m: float, gripper_stroke_m: float,
+                    cfg: SegmentConfig) -> Detection | None:  # fmt: skip
+    """A region with depth missing on most of it, located from its outline (perception/outline.py):
+    the height from the depth it has (the highest band of its valid heights, when at least
+    min_depth_pixels stand above min_height_m), else fitted to the outline; None when no prism fits."""
+    plane = seg.plane_C
+    hull = outline.hull_rays(r.contour_px, intr.K, intr.dist)
+    high = None if px is None else px[4][px[4] > cfg.min_height_m]
+    if high is not None and len(high) >= cfg.min_depth_pixels:
+        sel = high[high > quantile(high, cfg.top_quantile) - band_m]
+        fit = outline.given_height(hull, plane, quantile(sel, 0.5), max(band_m / 2, seg.table.noise_m))
+        route = "outline+depth"
+    else:
+        fit = outline.fit_height(hull, plane, cfg.min_height_m, cfg.max_height_m)
+        route = "outline"
+    if fit is None:
+        return None
+    R_BC, p_BC = X_BC[:3, :3], X_BC[:3, 3]
+    F_B = fit.footprint_C @ R_BC.T + p_BC
+    centre_B = _polygon_centroid(F_B)
+    n_B = R_BC @ plane[:3]
+    p_BO = centre_B + 0.5 * fit.height_m * n_B
+    xy_mm = (F_B[:, :2] * 1000).astype(np.float32)
+    yaw, length_mm, width_mm = long_side_yaw(xy_mm)
+    is_round = float(cv2.contourArea(xy_mm) / max(length_mm * width_mm, 1e-9)) < cfg.round_below
+    size = (length_mm / 1000, width_mm / 1000, fit.height_m)
+    z = float(np.linalg.norm(fit.footprint_C.mean(axis=0)))
+    pixel_m = z / float(intr.K[0, 0])
+    shift = outline.centre_shift_per_height(hull, plane, fit)
+    std = math.hypot(0.5 * pixel_m, math.hypot(shift, 0.5) * fit.height_std_m)
+    conf = float(min(1.0, r.rectangularity) * fit.iou)
+    flags = list(_flags(r, size, 0.0, 0.0, conf, gripper_stroke_m, cfg))
+    if fit.height_std_m > cfg.max_height_std_m:
+        flags.append(f"height uncertain (+-{fit.height_std_m * 1000:.0f} mm)")
+    ys, xs = np.nonzero(r.mask)
+    x0, y0, _, _ = r.roi
+    centroid = (x0 + float(xs.mean()), y0 + float(ys.mean()))
+    return Detection(centroid, r.area_px, p_BO, yaw, 0.0, size, is_round, conf, tuple(flags), r.contour_px,
+                     route, std)  # fmt: skip
+
+
+def _polygon_centroid(P: np.ndarray) -> np.ndarray:
+    """(3,) area centroid of a planar convex polygon (k, 3) (fan of triangles from its first vertex)."""
+    a, b, c = P[0], P[1:-1], P[2:]
+    w = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if w.sum() <= 0:
+        return P.mean(axis=0)  # type: ignore[no-any-return]
+    return (w[:, None] * (a + b + c) / 3.0).sum(axis=0) / w.sum()  # type: ignore[no-any-return]
+
+
+def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], intr: CameraIntrinsics,
+                   X_BC: np.ndarray, band_m: float, gripper_stroke_m: float,
                    cfg: SegmentConfig) -> Detection | None:  # fmt: skip
     """The region's object: its top face at the median height of its highest band of heights, each
-    top pixel's ray met with the plane parallel to the table there (module docstring); None when too
-    few of its pixels have depth."""
-    px = _region_heights(seg, r, cfg.min_depth_pixels)
-    if px is None:
-        return None
+    top pixel's ray met with the plane parallel to the table there (module docstring)."""
     idx, z, ys, xs, h, missing_a = px
     missing = float(missing_a)
     n_C, d_plane = seg.plane_C[:3], float(seg.plane_C[3])
@@ -118,7 +178,10 @@ def _locate_region(seg: Segmentation, r: Region, X_BC: np.ndarray, band_m: float
     flags = _flags(r, size, tilt, missing, conf, gripper_stroke_m, cfg)
     x0, y0, _, _ = r.roi
     centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
-    return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px)
+    # 1 sigma: half a pixel at the face's range and the depth noise through the face's median height
+    pixel_m = float(np.median(z)) / float(intr.K[0, 0])
+    std = math.hypot(0.5 * pixel_m, seg.table.noise_m / seg.smooth_px / math.sqrt(len(t)))
+    return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px, "depth", std)
 
 
 def _outline(shape: tuple[int, ...], fy: np.ndarray, fx: np.ndarray, xy_mm: np.ndarray,

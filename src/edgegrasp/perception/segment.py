@@ -68,6 +68,12 @@ class SegmentConfig:
     max_missing_fraction: float = 0.3  # flagged when depth is missing on more of the region
     full_confidence_px: int = 50  # top-face pixels for full confidence (fewer scale it down)
     min_confidence: float = 0.5  # flagged below
+    # where depth is missing (perception/outline.py): found by colour and brightness against the table,
+    # located from the outline; dark_ratio / bright_ratio of the table's shadowed / lit brightness
+    outline_route: bool = True
+    dark_ratio: float = 0.7
+    bright_ratio: float = 1.3
+    max_height_std_m: float = 0.01  # an outline-located object whose height is less sure: flagged
 
 
 @dataclass(frozen=True)
@@ -84,15 +90,22 @@ class TableModel:
     rays: np.ndarray
     gain: np.ndarray
     noise_m: float = 0.0  # robust std of the table's heights about its plane (MAD x 1.4826), raw depth
+    # (H, W) uint8 255 on the table's own holes: where its model frame had no depth along the region's
+    # border (the far edge's stereo shadow, grazing rims), never an object by itself; None: no holes
+    holes: np.ndarray | None = None
 
     def to_json_dict(self) -> dict:
         """The estimated parts (plane, region as its convex polygon, colour ranges, noise); the rays
         and gain follow from the intrinsics."""
         contours, _ = cv2.findContours(self.region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         hull = cv2.convexHull(max(contours, key=cv2.contourArea)).reshape(-1, 2).tolist() if contours else []
-        return {"plane_C": self.plane_C.tolist(), "region_polygon_px": hull,
-                "hsv_ranges": [list(map(list, r)) for r in self.hsv_ranges], "table_rgb": list(self.table_rgb),
-                "noise_m": self.noise_m, "image_size_px": [self.region.shape[1], self.region.shape[0]]}  # fmt: skip
+        d = {"plane_C": self.plane_C.tolist(), "region_polygon_px": hull,
+             "hsv_ranges": [list(map(list, r)) for r in self.hsv_ranges], "table_rgb": list(self.table_rgb),
+             "noise_m": self.noise_m, "image_size_px": [self.region.shape[1], self.region.shape[0]]}  # fmt: skip
+        if self.holes is not None:  # as polygons (their outer contours, filled), only when there are any
+            cs, _ = cv2.findContours(self.holes, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            d["holes_polygons_px"] = [c.reshape(-1, 2).tolist() for c in cs]
+        return d
 
     @staticmethod
     def from_json_dict(d: dict, intr: CameraIntrinsics) -> TableModel:
@@ -106,7 +119,12 @@ class TableModel:
         if d["region_polygon_px"]:
             cv2.fillConvexPoly(region, np.array(d["region_polygon_px"], np.int32), 255)
         ranges = tuple((tuple(lo), tuple(hi)) for lo, hi in d["hsv_ranges"])
-        return TableModel(plane, region, ranges, tuple(d["table_rgb"]), rays, gain, float(d["noise_m"]))  # type: ignore[arg-type]
+        holes = None
+        if d.get("holes_polygons_px"):
+            holes = np.zeros((h, w), np.uint8)
+            cv2.drawContours(holes, [np.array(c, np.int32).reshape(-1, 1, 2) for c in d["holes_polygons_px"]], -1, 255,
+                             thickness=cv2.FILLED)  # fmt: skip
+        return TableModel(plane, region, ranges, tuple(d["table_rgb"]), rays, gain, float(d["noise_m"]), holes)  # type: ignore[arg-type]
 
     def depth_limit_m(self, height_m: float) -> np.ndarray:
         """(H, W) float32: a pixel stands more than height_m above the table iff its depth is below this
@@ -163,6 +181,9 @@ class Region:
     rectangularity: float
     mean_hsv: tuple[float, float, float]
     touches_border: bool
+    # "depth": it has a top face of its own in the depth image; "outline": depth is missing on most of
+    # it, it was found by colour against the table (perception/outline.py locates it)
+    route: str = "depth"
 
     def full_mask(self, shape: tuple[int, int]) -> np.ndarray:
         """(H, W) bool mask of the region in the full image."""
@@ -307,7 +328,8 @@ def table_model(
         if lo <= hi and s_hi > 40:
             ranges.append(((lo, int(max(s_lo, 41)), int(v_lo)), (hi, int(s_hi), int(v_hi))))
     table_rgb = tuple(float(c) for c in np.median(rgb[::3, ::3][sub].astype(np.float32), axis=0))
-    return TableModel(plane, region, tuple(ranges), table_rgb, rays, gain, noise)  # type: ignore[arg-type]
+    holes = _table_holes(cv2.compare(depth_m, depth_m, cv2.CMP_NE), region)
+    return TableModel(plane, region, tuple(ranges), table_rgb, rays, gain, noise, holes)  # type: ignore[arg-type]
 
 
 def unlike_table(hsv: np.ndarray, table: TableModel) -> np.ndarray:
@@ -328,6 +350,7 @@ class _FrameState:
     table: TableModel
     cfg: SegmentConfig
     kernel: np.ndarray
+    missing: np.ndarray  # (H, W) uint8: 255 where depth is missing
     above: np.ndarray  # (H, W) uint8: clearly above the table plane
     rough: np.ndarray  # (H, W) uint8: the coarse mask inside the table's region
     above_out: np.ndarray  # (H, W) uint8: raised, outside the table's image region (robot, torso)
@@ -356,10 +379,12 @@ def _coarse(rgb: np.ndarray, depth_m: np.ndarray, missing: np.ndarray, table: Ta
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.kernel_px, cfg.kernel_px))
     # missing depth is unknown, not table: it joins the rough mask (an object whose depth is lost is
     # then reported with the loss measured and flagged; a patch with no top face of its own is dropped)
+    if table.holes is not None:  # the table's own holes are the table
+        missing = cv2.subtract(missing, table.holes)
     rough = cv2.morphologyEx(cv2.bitwise_and(cv2.bitwise_or(above, missing), table.region), cv2.MORPH_OPEN, k)
     # what rises above the table outside its image region (the robot, the torso) is not on the table
     above_out = cv2.bitwise_and(above, table.outside)
-    return _FrameState(rgb, depth, table, cfg, k, above, rough, above_out, height)
+    return _FrameState(rgb, depth, table, cfg, k, missing, above, rough, above_out, height)
 
 
 def _blob_roi(f: _FrameState, blob: np.ndarray) -> tuple[tuple[int, int, int, int], np.ndarray] | None:
@@ -413,6 +438,13 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     # millimetres, too low for depth to tell from the table)
     near = cv2.dilate(roi_rough, np.ones((2 * cfg.grow_px + 1,) * 2, np.uint8))
     fine = cv2.bitwise_and(near, cv2.bitwise_or(fine_h, coloured))
+    miss_roi = f.missing[y0:y1, x0:x1]
+    lost = cv2.bitwise_and(miss_roi, roi_rough)
+    if cfg.outline_route and cv2.countNonZero(lost) >= cfg.min_area_px // 2:
+        # where depth is missing, intensity against the table's too (black and dark brown have the
+        # table's chroma or none): much darker than the table's shadows or brighter than its lit parts
+        light = _unlike_table_light(hsv, hroi, miss_roi, cfg)
+        fine = cv2.bitwise_or(fine, cv2.bitwise_and(cv2.dilate(lost, f.kernel), light))
     # 4. morphology -> mask A
     mask_a = cv2.dilate(cv2.morphologyEx(fine, cv2.MORPH_OPEN, f.kernel), f.kernel)
     mask_a = cv2.bitwise_and(mask_a, near)
@@ -436,7 +468,8 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     for c in parts:
         if len(c) < 16:  # a speck: its area is below min_area_px anyway
             continue
-        reg = _region(c, roi, mask_a, cut_a, tops, hroi, hsv, f.rgb, f.robot, f.table, cfg, f.rough.shape)
+        reg = _region(c, roi, mask_a, cut_a, tops, f.missing[y0:y1, x0:x1], hroi, hsv, f.rgb, f.robot, f.table, cfg,
+                      f.rough.shape)  # fmt: skip
         if reg is not None:
             regions.append(reg)
             if f.debug is not None:
@@ -484,6 +517,7 @@ def _region(
     mask_a: np.ndarray,
     cut_a: np.ndarray,
     tops: np.ndarray,
+    missing: np.ndarray,  # the ROI's
     hroi: np.ndarray,
     hsv: np.ndarray,  # the ROI's
     rgb: np.ndarray,
@@ -503,8 +537,14 @@ def _region(
         return None
     filled = np.zeros_like(mask_a)
     cv2.drawContours(filled, [c], -1, 255, thickness=cv2.FILLED)
+    route = "depth"
     if cv2.countNonZero(cv2.bitwise_and(tops, filled)) < cfg.min_area_px // 4:
-        return None  # no top face of its own: a piece of side face cut off by an edge, not an object
+        # no top face of its own: a piece of side face cut off by an edge, not an object, unless depth
+        # is missing on most of it (a dark or shiny object found by its colour: the outline route)
+        lost = cv2.countNonZero(cv2.bitwise_and(filled, missing))
+        if not (cfg.outline_route and 2 * lost > cv2.countNonZero(filled)):
+            return None
+        route = "outline"
     # the cut edge pixels next to this part (cut_a: the cut inside mask A) belong to it when they are as
     # high as it is
     mask8 = cv2.bitwise_or(filled, cv2.bitwise_and(cv2.dilate(filled, _K3), cut_a))
@@ -523,7 +563,22 @@ def _region(
     contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
     if cfg.subpixel:
         contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
-    return Region(roi, mask8 > 0, contour, n, float(rect), hsv_mean, bool(border))  # type: ignore[arg-type]
+    return Region(roi, mask8 > 0, contour, n, float(rect), hsv_mean, bool(border), route)  # type: ignore[arg-type]
+
+
+def _unlike_table_light(hsv: np.ndarray, hroi: np.ndarray, missing: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    """uint8 255 in the ROI where the brightness (V, 3 x 3 mean) is below dark_ratio x the table's
+    shadows or above bright_ratio x its lit parts: the ROI's table pixels with depth (their 5 % and 95 %
+    brightness quantiles); 0 everywhere when too few of them are seen."""
+    v = cv2.blur(hsv[..., 2], (3, 3))
+    low = cv2.compare(hroi, cfg.min_height_m * 0.5, cv2.CMP_LT)  # type: ignore[call-overload]
+    table_px = cv2.subtract(low, missing)
+    ring = v[table_px > 0]
+    if len(ring) < 50:
+        return np.zeros_like(missing)
+    dark = cv2.compare(v, cfg.dark_ratio * quantile(ring, 0.05), cv2.CMP_LT)  # type: ignore[call-overload]
+    bright = cv2.compare(v, cfg.bright_ratio * quantile(ring, 0.95), cv2.CMP_GT)  # type: ignore[call-overload]
+    return cv2.bitwise_or(dark, bright)  # type: ignore[no-any-return]
 
 
 def _depth_edges(hroi: np.ndarray, step_m: float) -> np.ndarray:
@@ -671,6 +726,23 @@ def subpixel_contour(
     frac = np.where(np.abs(a - b) > 1e-6, (a - level) / (a - b + 1e-12), 0.5)
     offset = _S9[at % 9 - 1] + frac * (_S9[1] - _S9[0])
     return c + np.where(ok, np.where(flip, -offset, offset), 0.0)[:, None] * normal
+
+
+def _table_holes(missing: np.ndarray, region: np.ndarray, band_px: int = 3) -> np.ndarray | None:
+    """uint8 255 on the missing-depth patches of the table's region that reach its border (or the
+    image's), grown by band_px (a hole's edge flickers with the noise); None when there are none. Patches
+    inside the region are objects in the model frame, not the table's."""
+    inside = cv2.bitwise_and(missing, region)
+    if not cv2.countNonZero(inside):
+        return None
+    rim = cv2.bitwise_not(cv2.erode(region, _K5, borderType=cv2.BORDER_CONSTANT, borderValue=0))
+    _, labels = cv2.connectedComponents(inside, connectivity=8)
+    touching = np.unique(labels[(rim > 0) & (labels > 0)])
+    if not len(touching):
+        return None
+    holes = np.isin(labels, touching).astype(np.uint8) * 255
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
+    return cv2.bitwise_and(cv2.dilate(holes, k), region)  # type: ignore[no-any-return]
 
 
 def _table_region(table_px: np.ndarray) -> np.ndarray:
