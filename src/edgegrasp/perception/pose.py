@@ -101,8 +101,8 @@ def _locate_outline(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...] | N
     min_depth_pixels stand above min_height_m), else fitted to the outline; None when no prism fits."""
     plane = seg.plane_C
     hull = outline.hull_rays(r.contour_px, intr.K, intr.dist)
-    high = None if px is None else px[4][px[4] > cfg.min_height_m]
-    if high is not None and len(high) >= cfg.min_depth_pixels:
+    high = _surface_heights(seg, r, cfg)
+    if len(high) >= cfg.min_depth_pixels:
         sel = high[high > quantile(high, cfg.top_quantile) - band_m]
         fit = outline.given_height(hull, plane, quantile(sel, 0.5), max(band_m / 2, seg.table.noise_m))
         route = "outline+depth"
@@ -124,7 +124,7 @@ def _locate_outline(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...] | N
     pixel_m = z / float(intr.K[0, 0])
     shift = outline.centre_shift_per_height(hull, plane, fit)
     std = math.hypot(0.5 * pixel_m, math.hypot(shift, 0.5) * fit.height_std_m)
-    conf = float(min(1.0, r.rectangularity) * fit.iou)
+    conf = float(min(1.0, r.rectangularity) * fit.coverage)
     flags = list(_flags(r, size, 0.0, 0.0, conf, gripper_stroke_m, cfg))
     if fit.height_std_m > cfg.max_height_std_m:
         flags.append(f"height uncertain (+-{fit.height_std_m * 1000:.0f} mm)")
@@ -133,6 +133,18 @@ def _locate_outline(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...] | N
     centroid = (x0 + float(xs.mean()), y0 + float(ys.mean()))
     return Detection(centroid, r.area_px, p_BO, yaw, 0.0, size, is_round, conf, tuple(flags), r.contour_px,
                      route, std)  # fmt: skip
+
+
+def _surface_heights(seg: Segmentation, r: Region, cfg: SegmentConfig) -> np.ndarray:
+    """(m,) heights above the table of the region's pixels that lie on a surface with depth (the pixel
+    and its 8 neighbours have depth: not a flying pixel at an edge) above min_height_m."""
+    x0, y0, x1, y1 = r.roi
+    z = seg.depth_m[y0:y1, x0:x1]
+    ok = cv2.erode((np.isfinite(z) & r.mask).astype(np.uint8), _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    if not ok.any():
+        return np.zeros(0)
+    h = seg.table.height_window_m(seg.depth_m, x0, y0, x1, y1)[ok > 0].astype(np.float64)
+    return h[h > cfg.min_height_m]  # type: ignore[no-any-return]
 
 
 def _polygon_centroid(P: np.ndarray) -> np.ndarray:

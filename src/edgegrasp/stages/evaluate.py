@@ -182,7 +182,9 @@ def _match(
         rows.append({"condition": condition, "seed": seed, "object": o.name, "kind": o.kind, "found": bool(found),
                      "flagged": bool(found and dets[j].flags), "err_m": errs[j] if found else math.nan,
                      "yaw_err_deg": math.degrees(yaw) if yaw is not None else math.nan,
-                     "height_err_m": dets[j].size_m[2] - o.size_m[2] if found else math.nan})  # fmt: skip
+                     "height_err_m": dets[j].size_m[2] - o.size_m[2] if found else math.nan,
+                "route": dets[j].route if found else "",
+                "position_std_m": dets[j].position_std_m if found else math.nan})  # fmt: skip
     return rows, len(used)
 
 
