@@ -535,8 +535,10 @@ def bench_suites(quick: bool) -> dict[str, object]:
     estimated calibration: 50 scenes per suite (quick: 5): recall, precision, position error median /
     p95 / max, yaw error, partly-visible objects found unflagged, missing depth, milliseconds per frame;
     and the sensor model's cost per 640x480 frame against the render. Writes
-    benchmarks/results/suites/ (report.json, objects.parquet, suites.png). Today's pipeline: the
-    baseline the hard-world issue improves on."""
+    benchmarks/results/suites/ (report.json, objects.parquet, suites.png). The baseline, before the
+    outline route: recall dark 0.64, reflective 0.63 (4e97328's report); per
+    suite also the fraction located by the outline route (depth missing) and its position error, and
+    how often the reported position_std_m covers the error."""
     import json
     import shutil
     import tempfile
@@ -571,6 +573,15 @@ def bench_suites(quick: bool) -> dict[str, object]:
                                                     for r in mine)  # fmt: skip
         row["missing_depth_fraction"] = float(np.mean([r["missing_depth_fraction"] for r in scenes
                                                        if r["condition"] == row["condition"]]))  # fmt: skip
+        found = [r for r in mine if r["found"]]
+        fallback = [r for r in found if r["route"] != "depth"]
+        row["fallback_fraction"] = len(fallback) / len(found) if found else float("nan")
+        row["fallback_pos_err_median_mm"] = 1e3 * float(np.median([r["err_m"] for r in fallback])) if fallback else None
+        # the reported 1-sigma against the error: the fraction of found objects whose error is within
+        # 2 position_std_m (an honest per-axis sigma of a 3-D Gaussian error gives 0.74)
+        row["within_2_sigma"] = (
+            float(np.mean([r["err_m"] <= 2 * r["position_std_m"] for r in found])) if found else None
+        )
     # the sensor's cost per frame, against the render of the same frame
     clutter = suite_scenario("clutter", 0)
     render_s, sensor_s = [], []
@@ -591,7 +602,7 @@ def bench_suites(quick: bool) -> dict[str, object]:
     }
     out = Path("benchmarks/results/suites")
     out.mkdir(parents=True, exist_ok=True)
-    units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m"}
+    units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m", "position_std_m": "m"}
     tables.write(out / "objects.parquet", tables.table({k: [r[k] for r in objs] for k in objs[0]}, units))
     plot_sweep(summary, out / "suites.png")
     atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
@@ -600,6 +611,7 @@ def bench_suites(quick: bool) -> dict[str, object]:
         print(f"  {row['condition']:10s} recall {row['recall']:.3f} precision {row['precision']:.3f} pos "
               f"{row['pos_err_median_mm']:.2f}/{row['pos_err_p95_mm']:.2f} mm  partly visible "
               f"{row['partly_visible']} ({row['partly_visible_found_unflagged']} unflagged)  "
+              f"fallback {row['fallback_fraction']:.2f}  within 2 sigma {row['within_2_sigma']:.2f}  "
               f"{row['pipeline_median_ms']:.1f} ms")  # fmt: skip
     return report
 

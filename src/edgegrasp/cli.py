@@ -484,6 +484,33 @@ def eval_perception(
     _print({"out": str(out), "summary": report["summary"]})
 
 
+@app.command("perceive-image")
+def perceive_image_cmd(
+    rgb: Annotated[Path, typer.Option("--rgb", help="8-bit colour image (PNG/JPEG).")],
+    depth: Annotated[
+        Path, typer.Option("--depth", help="Depth registered to it: 16-bit PNG/TIFF or float32 TIFF/.npy.")
+    ],
+    intrinsics: Annotated[Path, typer.Option("--intrinsics", help="The camera's intrinsics (edgegrasp JSON).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (detections.parquet, overlay.png, table.json).")],
+    depth_scale: Annotated[
+        float | None,
+        typer.Option("--depth-scale", help="Metres per depth unit (default: 0.001 for 16-bit, 1 for float)."),
+    ] = None,
+    X_BC: Annotated[
+        Path | None,
+        typer.Option("--X-BC", help="The camera's pose in the robot base (handeye.json, JSON or 16 numbers)."),
+    ] = None,
+) -> None:
+    """Perception on your own RGB-D frame: objects on the table, in B with --X-BC, else in C."""
+    from edgegrasp.stages.perceive_image import perceive_image
+
+    try:
+        report = perceive_image(rgb, depth, intrinsics, out, depth_scale, X_BC)
+    except OSError as exc:
+        raise InputError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    _print(report)
+
+
 @app.command("calibrate-handeye")
 def calibrate_handeye_cmd(
     images: Annotated[Path, typer.Option("--images", help="Folder of board images, one per robot pose.")],

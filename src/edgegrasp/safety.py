@@ -42,6 +42,7 @@ REPLACEABLE: dict[str, tuple[str, ...]] = {
     "calibrate-camera": ("calibrate-camera",),
     "calibrate-handeye": ("calibrate-handeye",),
     "eval-perception": ("eval-perception",),
+    "perceive-image": ("perceive-image",),
     "demo": ("demo",),
 }
 

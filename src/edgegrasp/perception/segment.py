@@ -728,10 +728,11 @@ def subpixel_contour(
     return c + np.where(ok, np.where(flip, -offset, offset), 0.0)[:, None] * normal
 
 
-def _table_holes(missing: np.ndarray, region: np.ndarray, band_px: int = 3) -> np.ndarray | None:
+def _table_holes(missing: np.ndarray, region: np.ndarray, band_px: int = 3, reach_px: int = 12) -> np.ndarray | None:
     """uint8 255 on the missing-depth patches of the table's region that reach its border (or the
-    image's), grown by band_px (a hole's edge flickers with the noise); None when there are none. Patches
-    inside the region are objects in the model frame, not the table's."""
+    image's), within reach_px of it (the far edge's stereo shadow is a band; an object standing at the
+    border in the model frame keeps the rest of its patch), grown by band_px (a hole's edge flickers
+    with the noise); None when there are none. Patches inside the region are objects, not the table's."""
     inside = cv2.bitwise_and(missing, region)
     if not cv2.countNonZero(inside):
         return None
@@ -740,7 +741,9 @@ def _table_holes(missing: np.ndarray, region: np.ndarray, band_px: int = 3) -> n
     touching = np.unique(labels[(rim > 0) & (labels > 0)])
     if not len(touching):
         return None
-    holes = np.isin(labels, touching).astype(np.uint8) * 255
+    inner = cv2.copyMakeBorder(region, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    near_rim = cv2.distanceTransform(inner, cv2.DIST_L2, 3)[1:-1, 1:-1] <= reach_px
+    holes = (np.isin(labels, touching) & near_rim).astype(np.uint8) * 255
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
     return cv2.bitwise_and(cv2.dilate(holes, k), region)  # type: ignore[no-any-return]
 
