@@ -46,7 +46,8 @@ class Detection:
     # how it was located: "depth" (its top face's depth), "outline+depth" (depth missing on most of it:
     # the outline's rays met with the table plane, the height from the depth it has), "outline" (no
     # depth on it: the height fitted to the outline too); position_std_m: 1-sigma of p_BO's error the
-    # route expects (pixel size, depth noise, the height's uncertainty through the outline's geometry)
+    # route expects (pixel size, depth noise, the height's uncertainty through the outline's geometry;
+    # not the calibration's error, which the benchmark shows dominates the depth route)
     route: str = "depth"
     position_std_m: float = math.nan
 

@@ -121,13 +121,15 @@ class DetectionRow:
     round: bool
     confidence: float
     flags: str  # "; "-joined reasons not to trust it (empty: none)
+    route: str = "depth"  # how it was located (perception/pose.py: depth, outline+depth, outline)
+    position_std_m: float = field(default=math.nan, metadata={"unit": "m"})  # the route's 1-sigma, calibration aside
 
     @staticmethod
     def of(frame: int, i: int, d: Detection) -> DetectionRow:
         (u, v), (x, y, z), (ln, w, h) = d.centroid_px, d.p_BO_m.tolist(), d.size_m
         return DetectionRow(frame, i, float(u), float(v), int(d.area_px), x, y, z, float(d.yaw_rad),
                             float(d.tilt_rad), float(ln), float(w), float(h), bool(d.round), float(d.confidence),
-                            "; ".join(d.flags))  # fmt: skip
+                            "; ".join(d.flags), d.route, float(d.position_std_m))  # fmt: skip
 
 
 @dataclass(frozen=True)
