@@ -86,7 +86,7 @@ def locate(
         px = _region_heights(seg, r, cfg.min_depth_pixels)
         lost = px is None or float(px[-1]) > cfg.max_missing_fraction
         if cfg.outline_route and (r.route == "outline" or lost):
-            d = _locate_outline(seg, r, px, intr, X_BC, band, gripper_stroke_m, cfg)
+            d = _locate_outline(seg, r, intr, X_BC, band, gripper_stroke_m, cfg)
         else:
             d = None if px is None else _locate_region(seg, r, px, intr, X_BC, band, gripper_stroke_m, cfg)
         if d is not None:
@@ -94,9 +94,8 @@ def locate(
     return out
 
 
-def _locate_outline(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...] | None, intr: CameraIntrinsics,
-                    X_BC: np.ndarray, band_m: float, gripper_stroke_m: float,
-                    cfg: SegmentConfig) -> Detection | None:  # fmt: skip
+def _locate_outline(seg: Segmentation, r: Region, intr: CameraIntrinsics, X_BC: np.ndarray, band_m: float,
+                    gripper_stroke_m: float, cfg: SegmentConfig) -> Detection | None:  # fmt: skip
     """A region with depth missing on most of it, located from its outline (perception/outline.py):
     the height from the depth it has (the highest band of its valid heights, when at least
     min_depth_pixels stand above min_height_m), else fitted to the outline; None when no prism fits."""
