@@ -582,6 +582,15 @@ def bench_suites(quick: bool) -> dict[str, object]:
         row["within_2_sigma"] = (
             float(np.mean([r["err_m"] <= 2 * r["position_std_m"] for r in found])) if found else None
         )
+        row["xy_err_median_mm"] = 1e3 * float(np.median([r["xy_err_m"] for r in found])) if found else None
+        # the paper's pipeline as written, on the same frames (x, y on the table plane only)
+        mine_scenes = [r for r in scenes if r["condition"] == row["condition"]]
+        pe = np.array([r["paper_xy_err_m"] for r in mine]) * 1e3
+        pd = sum(r["paper_detections"] for r in mine_scenes)
+        row["paper_recall"] = float(np.isfinite(pe).mean()) if len(pe) else None
+        row["paper_precision"] = (pd - sum(r["paper_false_positives"] for r in mine_scenes)) / pd if pd else None
+        row["paper_xy_err_median_mm"] = float(np.median(pe[np.isfinite(pe)])) if np.isfinite(pe).any() else None
+        row["paper_median_ms"] = float(np.median([r["paper_ms"] for r in mine_scenes]))
     # the sensor's cost per frame, against the render of the same frame
     clutter = suite_scenario("clutter", 0)
     render_s, sensor_s = [], []
@@ -612,8 +621,41 @@ def bench_suites(quick: bool) -> dict[str, object]:
               f"{row['pos_err_median_mm']:.2f}/{row['pos_err_p95_mm']:.2f} mm  partly visible "
               f"{row['partly_visible']} ({row['partly_visible_found_unflagged']} unflagged)  "
               f"fallback {row['fallback_fraction']:.2f}  within 2 sigma {row['within_2_sigma']:.2f}  "
-              f"{row['pipeline_median_ms']:.1f} ms")  # fmt: skip
+              f"{row['pipeline_median_ms']:.1f} ms  | paper: recall {row['paper_recall']:.3f} precision "
+              f"{row['paper_precision'] or float('nan'):.3f} xy {row['paper_xy_err_median_mm'] or float('nan'):.1f} mm "
+              f"(ours {row['xy_err_median_mm'] or float('nan'):.1f} mm)")  # fmt: skip
     return report
+
+
+def bench_robustness(quick: bool) -> dict[str, object]:
+    """Ours against the paper's pipeline as written (HSV coarse / fine thresholds, morphology,
+    contours, colour only, the table plane: perception/baseline.py) on the same frames, over light
+    x0.05 .. x2 and object gloss 0 .. 1 (stages/evaluate.robustness: the easy suite's placements, the
+    active-stereo sensor, an estimated calibration), 20 scenes per level (quick: 3). Writes
+    benchmarks/results/robustness/ (report.json, robustness.png)."""
+    import json
+    import shutil
+    import tempfile
+
+    from edgegrasp.atomic import atomic_write_text
+    from edgegrasp.stages.evaluate import plot_robustness, robustness
+    from edgegrasp.stages.run import Run
+
+    n = 3 if quick else 20
+    tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
+    try:
+        run = Run.open(_calibrated_run(tmp))
+        rows = robustness(run.scenario(), run.intrinsics(), run.handeye().X_BC, range(n))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    out = Path("benchmarks/results/robustness")
+    out.mkdir(parents=True, exist_ok=True)
+    plot_robustness(rows, out / "robustness.png")
+    atomic_write_text(out / "report.json", json.dumps({"scenes_per_level": n, "rows": rows}, indent=2) + "\n")
+    for r in rows:
+        print(f"  {r['sweep']:5s} {r['level']:5.2f} {r['pipeline']:5s} recall {r['recall']:.3f} precision "
+              f"{r['precision']:.3f} xy {r['xy_err_median_mm']:.1f}/{r['xy_err_p95_mm']:.1f} mm")  # fmt: skip
+    return {"scenes_per_level": n, "rows": rows}
 
 
 def bench_grasp(quick: bool) -> dict[str, object]:
@@ -984,6 +1026,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "perception": bench_perception,
     "perception_eval": bench_perception_eval,
     "suites": bench_suites,
+    "robustness": bench_robustness,
     "grasp": bench_grasp,
     "replay": bench_replay,
     "batch": bench_batch,

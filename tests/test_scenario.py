@@ -27,8 +27,8 @@ def test_a_scenario_round_trips_through_its_file(tmp_path):
     assert load_scenario(p).camera.renderer == "supersampled"
     p.write_text(json.dumps({"format": 2, "seed": 9}))  # formats 1-2 had the kind sensor and matte objects
     assert load_scenario(p).sensor.model == "gaussian"
-    p.write_text(json.dumps({"format": 4, "seed": 9}))
-    with pytest.raises(ValueError, match="unknown scenario format 4"):
+    p.write_text(json.dumps({"format": 5, "seed": 9}))
+    with pytest.raises(ValueError, match="unknown scenario format 5"):
         load_scenario(p)
     p.write_text(json.dumps({"format": 3, "seed": 9, "sensor": {"model": "active_stereo", "baseline_m": 0.06}}))
     assert load_scenario(p).sensor.baseline_m == 0.06

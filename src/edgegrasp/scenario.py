@@ -21,9 +21,9 @@ from edgegrasp.frames import inv_X, make_X
 
 # 2: CameraSpec.renderer (a format-1 scenario was rendered "supersampled"); 3: Scenario.sensor, .suite
 # and ObjectSpec.gloss (formats 1-2 read as the "gaussian" sensor, no suite and matte objects: what they
-# were made with)
-SCENARIO_FORMAT = 3
-READABLE_SCENARIO_FORMATS = (1, 2, 3)
+# were made with); 4: URDF objects (ObjectSpec.urdf, scale, rest_rpy_rad; older formats have none)
+SCENARIO_FORMAT = 4
+READABLE_SCENARIO_FORMATS = (1, 2, 3, 4)
 RENDERERS = ("composite", "supersampled")
 
 
@@ -80,7 +80,7 @@ class CameraSpec:
 
 
 SENSOR_MODELS = ("gaussian", "active_stereo")
-SUITE_NAMES = ("easy", "clutter", "dark", "reflective", "edge", "large")  # edgegrasp.suites
+SUITE_NAMES = ("easy", "clutter", "shapes", "shapes_tune", "dark", "reflective", "edge", "large")  # edgegrasp.suites
 
 
 @dataclass(frozen=True)
@@ -150,7 +150,10 @@ class TableSpec:
 
 @dataclass(frozen=True)
 class ObjectSpec:
-    """A box (size = lx, ly, lz) or cylinder (size = diameter, diameter, height) resting on the table."""
+    """A box (size = lx, ly, lz), a cylinder (size = diameter, diameter, height) or a URDF object
+    (kind "urdf": the file ``urdf`` names, scaled by ``scale``, turned by rest_rpy_rad on the table;
+    size = its extents along O's axes, measured from the mesh: edgegrasp/meshes.py) resting on the
+    table at xy_B_m (a URDF object's footprint-hull centroid), turned by yaw_rad about z_B."""
 
     name: str
     kind: str
@@ -159,6 +162,17 @@ class ObjectSpec:
     xy_B_m: tuple[float, float]
     yaw_rad: float
     gloss: float = 0.0  # 0 matte .. 1 polished metal (sim/sensor.py: highlights, specular and dark returns)
+    urdf: str = ""  # kind "urdf": "random_urdfs/N" (pybullet_data's shapes, 0 <= N < 1000) or a .urdf path
+    scale: float = 1.0
+    rest_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def geometry(self):  # type: ignore[no-untyped-def]
+        """meshes.ObjectGeometry of a URDF object (ValueError for a box or cylinder)."""
+        from edgegrasp.meshes import object_geometry
+
+        if self.kind != "urdf":
+            raise ValueError(f"{self.name}: a {self.kind} has no mesh geometry")
+        return object_geometry(self.urdf, self.scale, self.rest_rpy_rad)
 
 
 @dataclass(frozen=True)
@@ -228,7 +242,7 @@ class Scenario:
             raise ValueError(f"scenario: objects must be a list, got {type(objs).__name__}")
         if len(objs) > MAX_OBJECTS:
             raise ValueError(f"scenario: at most {MAX_OBJECTS} objects (each is a simulated body), got {len(objs)}")
-        objects = tuple(_typed(ObjectSpec, o, f"objects[{i}]") for i, o in enumerate(objs))
+        objects = tuple(_typed(ObjectSpec, _measured(o, i), f"objects[{i}]") for i, o in enumerate(objs))
         return _typed(Scenario, d, "scenario", **parts, objects=objects)
 
     def to_json(self) -> str:
@@ -302,8 +316,12 @@ class Scenario:
             if o.name in names:
                 raise ValueError(f"scenario: {where}: the name is used twice")
             names.add(o.name)
-            if o.kind not in ("box", "cylinder") or not all(0.005 <= v <= 1.0 for v in o.size_m):
-                raise ValueError(f"scenario: {where} must be a box or cylinder with sides within 5 mm .. 1 m")
+            if o.kind == "urdf":
+                _check_urdf_object(o, where)
+            elif o.kind not in ("box", "cylinder"):
+                raise ValueError(f"scenario: {where}: kind must be box, cylinder or urdf, got {o.kind!r}")
+            if not all(0.005 <= v <= 1.0 for v in o.size_m):
+                raise ValueError(f"scenario: {where}: sides must be within 5 mm .. 1 m, got {list(o.size_m)}")
             _colour(o.rgba, f"{where} rgba")
             if not 0 <= o.gloss <= 1:
                 raise ValueError(f"scenario: {where}: gloss must be within [0, 1], got {o.gloss}")
@@ -338,6 +356,33 @@ MAX_SUPERSAMPLE = 7
 MAX_VIEWS = 200
 MAX_OBJECTS = 30
 _NAME = re.compile(r"^(?!\.)[A-Za-z0-9_.-]{1,64}$")
+
+
+def _measured(o: object, i: int) -> object:
+    """An object's JSON with a URDF object's size_m measured from its mesh when the file gives none."""
+    if not isinstance(o, dict) or o.get("kind") != "urdf" or "size_m" in o:
+        return o
+    from edgegrasp.meshes import object_geometry
+
+    rest = o.get("rest_rpy_rad", (0.0, 0.0, 0.0))
+    try:
+        g = object_geometry(str(o.get("urdf", "")), float(o.get("scale", 1.0)), tuple(float(v) for v in rest))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"scenario: objects[{i}]: {exc}"[:300]) from None
+    return {**o, "size_m": list(g.size_m)}
+
+
+def _check_urdf_object(o: ObjectSpec, where: str) -> None:
+    """ValueError unless the URDF object's file reads, its scale is sane and size_m is its mesh's."""
+    if not 0 < o.scale <= 100:
+        raise ValueError(f"scenario: {where}: scale must be within (0, 100], got {o.scale}")
+    try:
+        g = o.geometry()
+    except ValueError as exc:
+        raise ValueError(f"scenario: {where}: {exc}"[:300]) from None
+    if max(abs(a - b) for a, b in zip(g.size_m, o.size_m, strict=True)) > 1e-4:
+        raise ValueError(f"scenario: {where}: size_m {list(o.size_m)} is not its mesh's "
+                         f"{[round(v, 4) for v in g.size_m]} (leave size_m out to have it measured)")  # fmt: skip
 
 
 def _colour(rgba: tuple[float, ...], where: str) -> None:

@@ -7,6 +7,10 @@ so a trial's objects and light depend on the seed, the suite and the trial alone
 
 - easy: today's placements (3-6 cm boxes and cylinders, 2 cm apart, where the grasp family reaches).
 - clutter: 6-10 objects of 2-8 cm, random yaw, about a third pushed against another (0.5-2 mm gaps).
+- shapes: 3-5 of pybullet_data's random_urdfs (procedurally generated shapes nobody here designed), each
+  at rest where PyBullet's physics laid it (sim/shapes.py), scaled so its footprint's longer side is
+  4-8 cm (1.5-9 cm tall), 2 cm apart: the held-back part (shapes 500-999, reported, never tuned on); ``shapes_tune``
+  draws from shapes 0-499 (tune on these).
 - dark: light x0.1-x0.3 and dark materials (black, navy, dark brown).
 - reflective: glossy and metallic materials (gloss 0.6-1.0) under a bright key light.
 - edge: objects near and beyond the arm's reach and the camera's view, some partly out of the image.
@@ -42,8 +46,11 @@ TABLE_MARGIN_M = 0.01  # every footprint keeps this far inside the table top (ex
 
 
 def footprint_xy(o: ObjectSpec, n_circle: int = 16) -> np.ndarray:
-    """(k, 2) convex polygon of an object's footprint in B (m), counter-clockwise."""
-    if o.kind == "cylinder":
+    """(k, 2) convex polygon of an object's footprint in B (m), counter-clockwise (a URDF object's: the
+    convex hull of its vertical projection)."""
+    if o.kind == "urdf":
+        local = o.geometry().footprint_O_m
+    elif o.kind == "cylinder":
         a = np.linspace(0, 2 * math.pi, n_circle, endpoint=False)
         local = 0.5 * o.size_m[0] * np.stack([np.cos(a), np.sin(a)], axis=1) / math.cos(math.pi / n_circle)
     else:
@@ -156,6 +163,45 @@ def _apart(rng: np.random.Generator, table: TableSpec, n: int, side_m: tuple[flo
     return tuple(placed)
 
 
+SHAPES_SPLIT = {"shapes_tune": (0, 500), "shapes": (500, 1000)}  # random_urdfs index ranges
+
+
+def _shape(rng: np.random.Generator, i: int, split: tuple[int, int], xy: tuple[float, float]) -> ObjectSpec:
+    """A random_urdfs shape of the split, at rest (sim/shapes.py), scaled so its footprint's longer side
+    is 4-8 cm, standing 1.5-9 cm tall (a shape too flat for that is drawn again), a palette colour, a
+    random yaw."""
+    from edgegrasp.meshes import object_geometry
+    from edgegrasp.sim.shapes import rest_rpy
+
+    while True:
+        index = int(rng.integers(*split))
+        drop = (float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(-math.pi / 2, math.pi / 2)), 0.0)
+        ref = f"random_urdfs/{index}"
+        rest = rest_rpy(ref, drop)
+        unit = object_geometry(ref, 1.0, rest).size_m
+        scale = min(float(rng.uniform(0.04, 0.08)) / max(unit[:2]), 0.09 / unit[2])
+        if scale * unit[2] >= 0.015:
+            break
+    names = list(PALETTE)
+    colour = names[int(rng.integers(len(names)))]
+    size = object_geometry(ref, scale, rest).size_m
+    yaw = float(rng.uniform(0, 2 * math.pi))
+    return ObjectSpec(f"{colour}_shape{index:03d}_{i}", "urdf", size, PALETTE[colour], xy, yaw, urdf=ref,
+                      scale=scale, rest_rpy_rad=rest)  # fmt: skip
+
+
+def _shapes(rng: np.random.Generator, table: TableSpec, split: tuple[int, int]) -> tuple[ObjectSpec, ...]:
+    n = int(rng.integers(3, 6))
+    placed: list[ObjectSpec] = []
+    for _ in range(400):
+        if len(placed) == n:
+            break
+        o = _shape(rng, len(placed), split, (rng.uniform(0.15, 0.35), rng.uniform(-0.30, 0.10)))
+        if _on_table(o, table) and _free(o, placed, 0.02):
+            placed.append(o)
+    return tuple(placed)
+
+
 def suite_scene(sc: Scenario, scene: int, n_objects: int = 3) -> Scenario:
     """The scenario with scene ``scene``'s objects (and light, for dark) of its suite (sc.suite)."""
     name = sc.suite
@@ -167,6 +213,8 @@ def suite_scene(sc: Scenario, scene: int, n_objects: int = 3) -> Scenario:
         return replace(sc, objects=place_objects(sc.seed, scene, n_objects, table, grasp_reachable()))
     if name == "clutter":
         return replace(sc, objects=_clutter(rng, table))
+    if name in SHAPES_SPLIT:
+        return replace(sc, objects=_shapes(rng, table, SHAPES_SPLIT[name]))
     if name == "dark":
         light = replace(sc.lighting, intensity=float(rng.uniform(0.1, 0.3)))
         return replace(sc, lighting=light, objects=_apart(rng, table, n_objects, (0.03, 0.06), DARK))

@@ -20,6 +20,7 @@ import numpy as np
 
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
+from edgegrasp.meshes import polygon_area, principal_axes
 from edgegrasp.perception import outline
 from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, quantile
 from edgegrasp.scenario import ObjectSpec
@@ -50,6 +51,14 @@ class Detection:
     # not the calibration's error, which the benchmark shows dominates the depth route)
     route: str = "depth"
     position_std_m: float = math.nan
+    # the outline seen from above (k, 2) in B's x, y (m), counter-clockwise, convex: a prism's top face
+    # (depth route), its footprint (outline routes), an irregular object's footprint (every pixel
+    # with depth met with the plane at its height, projected on the table); None when not located
+    outline_B_m: np.ndarray | None = None
+    # irregular: the top band covers less than SegmentConfig.irregular_below of the footprint (not a
+    # prism): p_BO is the footprint's centroid at half the height, yaw and size its principal axes
+    irregular: bool = False
+    notes: tuple[str, ...] = ()  # reported, no reason to refuse (a tilted top)
 
     @property
     def X_BO(self) -> np.ndarray:
@@ -125,14 +134,18 @@ def _locate_outline(seg: Segmentation, r: Region, intr: CameraIntrinsics, X_BC: 
     shift = outline.centre_shift_per_height(hull, plane, fit)
     std = math.hypot(0.5 * pixel_m, math.hypot(shift, 0.5) * fit.height_std_m)
     conf = float(min(1.0, r.rectangularity) * fit.coverage)
-    flags = list(_flags(r, size, 0.0, 0.0, conf, gripper_stroke_m, cfg))
+    flags = list(_flags(r, size, conf, gripper_stroke_m, cfg, 0.0))
     if fit.height_std_m > cfg.max_height_std_m:
         flags.append(f"height uncertain (+-{fit.height_std_m * 1000:.0f} mm)")
     ys, xs = np.nonzero(r.mask)
     x0, y0, _, _ = r.roi
     centroid = (x0 + float(xs.mean()), y0 + float(ys.mean()))
     return Detection(centroid, r.area_px, p_BO, yaw, 0.0, size, is_round, conf, tuple(flags), r.contour_px,
-                     route, std)  # fmt: skip
+                     route, std, _ccw(F_B[:, :2]))  # fmt: skip
+
+
+def _ccw(P: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(P[::-1] if polygon_area(P) < 0 else P, np.float64)
 
 
 def _surface_heights(seg: Segmentation, r: Region, cfg: SegmentConfig) -> np.ndarray:
@@ -183,42 +196,114 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     dxy = (top - centre_C) @ R_BC[:2].T
     xy_mm = ((dxy + (R_BC[:2] @ centre_C + p_BC[:2])) * 1000).astype(np.float32)
     tilt = _tilt_rad(dxy, z * gain)
-    yaw, length_mm, width_mm, is_round = _outline(r.mask.shape, fy, fx, xy_mm, cfg)
+    yaw, length_mm, width_mm, is_round, hull_mm = _outline(r.mask.shape, fy, fx, xy_mm, cfg)
     pad = cfg.edge_pad_m  # a pixel's worth at the edges
     size = (length_mm / 1000 + pad, width_mm / 1000 + pad, height)
+    outline_B = hull_mm.reshape(-1, 2).astype(np.float64) / 1000
+    # the footprint: every pixel with depth above the table, met with the plane at its (filtered)
+    # height, seen from above; a top band covering less of it is not a prism's top
+    # the footprint: every pixel with depth above the table, met with the plane at its (filtered)
+    # height, seen along the table's normal (plane coordinates: independent of X_BC); a top band
+    # covering less of it is not a prism's top
+    E = _plane_basis(n_C)
+    foot_uv = _footprint_points(seg, px, E, cfg)
+    irregular = False
+    if foot_uv is not None:
+        top_uv = (top @ E.T).astype(np.float32)
+        foot_hull = cv2.contourArea(cv2.convexHull(foot_uv.astype(np.float32)))
+        irregular = cv2.contourArea(cv2.convexHull(top_uv)) < cfg.irregular_below * foot_hull
+    if irregular and foot_uv is not None:
+        c_uv, outline_uv = _footprint(foot_uv, pixel_m=float(np.median(z)) / float(intr.K[0, 0]))
+        origin_C = -d_plane * n_C  # the plane's point nearest the camera
+        on_plane_C = origin_C + c_uv @ E
+        p_BO = R_BC @ (on_plane_C + 0.5 * height * n_C) + p_BC
+        outline_B = ((origin_C + outline_uv @ E) @ R_BC.T + p_BC)[:, :2]
+        is_round = False
+        yaw, length_m, width_m = principal_axes(outline_B)
+        size = (length_m, width_m, height)
     conf = float(min(1.0, r.rectangularity) * min(1.0, len(t) / cfg.full_confidence_px) * (1.0 - missing))
-    flags = _flags(r, size, tilt, missing, conf, gripper_stroke_m, cfg)
+    flags = _flags(r, size, conf, gripper_stroke_m, cfg, missing)
+    notes = (f"top tilted {math.degrees(tilt):.0f} deg",) if math.degrees(tilt) > cfg.max_tilt_deg else ()
     x0, y0, _, _ = r.roi
     centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
     # 1 sigma: half a pixel at the face's range and the depth noise through the face's median height
     pixel_m = float(np.median(z)) / float(intr.K[0, 0])
     std = math.hypot(0.5 * pixel_m, seg.table.noise_m / seg.smooth_px / math.sqrt(len(t)))
-    return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px, "depth", std)
+    return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px, "depth", std,
+                     _ccw(outline_B), irregular, notes)  # fmt: skip
+
+
+def _plane_basis(n: np.ndarray) -> np.ndarray:
+    """(2, 3) orthonormal rows spanning the plane with unit normal n (3,)."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(n, e1)])
+
+
+def _footprint_points(seg: Segmentation, px: tuple[np.ndarray, ...], E: np.ndarray,
+                      cfg: SegmentConfig) -> np.ndarray | None:  # fmt: skip
+    """(m, 2) plane coordinates (along E's rows, m) of the region's pixels with depth standing
+    min_height_m above the table, each its ray met with the plane parallel to the table at its
+    filtered height (a flying pixel's depth does not move it along its ray); None with fewer than 3."""
+    idx, _, _, _, h, _ = px
+    up = h > cfg.min_height_m
+    if np.count_nonzero(up) < 3:
+        return None
+    idx, h = idx[up], h[up]
+    t = (h - float(seg.plane_C[3])) / seg.table.gain.ravel()[idx].astype(np.float64)
+    P_C = np.empty((len(t), 3))
+    np.multiply(seg.table.rays.reshape(-1, 2)[idx], t[:, None], out=P_C[:, :2])
+    P_C[:, 2] = t
+    return P_C @ E.T  # type: ignore[no-any-return]
+
+
+FOOTPRINT_CELL_M = 0.001
+
+
+def _footprint(xy: np.ndarray, pixel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """((2,) area centroid, (k, 2) outline) of what the footprint points xy (m, 2) (plane coordinates)
+    cover: a 1 mm raster of the points, each grown by half a pixel at its range (pixel_m), the
+    largest connected part's cells and outer contour."""
+    lo = xy.min(axis=0) - 0.005
+    cells = np.floor((xy - lo) / FOOTPRINT_CELL_M).astype(np.int64)
+    w, h = cells.max(axis=0) + 6
+    mask = np.zeros((h, w), np.uint8)
+    mask[cells[:, 1], cells[:, 0]] = 255
+    r = max(1, round(0.5 * pixel_m / FOOTPRINT_CELL_M))
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    mask = cv2.morphologyEx(cv2.dilate(mask, k), cv2.MORPH_CLOSE, _K3)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n > 1 else 0
+    part = (labels == big).astype(np.uint8)
+    ys, xs = np.nonzero(part)
+    c = lo + FOOTPRINT_CELL_M * (np.array([xs.mean(), ys.mean()]) + 0.5)
+    cs, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    return c, lo + FOOTPRINT_CELL_M * (max(cs, key=cv2.contourArea).reshape(-1, 2) + 0.5)
 
 
 def _outline(shape: tuple[int, ...], fy: np.ndarray, fx: np.ndarray, xy_mm: np.ndarray,
-             cfg: SegmentConfig) -> tuple[float, float, float, bool]:  # fmt: skip
-    """(yaw rad, length mm, width mm, round) of the top face from its outline pixels only: an interior
-    pixel, surrounded by its 8 neighbours, stays inside their hull under the smooth pixel -> plane map."""
+             cfg: SegmentConfig) -> tuple[float, float, float, bool, np.ndarray]:  # fmt: skip
+    """(yaw rad, length mm, width mm, round, its convex hull (k, 1, 2) float32 mm) of the top face from
+    its outline pixels only: an interior pixel, surrounded by its 8 neighbours, stays inside their hull
+    under the smooth pixel -> plane map."""
     face = np.zeros(shape, np.uint8)
     face[fy, fx] = 1
     inner = cv2.erode(face, _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
     hull_mm = cv2.convexHull(xy_mm[inner[fy, fx] == 0])
     yaw, length_mm, width_mm = long_side_yaw(hull_mm)
     roundness = float(cv2.contourArea(hull_mm) / max(length_mm * width_mm, 1e-9))  # disc pi/4
-    return yaw, length_mm, width_mm, roundness < cfg.round_below
+    return yaw, length_mm, width_mm, roundness < cfg.round_below, hull_mm
 
 
-def _flags(r: Region, size_m: tuple[float, float, float], tilt_rad: float, missing: float, conf: float,
-           gripper_stroke_m: float, cfg: SegmentConfig) -> tuple[str, ...]:  # fmt: skip
-    """Why a detection cannot be trusted (empty: it can)."""
+def _flags(r: Region, size_m: tuple[float, float, float], conf: float, gripper_stroke_m: float,
+           cfg: SegmentConfig, missing: float) -> tuple[str, ...]:  # fmt: skip
+    """Why a detection cannot be trusted (empty: it can). A tilted top is a note, not a flag."""
     flags = []
     if r.touches_border:
         flags.append("cut by the image border")
     if min(size_m[0], size_m[1]) > gripper_stroke_m:
         flags.append(f"too large for the gripper ({min(size_m[0], size_m[1]) * 1000:.0f} mm > stroke)")
-    if math.degrees(tilt_rad) > cfg.max_tilt_deg:
-        flags.append(f"not resting flat (top tilted {math.degrees(tilt_rad):.0f} deg)")
     if missing > cfg.max_missing_fraction:
         flags.append(f"depth missing on {missing:.0%} of the region")
     if conf < cfg.min_confidence:
@@ -262,12 +347,19 @@ def _tilt_rad(dxy: np.ndarray, z_gain: np.ndarray) -> float:
 
 
 def yaw_error_rad(obj: ObjectSpec, yaw_rad: float) -> float | None:
-    """|yaw - truth| modulo the object's symmetry; None for a cylinder. Truth is the yaw of the longer
-    side (x_O along size[0], or y_O when size[1] is longer)."""
-    if obj.kind != "box":
+    """|yaw - truth| modulo the object's symmetry; None for a cylinder or a URDF object whose footprint
+    is nearly as wide as long (its principal axes 1.25:1 or closer). Truth is the yaw of the longer side
+    (x_O along size[0], or y_O when size[1] is longer), a URDF object's footprint's major axis."""
+    if obj.kind == "urdf":
+        a, length, width = principal_axes(obj.geometry().footprint_O_m)
+        if length < 1.25 * width:
+            return None
+        truth, period = obj.yaw_rad + a, math.pi
+    elif obj.kind != "box":
         return None
-    lx, ly = obj.size_m[:2]
-    truth = obj.yaw_rad + (math.pi / 2 if ly > lx else 0.0)
-    period = math.pi / 2 if abs(lx - ly) < SQUARE_TOL_M else math.pi
+    else:
+        lx, ly = obj.size_m[:2]
+        truth = obj.yaw_rad + (math.pi / 2 if ly > lx else 0.0)
+        period = math.pi / 2 if abs(lx - ly) < SQUARE_TOL_M else math.pi
     d = (yaw_rad - truth) % period
     return min(d, period - d)

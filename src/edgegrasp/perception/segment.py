@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -45,10 +45,13 @@ class SegmentConfig:
     min_area_px: int = 80
     max_area_px: int = 20_000
     min_rectangularity: float = 0.55  # region area / min-area-rectangle area
+    min_rectangularity_top: float = 0.3  # ... for a region with a top face of its own (irregular shapes)
     min_width_px: float = 8.0  # thinner regions are edges and slivers, not 3 cm objects
     max_height_m: float = 0.12  # taller than this above the table: the robot or clutter, not an object
     depth_edge_m: float = 0.006  # a height step this large between neighbours separates two objects
     flat_tol_m: float = 0.003  # a top face: the filtered height varies less than this over 5 x 5 px
+    top_min_height_m: float = 0.010  # ... and stands this far above the table's local level
+    sloped_tol_m: float = 0.006  # a region without a level top may have a sloped one (varies this little)
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     roi_margin_px: int = 8
     grow_px: int = 3
@@ -64,7 +67,8 @@ class SegmentConfig:
     min_depth_pixels: int = 10
     round_below: float = 0.85  # hull area / min-area rectangle below this: round (a disc is pi/4)
     edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges
-    max_tilt_deg: float = 10.0  # a top face tilted more than this is not resting flat: flagged
+    max_tilt_deg: float = 10.0  # a top face tilted more than this: noted (Detection.notes), not refused
+    irregular_below: float = 0.8  # top band's hull / footprint's hull areas below this: not a prism
     max_missing_fraction: float = 0.3  # flagged when depth is missing on more of the region
     full_confidence_px: int = 50  # top-face pixels for full confidence (fewer scale it down)
     min_confidence: float = 0.5  # flagged below
@@ -468,8 +472,8 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     for c in parts:
         if len(c) < 16:  # a speck: its area is below min_area_px anyway
             continue
-        reg = _region(c, roi, mask_a, cut_a, tops, f.missing[y0:y1, x0:x1], hroi, hsv, f.rgb, f.robot, f.table, cfg,
-                      f.rough.shape)  # fmt: skip
+        reg = _region(c, roi, mask_a, cut_a, tops, f.missing[y0:y1, x0:x1], hroi, level, hsv, f.rgb, f.robot,
+                      f.table, cfg, f.rough.shape)  # fmt: skip
         if reg is not None:
             regions.append(reg)
             if f.debug is not None:
@@ -519,6 +523,7 @@ def _region(
     tops: np.ndarray,
     missing: np.ndarray,  # the ROI's
     hroi: np.ndarray,
+    level: float,  # the table's local height in the ROI
     hsv: np.ndarray,  # the ROI's
     rgb: np.ndarray,
     robot: np.ndarray | None,
@@ -533,12 +538,18 @@ def _region(
         return None
     (_, (rw, rh), _) = cv2.minAreaRect(c)
     rect = area / max((rw + 1) * (rh + 1), 1.0)
-    if rect < cfg.min_rectangularity or min(rw, rh) + 1 < cfg.min_width_px:
+    if rect < cfg.min_rectangularity_top or min(rw, rh) + 1 < cfg.min_width_px:
         return None
     filled = np.zeros_like(mask_a)
     cv2.drawContours(filled, [c], -1, 255, thickness=cv2.FILLED)
     route = "depth"
-    if cv2.countNonZero(cv2.bitwise_and(tops, filled)) < cfg.min_area_px // 4:
+    has_top = cv2.countNonZero(cv2.bitwise_and(tops, filled)) >= cfg.min_area_px // 4
+    if not has_top and cfg.sloped_tol_m > cfg.flat_tol_m:  # an irregular object's top: sloped, not level
+        sloped = _top_faces(hroi, filled, level, replace(cfg, flat_tol_m=cfg.sloped_tol_m))
+        has_top = cv2.countNonZero(sloped) >= cfg.min_area_px // 4
+    if not has_top and rect < cfg.min_rectangularity:
+        return None  # a sliver without a top face of its own (an irregular object has one)
+    if not has_top:
         # no top face of its own: a piece of side face cut off by an edge, not an object, unless depth
         # is missing on most of it (a dark or shiny object found by its colour: the outline route)
         lost = cv2.countNonZero(cv2.bitwise_and(filled, missing))
@@ -644,11 +655,11 @@ class _Flood:
 
 def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentConfig) -> np.ndarray:
     """uint8 255 on top faces: flat patches (the height's 5 x 5 range below flat_tol_m after a 5 x 5
-    mean) at least 2 min_height_m above the table's local level, inside the (eroded) region."""
+    mean) at least top_min_height_m above the table's local level, inside the (eroded) region."""
     fl = cv2.blur(hroi, (5, 5))
     rng = cv2.subtract(cv2.dilate(fl, _K5), cv2.erode(fl, _K5))
     flat = cv2.compare(rng, cfg.flat_tol_m, cv2.CMP_LT)  # type: ignore[call-overload]
-    return cv2.bitwise_and(cv2.bitwise_and(flat, _gt(fl, level + 2 * cfg.min_height_m)), cv2.erode(mask_c, _K3))
+    return cv2.bitwise_and(cv2.bitwise_and(flat, _gt(fl, level + cfg.top_min_height_m)), cv2.erode(mask_c, _K3))
 
 
 def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: SegmentConfig) -> np.ndarray | None:

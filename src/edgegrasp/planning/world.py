@@ -39,16 +39,27 @@ class ShapeAt:
 Obstacle = ShapeAt | int  # a primitive at a pose, or a handle the world already holds (a PyBullet body id)
 
 
+def _box_size(o: ObjectSpec) -> tuple[float, float, float]:
+    """A box's or cylinder's size; a URDF object's extents about O (twice its footprint's reach from O
+    along x and y: O is the footprint's centroid, not its box's centre)."""
+    if o.kind != "urdf":
+        return o.size_m
+    fp = o.geometry().footprint_O_m
+    rx, ry = np.abs(fp).max(axis=0)
+    return (2 * float(rx), 2 * float(ry), o.size_m[2])
+
+
 def scene_obstacles(
     objects: Sequence[ObjectSpec], X_WO: Mapping[str, np.ndarray], table: TableSpec, X_WB: np.ndarray
 ) -> tuple[dict[str, ShapeAt], ShapeAt]:
-    """A scene's collision primitives in W: each ObjectSpec (box or cylinder) at its pose X_WO (4, 4)
-    by name, and the TableSpec's top as a box (axes along B). The online trial (poses read from the
-    simulation) and its replay (the same poses, recorded) check against the same primitives."""
+    """A scene's collision primitives in W: each ObjectSpec at its pose X_WO (4, 4) by name (a box, a
+    cylinder; a URDF object as the box of its extents about O, which holds its footprint and height),
+    and the TableSpec's top as a box (axes along B). The online trial (poses read from the simulation)
+    and its replay (the same poses, recorded) check against the same primitives."""
     from edgegrasp.frames import make_X
 
     placed = {
-        o.name: ShapeAt.at("box" if o.kind == "box" else "cylinder", o.size_m, X_WO[o.name])
+        o.name: ShapeAt.at("cylinder" if o.kind == "cylinder" else "box", _box_size(o), X_WO[o.name])
         for o in objects
         if o.name in X_WO
     }

@@ -118,7 +118,7 @@ def _scene_entities(sc: Scenario, t_ns: int, X_WK: np.ndarray | None) -> list[fm
     for o in sc.objects:
         size = fm.Vector3(x=o.size_m[0], y=o.size_m[1], z=o.size_m[2])
         pose = pose_msg(object_pose_W(sc, o))
-        if o.kind == "box":
+        if o.kind != "cylinder":  # a box; a URDF object as the box of its extents (Foxglove shows no mesh here)
             ents.append(
                 fm.SceneEntity(
                     timestamp=ts,

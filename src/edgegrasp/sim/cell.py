@@ -30,6 +30,7 @@ from edgegrasp.arm.spec import default_arm
 from edgegrasp.arm.urdf import torso_urdf, write_urdf
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.frames import X_from_pybullet, X_to_pybullet, inv_X, make_X, rot_z
+from edgegrasp.meshes import resolve_urdf
 from edgegrasp.scenario import ObjectSpec, Scenario
 from edgegrasp.sim.camera import (
     LensModel,
@@ -298,8 +299,17 @@ class Cell:
         return object_pose_W(self.scenario, o)
 
     def add_object(self, o) -> int:  # type: ignore[no-untyped-def]
-        """Add an ObjectSpec resting on the table (0.1 kg)."""
+        """Add an ObjectSpec resting on the table (0.1 kg; a URDF object: its file's mass, PyBullet's
+        inertia from its collision geometry, its colour and gloss the scenario's)."""
         c = self.client
+        if o.kind == "urdf":
+            X_WL = self.object_pose_W(o) @ o.geometry().X_OL
+            body = pb.loadURDF(str(resolve_urdf(o.urdf)), globalScaling=o.scale, physicsClientId=c)
+            pos, quat = X_to_pybullet(X_WL @ self._X_LI(body))
+            pb.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=c)
+            pb.changeVisualShape(body, -1, rgbaColor=list(o.rgba), physicsClientId=c)
+            self.objects[o.name] = body
+            return body
         if o.kind == "box":
             half = [s / 2 for s in o.size_m]
             col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
@@ -331,12 +341,23 @@ class Cell:
         for name, a in zip(spec.joint_names, q_rad, strict=True):
             pb.resetJointState(self.robot, self.joint_index[f"{side}_{name}"], float(a), physicsClientId=self.client)
 
+    def _X_LI(self, body: int) -> np.ndarray:
+        """A URDF body's inertial frame I in its link frame L (PyBullet's base pose is I's)."""
+        info = pb.getDynamicsInfo(body, -1, physicsClientId=self.client)
+        return X_from_pybullet(info[3], info[4])
+
     def object_poses_W(self) -> dict[str, np.ndarray]:
         """{object name: X_WO (4, 4)} as the simulation holds them now (after settling: the truth)."""
         c = self.client
-        return {
-            n: X_from_pybullet(*pb.getBasePositionAndOrientation(b, physicsClientId=c)) for n, b in self.objects.items()
-        }
+        specs = {o.name: o for o in self.scenario.objects}
+        out = {}
+        for n, b in self.objects.items():
+            X_W_base = X_from_pybullet(*pb.getBasePositionAndOrientation(b, physicsClientId=c))
+            o = specs.get(n)
+            if o is not None and o.kind == "urdf":  # the base pose is the inertial frame's; O = L X_OL^-1
+                X_W_base = X_W_base @ inv_X(self._X_LI(b)) @ inv_X(o.geometry().X_OL)
+            out[n] = X_W_base
+        return out
 
     def object_z_W_m(self, name: str) -> float:
         """The height of an object's origin in W (m): what a lift is measured by."""

@@ -134,7 +134,10 @@ def evaluate_suite(
     active-stereo sensor; scene k = streams.evaluation_scene(k) of the run's seed), seen by the run's
     camera through the estimated intrinsics and X_BC; the table model is learnt once, from an empty
     table under the suite's base light. Rows as evaluate()'s with condition = the suite's name, plus
-    per object ``partly_visible`` (its top face partly outside the image)."""
+    per object ``partly_visible`` (its top face partly outside the image) and, side by side on the same
+    frame, the paper's pipeline as written (perception/baseline.py): per object ``paper_xy_err_m`` (NaN:
+    not found within MATCH_M in x, y), per scene its detections, false positives and milliseconds."""
+    from edgegrasp.perception.baseline import paper_pipeline
     from edgegrasp.sim.cell import Cell, add_noise
     from edgegrasp.suites import partly_visible, suite_scenario, suite_scene
 
@@ -153,12 +156,19 @@ def evaluate_suite(
             dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg)
             ms = (time.perf_counter() - t0) * 1e3
             rows, matched = _match(suite, s, sc.objects, dets, sc.table.top_z_B_m)
-            for r, o in zip(rows, sc.objects, strict=True):
+            t0 = time.perf_counter()
+            paper = [d.xy_B_m for d in paper_pipeline(frame.rgb, intr, table, X_BC)]
+            paper_ms = (time.perf_counter() - t0) * 1e3
+            paper_errs, paper_matched = _xy_match(sc.objects, paper)
+            for r, o, pe in zip(rows, sc.objects, paper_errs, strict=True):
                 r["partly_visible"] = partly_visible(sc, o)
+                r["paper_xy_err_m"] = pe
             obj_rows += rows
             scene_rows.append({"condition": suite, "seed": s, "n_objects": len(sc.objects), "n_detections": len(dets),
                                "false_positives": len(dets) - matched, "pipeline_ms": ms,
-                               "missing_depth_fraction": float(np.isnan(frame.depth_m).mean())})  # fmt: skip
+                               "missing_depth_fraction": float(np.isnan(frame.depth_m).mean()),
+                               "paper_detections": len(paper), "paper_false_positives": len(paper) - paper_matched,
+                               "paper_ms": paper_ms})  # fmt: skip
             if progress:
                 progress(i + 1, len(seeds))
     return obj_rows, scene_rows
@@ -181,6 +191,7 @@ def _match(
         yaw = yaw_error_rad(o, dets[j].yaw_rad) if found else None
         rows.append({"condition": condition, "seed": seed, "object": o.name, "kind": o.kind, "found": bool(found),
                      "flagged": bool(found and dets[j].flags), "err_m": errs[j] if found else math.nan,
+                     "xy_err_m": float(np.hypot(*(dets[j].p_BO_m[:2] - p_true[:2]))) if found else math.nan,
                      "yaw_err_deg": math.degrees(yaw) if yaw is not None else math.nan,
                      "height_err_m": dets[j].size_m[2] - o.size_m[2] if found else math.nan,
                 "route": dets[j].route if found else "",
@@ -295,5 +306,110 @@ def plot_sweep(summary: list[dict], path) -> None:  # type: ignore[no-untyped-de
         a.set_xticks(x, names, rotation=30, ha="right")
         a.grid(alpha=0.3)
     fig.suptitle("perception robustness (simulation, estimated calibration)")
+    fig.tight_layout()
+    atomic_write_png(path, fig)
+
+
+LIGHT_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 1.5, 2.0)
+GLOSS_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _xy_match(objs: Sequence[ObjectSpec], xys: list[np.ndarray]) -> tuple[list[float], int]:
+    """(per true object the x, y error of the nearest unused detection within MATCH_M, NaN when none;
+    how many detections were matched): greedy, objects in order."""
+    used: set[int] = set()
+    errs = []
+    for o in objs:
+        d = [float(np.hypot(*(xy - np.array(o.xy_B_m)))) if j not in used else math.inf for j, xy in enumerate(xys)]
+        j = int(np.argmin(d)) if d else -1
+        if j >= 0 and d[j] < MATCH_M:
+            used.add(j)
+            errs.append(d[j])
+        else:
+            errs.append(math.nan)
+    return errs, len(used)
+
+
+def robustness(
+    scenario: Scenario,
+    intr: CameraIntrinsics,
+    X_BC: np.ndarray,
+    seeds: Sequence[int],
+    lights: Sequence[float] = LIGHT_LEVELS,
+    glosses: Sequence[float] = GLOSS_LEVELS,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict]:
+    """Ours against the paper's pipeline as written (perception/baseline.py) on the same frames: the
+    easy suite's placements seen by the active-stereo sensor, under light x ``lights`` (matte objects)
+    and, at light x1, every object's gloss set to each of ``glosses``. The fixed camera learns its
+    table once, from the empty table under light x1 (the light changes after set-up, as in a cell).
+    One row per (sweep, level, pipeline): recall and precision by x, y within MATCH_M of the truth,
+    the x, y error median / p95 (mm; the paper's route gives a position on the table plane only)."""
+    from edgegrasp.perception.baseline import paper_pipeline
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.suites import suite_scenario, suite_scene
+
+    base = replace(suite_scenario("easy", scenario.seed), camera=scenario.camera, table=scenario.table)
+    conditions = [("light", v) for v in lights] + [("gloss", v) for v in glosses]
+    rows = []
+    with Cell(replace(base, objects=())) as cell:
+        empty = add_noise(cell.render(), base, streams.EVALUATION_NOISE.rng(scenario.seed, 10**6))
+        table = table_model(empty.rgb, empty.depth_m, intr)
+        for ci, (sweep, level) in enumerate(conditions):
+            light = replace(base.lighting, intensity=level if sweep == "light" else 1.0)
+            errs_of: dict[str, list[float]] = {"ours": [], "paper": []}
+            dets_of, matched_of = {"ours": 0, "paper": 0}, {"ours": 0, "paper": 0}
+            for s in seeds:
+                sc = replace(suite_scene(base, streams.evaluation_scene(s)), lighting=light)
+                if sweep == "gloss":
+                    sc = replace(sc, objects=tuple(replace(o, gloss=level) for o in sc.objects))
+                cell.set_lighting(sc.lighting)
+                cell.set_objects(sc.objects)
+                frame = add_noise(cell.render(), sc, streams.EVALUATION_NOISE.rng(scenario.seed, s))
+                ours = [d.p_BO_m[:2] for d in locate(segment(frame.rgb, frame.depth_m, intr, table), intr, X_BC)]
+                paper = [d.xy_B_m for d in paper_pipeline(frame.rgb, intr, table, X_BC)]
+                for name, xys in (("ours", ours), ("paper", paper)):
+                    errs, matched = _xy_match(sc.objects, xys)
+                    errs_of[name] += errs
+                    dets_of[name] += len(xys)
+                    matched_of[name] += matched
+            for name, errs in errs_of.items():
+                e = np.array(errs)
+                ok = e[np.isfinite(e)] * 1e3
+                rows.append({"sweep": sweep, "level": level, "pipeline": name, "objects": len(e),
+                             "recall": float(np.isfinite(e).mean()) if len(e) else math.nan,
+                             "precision": matched_of[name] / dets_of[name] if dets_of[name] else math.nan,
+                             "xy_err_median_mm": float(np.median(ok)) if len(ok) else math.nan,
+                             "xy_err_p95_mm": float(np.percentile(ok, 95)) if len(ok) else math.nan})  # fmt: skip
+            if progress:
+                progress(ci + 1, len(conditions))
+    return rows
+
+
+def plot_robustness(rows: list[dict], path) -> None:  # type: ignore[no-untyped-def]
+    """Recall and x, y error against light level and gloss, ours beside the paper's pipeline: a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    for col, sweep in enumerate(("light", "gloss")):
+        for name, style in (("ours", "o-"), ("paper", "s--")):
+            r = [x for x in rows if x["sweep"] == sweep and x["pipeline"] == name]
+            lv = [x["level"] for x in r]
+            axes[0, col].plot(lv, [100 * x["recall"] for x in r], style, label=name)
+            axes[1, col].plot(lv, [x["xy_err_median_mm"] for x in r], style, label=f"{name} median")
+        if sweep == "light":
+            for a in axes[:, col]:
+                a.set_xscale("log")
+        axes[0, col].set_ylim(0, 101)
+        axes[0, col].set_ylabel("recall (%)")
+        axes[1, col].set_ylabel("x, y error in B (mm)")
+        axes[1, col].set_xlabel("light level (x nominal)" if sweep == "light" else "object gloss")
+        for a in axes[:, col]:
+            a.grid(alpha=0.3)
+            a.legend()
+    fig.suptitle("robustness: ours (depth + colour) against the paper's colour-only pipeline, same frames")
     fig.tight_layout()
     atomic_write_png(path, fig)

@@ -123,13 +123,20 @@ class DetectionRow:
     flags: str  # "; "-joined reasons not to trust it (empty: none)
     route: str = "depth"  # how it was located (perception/pose.py: depth, outline+depth, outline)
     position_std_m: float = field(default=math.nan, metadata={"unit": "m"})  # the route's 1-sigma, calibration aside
+    irregular: bool = False  # not a prism: centre, yaw and size from its footprint (perception/pose.py)
+    notes: str = ""  # "; "-joined: reported, no reason to refuse (a tilted top)
+    outline_x_B_m: tuple[float, ...] = field(default=(), metadata={"unit": "m"})  # seen from above (polygon in B)
+    outline_y_B_m: tuple[float, ...] = field(default=(), metadata={"unit": "m"})
 
     @staticmethod
     def of(frame: int, i: int, d: Detection) -> DetectionRow:
         (u, v), (x, y, z), (ln, w, h) = d.centroid_px, d.p_BO_m.tolist(), d.size_m
+        ox, oy = ((), ()) if d.outline_B_m is None else (tuple(map(float, d.outline_B_m[:, 0])),
+                                                         tuple(map(float, d.outline_B_m[:, 1])))  # fmt: skip
         return DetectionRow(frame, i, float(u), float(v), int(d.area_px), x, y, z, float(d.yaw_rad),
                             float(d.tilt_rad), float(ln), float(w), float(h), bool(d.round), float(d.confidence),
-                            "; ".join(d.flags), d.route, float(d.position_std_m))  # fmt: skip
+                            "; ".join(d.flags), d.route, float(d.position_std_m), bool(d.irregular),
+                            "; ".join(d.notes), ox, oy)  # fmt: skip
 
 
 @dataclass(frozen=True)

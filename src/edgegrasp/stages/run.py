@@ -81,6 +81,25 @@ class RunSettings:
         return dataclasses.replace(self, **changed)
 
 
+def _with_legacy(recorded: dict[str, Any]) -> dict[str, Any]:
+    """Recorded settings with the perceive parameters added since they were recorded set to what the
+    run was made with (LEGACY_PERCEIVE: a run that recorded min_rectangularity alone knew no irregular
+    objects), so a replay reproduces it."""
+    perceive = recorded.get("perceive")
+    if not isinstance(perceive, dict):
+        return recorded
+    extra = {k: v(perceive) for k, v in LEGACY_PERCEIVE.items() if k not in perceive}
+    return {**recorded, "perceive": {**perceive, **extra}} if extra else recorded
+
+
+# perceive parameters newer than some recordings: the values that reproduce those, from what they did record
+LEGACY_PERCEIVE: dict[str, Any] = {
+    "min_rectangularity_top": lambda p: p.get("min_rectangularity", 0.55),
+    "irregular_below": lambda p: 0.0,
+    "top_min_height_m": lambda p: 2 * p.get("min_height_m", 0.008),
+    "sloped_tol_m": lambda p: 0.0,
+}
+
 # What format-1 recordings were made with (edgegrasp 0.1 before settings were recorded), in format 2's
 # records: PlanConfig's and OnlineConfig's grip force is ExecutionConfig's; settle 0.3 s, hold 1 s and the
 # 8 cm success lift were constants of the trial then.
@@ -121,6 +140,7 @@ class Run(RunDir):
     def settings(self) -> RunSettings:
         """The recorded settings (format 1: FORMAT_1_SETTINGS); ValueError naming a bad field."""
         recorded = FORMAT_1_SETTINGS if self.info.get("format_version") == 1 else self.info.get("settings") or {}
+        recorded = _with_legacy(recorded)
         try:
             return RunSettings.from_json_dict(recorded)
         except ValueError as exc:
