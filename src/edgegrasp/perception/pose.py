@@ -201,17 +201,16 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     size = (length_mm / 1000 + pad, width_mm / 1000 + pad, height)
     outline_B = hull_mm.reshape(-1, 2).astype(np.float64) / 1000
     # the footprint: every pixel with depth above the table, met with the plane at its (filtered)
-    # height, seen from above; a top band covering less of it is not a prism's top
-    # the footprint: every pixel with depth above the table, met with the plane at its (filtered)
     # height, seen along the table's normal (plane coordinates: independent of X_BC); a top band
-    # covering less of it is not a prism's top
+    # holding few of those pixels is not a prism's top
     E = _plane_basis(n_C)
     foot_uv = _footprint_points(seg, px, E, cfg)
     irregular = False
     if foot_uv is not None:
-        top_uv = (top @ E.T).astype(np.float32)
-        foot_hull = cv2.contourArea(cv2.convexHull(foot_uv.astype(np.float32)))
-        irregular = cv2.contourArea(cv2.convexHull(top_uv)) < cfg.irregular_below * foot_hull
+        # the test: the share of the raised pixels in the top band (counts, not hulls: a hull grows
+        # with every noisy height on the sides, whose rays meet the plane far out)
+        raised = int(np.count_nonzero(px[4] > cfg.min_height_m))
+        irregular = len(t) < cfg.irregular_below * raised
     if irregular and foot_uv is not None:
         c_uv, outline_uv = _footprint(foot_uv, pixel_m=float(np.median(z)) / float(intr.K[0, 0]))
         origin_C = -d_plane * n_C  # the plane's point nearest the camera

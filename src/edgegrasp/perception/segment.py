@@ -68,7 +68,7 @@ class SegmentConfig:
     round_below: float = 0.85  # hull area / min-area rectangle below this: round (a disc is pi/4)
     edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges
     max_tilt_deg: float = 10.0  # a top face tilted more than this: noted (Detection.notes), not refused
-    irregular_below: float = 0.8  # top band's hull / footprint's hull areas below this: not a prism
+    irregular_below: float = 0.3  # the top band holds less of the raised pixels than this: not a prism
     max_missing_fraction: float = 0.3  # flagged when depth is missing on more of the region
     full_confidence_px: int = 50  # top-face pixels for full confidence (fewer scale it down)
     min_confidence: float = 0.5  # flagged below
