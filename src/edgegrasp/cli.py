@@ -18,6 +18,8 @@ from typing import Annotated
 import numpy as np
 import typer
 
+from edgegrasp.scenario import SUITE_NAMES
+
 app = typer.Typer(
     name="edgegrasp",
     help="Vision-guided grasping with a 6-DOF humanoid arm (screw-theory kinematics, calibration, "
@@ -571,7 +573,7 @@ def run_cmd(
     ] = False,
     suite: Annotated[
         str | None,
-        typer.Option("--suite", help="A scene suite: easy, clutter, dark, reflective, edge, large (edgegrasp.suites)."),
+        typer.Option("--suite", help=f"A scene suite: {', '.join(SUITE_NAMES)} (edgegrasp.suites)."),
     ] = None,
 ) -> None:
     """The online pipeline: capture, calibrate, hand-eye, then trials of perceive, plan and execute."""

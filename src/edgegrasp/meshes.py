@@ -25,7 +25,7 @@ from edgegrasp.frames import make_X
 
 __all__ = [
     "RANDOM_URDFS", "ObjectGeometry", "convex_hull_2d", "footprint_raster", "object_geometry", "polygon_area",
-    "polygon_centroid", "principal_axes", "resolve_urdf", "rpy_R",
+    "principal_axes", "resolve_urdf", "rpy_R",
 ]  # fmt: skip
 
 RANDOM_URDFS = 1000  # pybullet_data/random_urdfs/000 .. 999
@@ -181,17 +181,6 @@ def footprint_raster(parts: list[tuple[np.ndarray, np.ndarray | None]]) -> tuple
             for tri in fix(pts[:, :2])[tris]:
                 cv2.fillConvexPoly(mask, tri, 1, cv2.LINE_8, shift)
     return mask, cell, origin
-
-
-def polygon_centroid(P: np.ndarray) -> np.ndarray:
-    """(2,) area centroid of a simple polygon P (k, 2) (shoelace); the vertex mean when degenerate."""
-    x, y = P[:, 0], P[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    a = cross.sum() / 2
-    if abs(a) < 1e-15:
-        return P.mean(axis=0)  # type: ignore[no-any-return]
-    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6 * a)
 
 
 @dataclass(frozen=True)

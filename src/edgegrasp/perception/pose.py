@@ -51,14 +51,21 @@ class Detection:
     # not the calibration's error, which the benchmark shows dominates the depth route)
     route: str = "depth"
     position_std_m: float = math.nan
-    # the outline seen from above (k, 2) in B's x, y (m), counter-clockwise, convex: a prism's top face
-    # (depth route), its footprint (outline routes), an irregular object's footprint (every pixel
-    # with depth met with the plane at its height, projected on the table); None when not located
+    # the outline seen from above (k, 2) in B's x, y (m), counter-clockwise: a prism's top face (its
+    # convex hull, depth route), its footprint (convex, outline routes), an irregular object's
+    # footprint (the contour of every raised pixel met with the plane at its height, projected along
+    # the table's normal: not convex); None when not located
     outline_B_m: np.ndarray | None = None
-    # irregular: the top band covers less than SegmentConfig.irregular_below of the footprint (not a
-    # prism): p_BO is the footprint's centroid at half the height, yaw and size its principal axes
+    # irregular: the top band holds less than SegmentConfig.irregular_below of the raised pixels (not
+    # a prism): p_BO is the footprint's area centroid at half the height, yaw and size its principal axes
     irregular: bool = False
     notes: tuple[str, ...] = ()  # reported, no reason to refuse (a tilted top)
+
+    def outline_columns(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(x values, y values) of outline_B_m, as the Parquet rows hold them; empty without one."""
+        if self.outline_B_m is None:
+            return (), ()
+        return tuple(map(float, self.outline_B_m[:, 0])), tuple(map(float, self.outline_B_m[:, 1]))
 
     @property
     def X_BO(self) -> np.ndarray:
@@ -185,11 +192,8 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     gain = seg.table.gain.ravel()[idx].astype(np.float64)
     # each top pixel's ray meets the plane parallel to the table at that height: the face's geometry
     # comes from pixels and the calibration, depth noise enters only through one median height
-    t = (height - d_plane) / gain
-    m = len(t)
-    top = np.empty((m, 3))
-    np.multiply(seg.table.rays.reshape(-1, 2)[idx], t[:, None], out=top[:, :2])
-    top[:, 2] = t
+    top = _at_heights(seg, idx, height, gain)
+    m = len(top)
     centre_C = np.full(m, 1.0 / m) @ top  # the top face's centre (a mean as one product)
     p_BO = R_BC @ (centre_C - 0.5 * height * n_C) + p_BC
     # the face in the table plane's x_B, y_B, about its centre (m, 2)
@@ -203,15 +207,14 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     # the footprint: every pixel with depth above the table, met with the plane at its (filtered)
     # height, seen along the table's normal (plane coordinates: independent of X_BC); a top band
     # holding few of those pixels is not a prism's top
-    E = _plane_basis(n_C)
-    foot_uv = _footprint_points(seg, px, E, cfg)
-    irregular = False
-    if foot_uv is not None:
-        # the test: the share of the raised pixels in the top band (counts, not hulls: a hull grows
-        # with every noisy height on the sides, whose rays meet the plane far out)
-        raised = int(np.count_nonzero(px[4] > cfg.min_height_m))
-        irregular = len(t) < cfg.irregular_below * raised
-    if irregular and foot_uv is not None:
+    # the test: the share of the raised pixels in the top band (counts, not hulls: a hull grows with
+    # every noisy height on the sides, whose rays meet the plane far out)
+    raised = h > cfg.min_height_m
+    n_raised = int(np.count_nonzero(raised))
+    irregular = n_raised >= 3 and m < cfg.irregular_below * n_raised
+    if irregular:
+        E = _plane_basis(n_C)
+        foot_uv = _at_heights(seg, px[0][raised], h[raised]) @ E.T
         c_uv, outline_uv = _footprint(foot_uv, pixel_m=float(np.median(z)) / float(intr.K[0, 0]))
         origin_C = -d_plane * n_C  # the plane's point nearest the camera
         on_plane_C = origin_C + c_uv @ E
@@ -220,14 +223,14 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
         is_round = False
         yaw, length_m, width_m = principal_axes(outline_B)
         size = (length_m, width_m, height)
-    conf = float(min(1.0, r.rectangularity) * min(1.0, len(t) / cfg.full_confidence_px) * (1.0 - missing))
+    conf = float(min(1.0, r.rectangularity) * min(1.0, m / cfg.full_confidence_px) * (1.0 - missing))
     flags = _flags(r, size, conf, gripper_stroke_m, cfg, missing)
     notes = (f"top tilted {math.degrees(tilt):.0f} deg",) if math.degrees(tilt) > cfg.max_tilt_deg else ()
     x0, y0, _, _ = r.roi
     centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
     # 1 sigma: half a pixel at the face's range and the depth noise through the face's median height
     pixel_m = float(np.median(z)) / float(intr.K[0, 0])
-    std = math.hypot(0.5 * pixel_m, seg.table.noise_m / seg.smooth_px / math.sqrt(len(t)))
+    std = math.hypot(0.5 * pixel_m, seg.table.noise_m / seg.smooth_px / math.sqrt(m))
     return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px, "depth", std,
                      _ccw(outline_B), irregular, notes)  # fmt: skip
 
@@ -240,21 +243,18 @@ def _plane_basis(n: np.ndarray) -> np.ndarray:
     return np.stack([e1, np.cross(n, e1)])
 
 
-def _footprint_points(seg: Segmentation, px: tuple[np.ndarray, ...], E: np.ndarray,
-                      cfg: SegmentConfig) -> np.ndarray | None:  # fmt: skip
-    """(m, 2) plane coordinates (along E's rows, m) of the region's pixels with depth standing
-    min_height_m above the table, each its ray met with the plane parallel to the table at its
-    filtered height (a flying pixel's depth does not move it along its ray); None with fewer than 3."""
-    idx, _, _, _, h, _ = px
-    up = h > cfg.min_height_m
-    if np.count_nonzero(up) < 3:
-        return None
-    idx, h = idx[up], h[up]
-    t = (h - float(seg.plane_C[3])) / seg.table.gain.ravel()[idx].astype(np.float64)
-    P_C = np.empty((len(t), 3))
-    np.multiply(seg.table.rays.reshape(-1, 2)[idx], t[:, None], out=P_C[:, :2])
-    P_C[:, 2] = t
-    return P_C @ E.T  # type: ignore[no-any-return]
+def _at_heights(seg: Segmentation, idx: np.ndarray, h_m: np.ndarray | float,
+                gain: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """(m, 3) in C: each pixel idx's (flat index) undistorted ray met with the plane parallel to the
+    table at height h_m above it (one height, or one per pixel: a flying pixel's depth then does not
+    move it along its ray); gain: the pixels' TableModel.gain as float64, when already at hand."""
+    if gain is None:
+        gain = seg.table.gain.ravel()[idx].astype(np.float64)
+    t = (h_m - float(seg.plane_C[3])) / gain
+    P = np.empty((len(t), 3))
+    np.multiply(seg.table.rays.reshape(-1, 2)[idx], t[:, None], out=P[:, :2])
+    P[:, 2] = t
+    return P
 
 
 FOOTPRINT_CELL_M = 0.001

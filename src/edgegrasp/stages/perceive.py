@@ -131,12 +131,10 @@ class DetectionRow:
     @staticmethod
     def of(frame: int, i: int, d: Detection) -> DetectionRow:
         (u, v), (x, y, z), (ln, w, h) = d.centroid_px, d.p_BO_m.tolist(), d.size_m
-        ox, oy = ((), ()) if d.outline_B_m is None else (tuple(map(float, d.outline_B_m[:, 0])),
-                                                         tuple(map(float, d.outline_B_m[:, 1])))  # fmt: skip
         return DetectionRow(frame, i, float(u), float(v), int(d.area_px), x, y, z, float(d.yaw_rad),
                             float(d.tilt_rad), float(ln), float(w), float(h), bool(d.round), float(d.confidence),
                             "; ".join(d.flags), d.route, float(d.position_std_m), bool(d.irregular),
-                            "; ".join(d.notes), ox, oy)  # fmt: skip
+                            "; ".join(d.notes), *d.outline_columns())  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -17,15 +17,11 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from edgegrasp.camera.calibration import CameraIntrinsics
-
-if TYPE_CHECKING:
-    from edgegrasp.perception.pose import Detection
 
 MAX_DEPTH_M = 20.0  # a depth beyond this is no tabletop sensor's: the scale is wrong
 
@@ -57,12 +53,6 @@ class ImageDetectionRow:
     notes: str = ""  # "; "-joined: reported, no reason to refuse (a tilted top)
     outline_x_m: tuple[float, ...] = field(default=(), metadata={"unit": "m"})  # seen from above, in frame
     outline_y_m: tuple[float, ...] = field(default=(), metadata={"unit": "m"})
-
-
-def _outline_xy(d: Detection) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    if d.outline_B_m is None:
-        return (), ()
-    return tuple(map(float, d.outline_B_m[:, 0])), tuple(map(float, d.outline_B_m[:, 1]))
 
 
 def read_rgb(path: str | Path) -> np.ndarray:
@@ -184,7 +174,7 @@ def perceive_image(rgb_path: str | Path, depth_path: str | Path, intrinsics_path
         rows.append(to_row(ImageDetectionRow(
             i, frame, float(u), float(v), int(d.area_px), x, y, z, float(ln), float(w), float(h), float(d.yaw_rad),
             math.degrees(d.tilt_rad), bool(d.round), d.route, float(d.position_std_m), float(d.confidence),
-            "; ".join(d.flags), bool(d.irregular), "; ".join(d.notes), *_outline_xy(d))))  # fmt: skip
+            "; ".join(d.flags), bool(d.irregular), "; ".join(d.notes), *d.outline_columns())))  # fmt: skip
     report = {
         "rgb": str(rgb_path), "depth": str(depth_path), "depth_scale_m": scale, "intrinsics": str(intrinsics_path),
         "X_BC": None if X_BC_path is None else str(X_BC_path), "frame": frame, "detections": len(dets),
