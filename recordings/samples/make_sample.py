@@ -1,5 +1,6 @@
 """Regenerate recordings/samples/sim_320x240/: a small recorded run for the README's replay example and
-the tests (320 x 240 camera, 8 calibration and 8 hand-eye views, one trial; under 5 MB).
+the tests (320 x 240 camera, the active-stereo sensor, 8 calibration and 8 hand-eye views, one trial;
+every file under 2 MiB).
 
     .venv/bin/python recordings/samples/make_sample.py
 
@@ -20,6 +21,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from edgegrasp.recording.layout import RunDir
+from edgegrasp.scenario import SensorSpec
 from edgegrasp.scenes import default_scenario
 from edgegrasp.stages.online import OnlineConfig, run_online
 from edgegrasp.stages.perceive import perceive_run
@@ -33,7 +35,9 @@ def main() -> None:
     dest = Path(__file__).resolve().parent / "sim_320x240"
     sc = default_scenario(0, 3)
     cam = replace(sc.camera, width_px=320, height_px=240, fx_px=300.0, fy_px=300.0, cx_px=161.25, cy_px=118.0)
-    sc = replace(sc, camera=cam, calibration_views=8, handeye_views=8)
+    # the active-stereo sensor: its depth is quantised to disparity steps, which compresses (the kind
+    # sensor's float noise does not: capture.mcap stays under 2 MiB)
+    sc = replace(sc, camera=cam, calibration_views=8, handeye_views=8, sensor=SensorSpec(model="active_stereo"))
     with tempfile.TemporaryDirectory() as tmp:
         scen = Path(tmp) / "scenario.json"
         scen.write_text(json.dumps(sc.to_json_dict()))

@@ -72,8 +72,8 @@ def test_a_trial_capture_without_the_robot_state_replays_from_the_ready_pose(tmp
 
 
 def test_changed_settings_are_reported_per_stage(tmp_path):
-    rep = replay(SAMPLE, tmp_path / "r", parse_sets(["perceive.grow_px=0", "calibrate.max_rounds=1"]))
-    assert rep.settings == {"perceive": {"grow_px": 0}, "calibrate": {"max_rounds": 1}}
+    rep = replay(SAMPLE, tmp_path / "r", parse_sets(["perceive.top_band_m=0.008", "calibrate.max_rounds=1"]))
+    assert rep.settings == {"perceive": {"top_band_m": 0.008}, "calibrate": {"max_rounds": 1}}
     assert not rep.diff["plan"]["identical"]
     changed = rep.diff["plan"]["trial_0"]
     assert changed["pos_err_mm"]["changed"] and changed["pos_err_mm"]["max_abs_change"] > 0
@@ -82,7 +82,7 @@ def test_changed_settings_are_reported_per_stage(tmp_path):
     cal = rep.diff["calibrate"]
     assert cal["identical"] and {"camera_matrix", "dist_coeffs", "rms_px"} <= set(cal)
     assert not any(cal[k]["changed"] for k in ("camera_matrix", "dist_coeffs", "rms_px"))
-    # no growing by colour: the detections' geometry changes (the perceive stage's diff)
+    # a wider top band: the detections' geometry changes (the perceive stage's diff)
     per = rep.diff["perceive"]
     assert not per["identical"] and not per["detections"]["changed"] and per["length_m"]["changed"]
 
@@ -172,7 +172,8 @@ def test_damaged_recordings_replay_their_recoverable_messages_as_a_partial_run(t
     blob = (SAMPLE / "capture.mcap").read_bytes()
     (cut / "capture.mcap").write_bytes(blob[: len(blob) - 2000])
     trial = (SAMPLE / "trials" / "trial_000" / "capture.mcap").read_bytes()
-    (cut / "trials" / "trial_000" / "capture.mcap").write_bytes(trial[: len(trial) // 2])
+    # cut inside the image: zstd gives back whole 128 KB blocks, so the messages before it are recovered
+    (cut / "trials" / "trial_000" / "capture.mcap").write_bytes(trial[: len(trial) * 7 // 10])
     rep = replay(cut, tmp_path / "r", figures=False)
     assert rep.partial and set(rep.damaged) == {"capture.mcap", "trials/trial_000/capture.mcap"}
     n = sum(c for _, c in summary_counts(SAMPLE / "capture.mcap").values())

@@ -48,9 +48,15 @@ def test_format_1_settings_are_todays_defaults_written_down():
 
 def test_a_format_1_recording_replays_with_the_settings_it_was_made_with(tmp_path):
     from edgegrasp.stages.replay import replay
+    from edgegrasp.stages.run import LEGACY_PERCEIVE
 
+    # a run made with what format 1 was made with (the perceive parameters added since at the values
+    # that reproduce old runs), then written down as format 1 recorded it: without settings
+    made = tmp_path / "made"
+    legacy = {k: f(FORMAT_1_SETTINGS["perceive"]) for k, f in LEGACY_PERCEIVE.items()}
+    replay(SAMPLE, made, {"perceive": legacy}, figures=False)
     old = tmp_path / "old"
-    shutil.copytree(SAMPLE, old)
+    shutil.copytree(made, old)
     info = json.loads((old / "meta" / "info.json").read_text())
     info["format_version"] = 1
     del info["settings"]
