@@ -71,6 +71,19 @@ def test_bad_urdf_references_are_one_line_errors(tmp_path):
     assert resolve_urdf("random_urdfs/7").name == "007.urdf"
 
 
+def test_garbled_meshes_are_one_line_errors(tmp_path):
+    _write(tmp_path, "l.obj", "v 0 0 zero\nf 1 2 3\n")
+    p = _write(tmp_path, "l.urdf", L_URDF)
+    with pytest.raises(ValueError, match="a vertex line is not three numbers"):
+        object_geometry(str(p), 1.0, (0.0, 0.0, 0.0))
+    _write(tmp_path, "l.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 two 3\n")
+    with pytest.raises(ValueError, match="vertex indices are not integers"):
+        object_geometry(str(p), 1.0, (0.0, 0.0, 0.0))
+    _write(tmp_path, "g.urdf", "<robot><link name='l'>")
+    with pytest.raises(ValueError, match="cannot be read"):
+        object_geometry(str(tmp_path / "g.urdf"), 1.0, (0.0, 0.0, 0.0))
+
+
 def _scenario_file(tmp_path, obj: dict):  # type: ignore[no-untyped-def]
     d = {"format": 4, "seed": 1, "objects": [obj]}
     return _write(tmp_path, "s.json", json.dumps(d))

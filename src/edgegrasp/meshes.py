@@ -84,11 +84,19 @@ def _obj_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     v = [ln.split()[1:4] for ln in lines if ln.startswith("v ")]
     if not v:
         raise ValueError(f"mesh {path} has no vertices")
-    V = np.array(v, float)
+    try:
+        V = np.array(v, float)
+    except ValueError:
+        raise ValueError(f"mesh {path}: a vertex line is not three numbers") from None
+    if V.ndim != 2 or V.shape[1] != 3 or not np.isfinite(V).all():
+        raise ValueError(f"mesh {path}: a vertex line is not three finite numbers")
     tris = []
     for ln in lines:
         if ln.startswith("f "):
-            ids = [int(t.split("/")[0]) for t in ln.split()[1:]]
+            try:
+                ids = [int(t.split("/")[0]) for t in ln.split()[1:]]
+            except ValueError:
+                raise ValueError(f"mesh {path}: a face line's vertex indices are not integers") from None
             ids = [i - 1 if i > 0 else len(V) + i for i in ids]
             tris += [(ids[0], ids[k], ids[k + 1]) for k in range(1, len(ids) - 1)]
     F = np.array(tris, np.int64).reshape(-1, 3)
@@ -204,6 +212,8 @@ def object_geometry(urdf: str, scale: float, rest_rpy_rad: tuple[float, float, f
     P = np.vstack([p for p, _ in parts])
     mask, cell, origin = footprint_raster(parts)
     ys, xs = np.nonzero(mask)
+    if len(xs) == 0 or not np.isfinite(P).all():
+        raise ValueError(f"{urdf}: its geometry covers no area seen from above")
     c = origin + cell * np.array([xs.mean(), ys.mean()])
     z0, z1 = float(P[:, 2].min()), float(P[:, 2].max())
     p_OL = np.array([-c[0], -c[1], -z0 - (z1 - z0) / 2])
