@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench lint typecheck clean
+.PHONY: demo test test-slow test-services bench lint typecheck clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,9 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
+
+test-services: $(STAMP)
+	$(BIN)/python -m pytest -q -m service
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py --out benchmarks/results

@@ -64,6 +64,7 @@ def prefect_server(tmp_path_factory):
         log.close()
 
 
+@pytest.mark.service  # a prefect server and every deployment: `make test-services`
 def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
     """The four deployments served by pipelines/serve.py (workspace, grasp, replay, batch), run with
     `prefect deployment run ... --watch`. The grasp run reuses the online fixture's run directory: its

@@ -40,6 +40,7 @@ SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.service  # a flow on the temporary server: `make test-services`
 def test_a_flow_runs_on_the_temporary_server_which_is_stopped_after(prefect_harness):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_API")}
     env.update(PYTHONPATH=str(REPO), PREFECT_HOME=str(prefect_harness), PREFECT_SERVER_ANALYTICS_ENABLED="false")

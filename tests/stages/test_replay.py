@@ -232,6 +232,7 @@ def _check(out: Path) -> None:
     assert not rows["broken"]["ok"] and "capture.mcap is missing" in rows["broken"]["reason"]
 
 
+@pytest.mark.service  # a Dask LocalCluster of 2 workers: `make test-services`
 def test_batch_on_a_local_dask_cluster_of_two_workers(dataset, tmp_path, monkeypatch):
     from distributed import LocalCluster
 
