@@ -65,6 +65,7 @@ def _listening(port: int) -> list[str]:
     return out
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_the_embedded_prefect_server_listens_on_loopback_only(prefect_harness):
     from urllib.parse import urlsplit
 

@@ -65,6 +65,7 @@ def test_no_server_is_started_over_an_api_in_the_environment(monkeypatch):
         assert api.server is None
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_an_api_named_by_prefect_settings_wins_and_ours_is_stopped(prefect_harness, monkeypatch):
     """The session harness sets Prefect's API in its settings, not in the environment: only Prefect
     can tell, at ready(); the speculative server is stopped and the flow uses the harness's API."""

@@ -24,6 +24,7 @@ def _same_outputs(a: Path, b: Path) -> None:
     assert sa == sb
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_flow_caches_chunks_and_matches_the_engine(prefect_harness, tmp_path):
     from prefect.client.orchestration import get_client
 
@@ -42,6 +43,7 @@ def test_flow_caches_chunks_and_matches_the_engine(prefect_harness, tmp_path):
     assert any(a.key == "workspace-summary" and "volume" in (a.data or "") for a in arts)
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_flow_survives_a_vanished_chunk_file(prefect_harness, tmp_path):
     from pipelines.workspace import workspace_flow
 
@@ -76,6 +78,7 @@ def _env(home: Path) -> dict[str, str]:
     return env
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_killed_run_resumes_with_identical_outputs(prefect_harness, tmp_path):
     """kill -9 of the flow's process mid-run (the server lives on, as a user's does), then the same run:
     every chunk stored before the kill is reused and the outputs are the bytes of an uninterrupted run."""
@@ -114,6 +117,7 @@ def test_killed_run_resumes_with_identical_outputs(prefect_harness, tmp_path):
     _same_outputs(out, tmp_path / "engine")
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_an_up_to_date_folder_is_returned_without_work_and_a_damaged_one_is_redone(prefect_harness, tmp_path):
     from pipelines.workspace import workspace_flow
 
@@ -133,6 +137,7 @@ def test_an_up_to_date_folder_is_returned_without_work_and_a_damaged_one_is_redo
     assert "up_to_date" not in other and other["right"]["chunks_computed"] == 0
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_the_flow_on_a_local_dask_cluster_writes_the_local_bytes(prefect_harness, tmp_path):
     """prefect-dask's DaskTaskRunner on a LocalCluster of 2 worker processes (started here), the chunk
     store a folder both see: every chunk computed on the cluster, the outputs those of a local run."""
@@ -160,6 +165,7 @@ def test_chunk_ranges_cover_every_chunk_once():
         assert [i for a, b in ranges for i in range(a, b)] == list(range(n)) and len(ranges) == min(n, k)
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 @pytest.mark.parametrize("bad", [{"samples": 0}, {"arm": "both"}, {"layers": -1}])
 def test_flow_rejects_bad_parameters(prefect_harness, tmp_path, bad):
     from pipelines.workspace import workspace_flow

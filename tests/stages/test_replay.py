@@ -280,6 +280,7 @@ def test_replay_with_execute_resimulates_the_grasp_as_recorded(tmp_path):
     assert (tmp_path / "r" / "trials" / "trial_000" / "execution.mcap").is_file()
 
 
+@pytest.mark.service  # a real Prefect API (the session's harness): `make test-services`
 def test_the_batch_concurrency_limit_bounds_the_tasks_in_flight(prefect_harness):
     """bounded_map on a real Prefect thread pool of 4: with a limit of 2, never more than 2 tasks run
     at once (and 2 do), results in the items' order; a limit below 1 is refused."""
