@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -545,7 +545,7 @@ def _region(
     route = "depth"
     has_top = cv2.countNonZero(cv2.bitwise_and(tops, filled)) >= cfg.min_area_px // 4
     if not has_top and cfg.sloped_tol_m > cfg.flat_tol_m:  # an irregular object's top: sloped, not level
-        sloped = _top_faces(hroi, filled, level, replace(cfg, flat_tol_m=cfg.sloped_tol_m))
+        sloped = _top_faces(hroi, filled, level, cfg, cfg.sloped_tol_m)
         has_top = cv2.countNonZero(sloped) >= cfg.min_area_px // 4
     if not has_top and rect < cfg.min_rectangularity:
         return None  # a sliver without a top face of its own (an irregular object has one)
@@ -653,12 +653,14 @@ class _Flood:
         return pieces, (box[0], box[1], box[2], box[3])
 
 
-def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentConfig) -> np.ndarray:
-    """uint8 255 on top faces: flat patches (the height's 5 x 5 range below flat_tol_m after a 5 x 5
-    mean) at least top_min_height_m above the table's local level, inside the (eroded) region."""
+def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentConfig,
+               tol_m: float | None = None) -> np.ndarray:  # fmt: skip
+    """uint8 255 on top faces: flat patches (the height's 5 x 5 range below tol_m, default flat_tol_m,
+    after a 5 x 5 mean) at least top_min_height_m above the table's local level, inside the (eroded)
+    region."""
     fl = cv2.blur(hroi, (5, 5))
     rng = cv2.subtract(cv2.dilate(fl, _K5), cv2.erode(fl, _K5))
-    flat = cv2.compare(rng, cfg.flat_tol_m, cv2.CMP_LT)  # type: ignore[call-overload]
+    flat = cv2.compare(rng, cfg.flat_tol_m if tol_m is None else tol_m, cv2.CMP_LT)  # type: ignore[call-overload]
     return cv2.bitwise_and(cv2.bitwise_and(flat, _gt(fl, level + cfg.top_min_height_m)), cv2.erode(mask_c, _K3))
 
 
