@@ -138,9 +138,9 @@ def _world_from_hand(views: list[HandEyeView], X_MC: np.ndarray, setup: Setup) -
     return average_pose(each), each
 
 
-def project(K: np.ndarray, dist: np.ndarray, X_CK: np.ndarray, pts_K: np.ndarray) -> np.ndarray:
-    """Board points (m, 3) in K -> pixels (m, 2) through pose X_CK and the Brown-Conrady model."""
-    p = pts_K @ X_CK[:3, :3].T + X_CK[:3, 3]
+def _pixels(K: np.ndarray, dist: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Points (m, 3) m in the camera frame -> pixels (m, 2): pinhole K and Brown-Conrady distortion
+    (k1, k2, p1, p2, k3), OpenCV's model (Brown 1966; OpenCV calib3d docs)."""
     x, y = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
     k1, k2, p1, p2, k3 = dist
     r2 = x * x + y * y
@@ -148,6 +148,16 @@ def project(K: np.ndarray, dist: np.ndarray, X_CK: np.ndarray, pts_K: np.ndarray
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
     return np.stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=1)
+
+
+def project(K: np.ndarray, dist: np.ndarray, X_CK: np.ndarray, pts_K: np.ndarray) -> np.ndarray:
+    """Board points (m, 3) in K -> pixels (m, 2) through pose X_CK and the Brown-Conrady model."""
+    return _pixels(K, dist, pts_K @ X_CK[:3, :3].T + X_CK[:3, 3])
+
+
+def project_many(K: np.ndarray, dist: np.ndarray, X_CK: np.ndarray, pts_K: np.ndarray) -> np.ndarray:
+    """``project`` with a pose per point: X_CK (m, 4, 4), board points (m, 3) in K -> pixels (m, 2)."""
+    return _pixels(K, dist, np.einsum("mij,mj->mi", X_CK[:, :3, :3], pts_K) + X_CK[:, :3, 3])
 
 
 def reprojection_residuals(
@@ -209,15 +219,17 @@ def refine(
     """Minimise the corners' reprojection error over both unknowns (Huber loss)."""
     from scipy.optimize import least_squares
 
-    # the same products as predicted_X_CK, in the same order (the same bits), with the per-view robot
-    # inverses hoisted out of the solver's ~900 evaluations
-    inv_robot = [inv_X(_robot(v, setup)) for v in views]
+    # every view's corners in one array, so each of the solver's ~900 evaluations is a few vectorised
+    # products instead of a Python loop over the views: view index (m,), board points (m, 3) in K,
+    # the inverse robot poses (n, 4, 4)
+    which = np.concatenate([np.full(len(v.board_pts_m), i) for i, v in enumerate(views)])
+    pts_K = np.concatenate([v.board_pts_m for v in views])
+    corners_px = np.concatenate([v.corners_px for v in views])
+    inv_robot = np.stack([inv_X(_robot(v, setup)) for v in views])
 
     def fun(p: np.ndarray) -> np.ndarray:
-        X_CM, X_NK = inv_X(_from_params(p[:6])), _from_params(p[6:])
-        res = [project(K, dist, X_CM @ Xr @ X_NK, v.board_pts_m) - v.corners_px
-               for v, Xr in zip(views, inv_robot, strict=True)]  # fmt: skip
-        return np.concatenate(res).ravel()
+        X_CK = inv_X(_from_params(p[:6])) @ inv_robot @ _from_params(p[6:])  # (n, 4, 4)
+        return (project_many(K, dist, X_CK[which], pts_K) - corners_px).ravel()
 
     p0 = np.concatenate([_to_params(X_MC), _to_params(X_NK)])
     sol = least_squares(fun, p0, loss="huber", f_scale=loss_scale_px, x_scale="jac", method="trf")
