@@ -510,7 +510,7 @@ def bench_perception_eval(quick: bool) -> dict[str, object]:
     tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
     try:
         run_dir = _calibrated_run(tmp)
-        out = Path("benchmarks/results/perception_eval")
+        out = Path(_OUT["dir"], "perception_eval")
         rep = run_evaluation(str(run_dir), out, 10 if quick else 100, True, sweep_scenes=3 if quick else 30)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -528,6 +528,9 @@ SUITE_TARGETS = {
     "pos_err_median_mm_dark_reflective": 3.0, "pos_err_p95_mm_dark_reflective": 8.0,
     "pos_err_median_mm_other": 2.0, "perception_ms_clutter": 5.0,
 }  # fmt: skip
+
+
+VISIBLE_FRACTION = 0.5  # an object counts towards recall_visible when at least this much of it is in view
 
 
 def bench_suites(quick: bool) -> dict[str, object]:
@@ -569,6 +572,15 @@ def bench_suites(quick: bool) -> dict[str, object]:
         fp = row["false_positives"]
         row["precision"] = (dets - fp) / dets if dets else float("nan")
         row["partly_visible"] = sum(r["partly_visible"] for r in mine)
+        # recall over what one camera can see: objects at least half visible (the rest hidden behind a
+        # taller neighbour or the arm, Cell.visible_fractions); hidden ones are counted apart
+        seen = [r for r in mine if r["visible_fraction"] >= VISIBLE_FRACTION]
+        hidden = [r for r in mine if r["visible_fraction"] < VISIBLE_FRACTION]
+        row["recall_visible"] = float(np.mean([r["found"] for r in seen])) if seen else float("nan")
+        row["hidden_objects"] = len(hidden)
+        row["hidden_found"] = sum(r["found"] for r in hidden)
+        row["hidden_found_err_max_mm"] = (1e3 * max(r["err_m"] for r in hidden if r["found"])
+                                          if row["hidden_found"] else None)  # fmt: skip
         row["partly_visible_found_unflagged"] = sum(r["partly_visible"] and r["found"] and not r["flagged"]
                                                     for r in mine)  # fmt: skip
         row["missing_depth_fraction"] = float(np.mean([r["missing_depth_fraction"] for r in scenes
@@ -609,7 +621,7 @@ def bench_suites(quick: bool) -> dict[str, object]:
         "sensor_model_ms": 1e3 * float(np.median(sensor_s)),
         "targets": SUITE_TARGETS,
     }
-    out = Path("benchmarks/results/suites")
+    out = Path(_OUT["dir"], "suites")
     out.mkdir(parents=True, exist_ok=True)
     units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m", "position_std_m": "m"}
     tables.write(out / "objects.parquet", tables.table({k: [r[k] for r in objs] for k in objs[0]}, units))
@@ -617,7 +629,9 @@ def bench_suites(quick: bool) -> dict[str, object]:
     atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
     print(f"  sensor model {report['sensor_model_ms']:.0f} ms per frame (render {report['render_ms']:.0f} ms)")
     for row in summary:
-        print(f"  {row['condition']:10s} recall {row['recall']:.3f} precision {row['precision']:.3f} pos "
+        print(f"  {row['condition']:10s} recall {row['recall']:.3f} (at least half visible "
+              f"{row['recall_visible']:.3f}; hidden found {row['hidden_found']}/{row['hidden_objects']}) "
+              f"precision {row['precision']:.3f} pos "
               f"{row['pos_err_median_mm']:.2f}/{row['pos_err_p95_mm']:.2f} mm  partly visible "
               f"{row['partly_visible']} ({row['partly_visible_found_unflagged']} unflagged)  "
               f"fallback {row['fallback_fraction']:.2f}  within 2 sigma {row['within_2_sigma']:.2f}  "
@@ -648,7 +662,7 @@ def bench_robustness(quick: bool) -> dict[str, object]:
         rows = robustness(run.scenario(), run.intrinsics(), run.handeye().X_BC, range(n))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    out = Path("benchmarks/results/robustness")
+    out = Path(_OUT["dir"], "robustness")
     out.mkdir(parents=True, exist_ok=True)
     plot_robustness(rows, out / "robustness.png")
     atomic_write_text(out / "report.json", json.dumps({"scenes_per_level": n, "rows": rows}, indent=2) + "\n")
@@ -668,7 +682,7 @@ def bench_grasp(quick: bool) -> dict[str, object]:
 
     from edgegrasp.stages.online import OnlineConfig, run_online
 
-    out = Path("benchmarks/results/grasp_run")
+    out = Path(_OUT["dir"], "grasp_run")
     shutil.rmtree(out, ignore_errors=True)
     trials = 10 if quick else 200
     t0 = time.perf_counter()
@@ -1034,6 +1048,9 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
 }
 
 
+_OUT = {"dir": Path("benchmarks/results")}  # main()'s --out: where the benchmarks' folders of figures go
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
@@ -1046,6 +1063,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"benchmarks: unknown benchmark(s) {unknown}; known: {list(BENCHMARKS)}", file=sys.stderr)
         return 2
     env = _environment()
+    _OUT["dir"] = args.out
     for name in names:
         print(f"{name}:")
         t0 = time.perf_counter()

@@ -332,6 +332,42 @@ class Cell:
         for o in objects:
             self.add_object(o)
 
+    def visible_fractions(self) -> dict[str, float]:
+        """{object name: the fraction of its image silhouette that the camera sees}: its pixels in the
+        pinhole segmentation of the whole cell over its pixels with every other object moved away
+        (BOP's visib_fract, Hodan et al. 2018), each drawn in the window of its bounding box's
+        projection; 0 for an object outside the image. The robot, board and table stay, so what they
+        hide counts as hidden."""
+        c, cam = self.client, self.scenario.camera
+        W, H = cam.size_px
+        seen = self.pinhole_segmentation()
+        poses = {b: pb.getBasePositionAndOrientation(b, physicsClientId=c) for b in self.objects.values()}
+
+        def away(b: int) -> None:  # out of the camera's view, far below the floor
+            pb.resetBasePositionAndOrientation(b, (0.0, 0.0, -50.0 - b), (0, 0, 0, 1), physicsClientId=c)
+
+        out: dict[str, float] = {}
+        try:
+            for b in poses:
+                away(b)
+            for name, body in self.objects.items():
+                pb.resetBasePositionAndOrientation(body, *poses[body], physicsClientId=c)
+                lo, hi = (np.array(v) for v in pb.getAABB(body, physicsClientId=c))
+                corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+                p_C = corners @ self.X_CW[:3, :3].T + self.X_CW[:3, 3]
+                uv = p_C[:, :2] / p_C[:, 2:] * [cam.K[0, 0], cam.K[1, 1]] + [cam.K[0, 2], cam.K[1, 2]]
+                u0, v0 = max(int(uv[:, 0].min()) - 2, 0), max(int(uv[:, 1].min()) - 2, 0)
+                u1, v1 = min(int(uv[:, 0].max()) + 3, W), min(int(uv[:, 1].max()) + 3, H)
+                alone = 0
+                if u1 > u0 and v1 > v0 and np.all(p_C[:, 2] > 0):
+                    alone = int(np.count_nonzero(self.pinhole_segmentation((u0, v0, u1 - u0, v1 - v0)) == body))
+                out[name] = min(float(np.count_nonzero(seen == body)) / alone, 1.0) if alone else 0.0
+                away(body)
+        finally:
+            for b, (p, q) in poses.items():
+                pb.resetBasePositionAndOrientation(b, p, q, physicsClientId=c)
+        return out
+
     def set_lighting(self, lighting) -> None:  # type: ignore[no-untyped-def]
         """Change the lights (robustness sweeps); the camera and the world stay."""
         self.scenario = replace(self.scenario, lighting=lighting)

@@ -134,7 +134,8 @@ def evaluate_suite(
     active-stereo sensor; scene k = streams.evaluation_scene(k) of the run's seed), seen by the run's
     camera through the estimated intrinsics and X_BC; the table model is learnt once, from an empty
     table under the suite's base light. Rows as evaluate()'s with condition = the suite's name, plus
-    per object ``partly_visible`` (its top face partly outside the image) and, side by side on the same
+    per object ``partly_visible`` (its top face partly outside the image), ``visible_fraction`` (of its
+    silhouette, the rest hidden by other objects or the robot: Cell.visible_fractions) and, side by side on the same
     frame, the paper's pipeline as written (perception/baseline.py): per object ``paper_xy_err_m`` (NaN:
     not found within MATCH_M in x, y), per scene its detections, false positives and milliseconds."""
     from edgegrasp.perception.baseline import paper_pipeline
@@ -152,6 +153,7 @@ def evaluate_suite(
             cell.set_lighting(sc.lighting)
             cell.set_objects(sc.objects)
             frame = add_noise(cell.render(), sc, streams.EVALUATION_NOISE.rng(scenario.seed, s))
+            visible = cell.visible_fractions()
             t0 = time.perf_counter()
             dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg)
             ms = (time.perf_counter() - t0) * 1e3
@@ -162,6 +164,7 @@ def evaluate_suite(
             paper_errs, paper_matched = _xy_match(sc.objects, paper)
             for r, o, pe in zip(rows, sc.objects, paper_errs, strict=True):
                 r["partly_visible"] = partly_visible(sc, o)
+                r["visible_fraction"] = visible.get(o.name, 0.0)
                 r["paper_xy_err_m"] = pe
             obj_rows += rows
             scene_rows.append({"condition": suite, "seed": s, "n_objects": len(sc.objects), "n_detections": len(dets),
