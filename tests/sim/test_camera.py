@@ -100,3 +100,29 @@ def test_rendered_board_corners_match_their_projection(spec):
         err = np.linalg.norm(det.corners_px - truth, axis=1)
         assert np.median(err) < 0.15 and err.max() < 0.35, (np.median(err), err.max())
         assert (frame.seg == cell.board).sum() > 10_000  # segmentation knows the board
+
+
+def test_visible_fraction_is_one_alone_small_behind_a_taller_box_and_zero_out_of_view():
+    """Cell.visible_fractions (the benchmark's visib_fract): a cube seen alone, the same cube with a
+    tall box between it and the camera, and one placed outside the image."""
+    import dataclasses
+
+    from edgegrasp.scenario import ObjectSpec, Scenario
+    from edgegrasp.sim.cell import Cell, object_pose_W
+
+    base = Scenario().validate()
+    xy = np.array([0.25, -0.10])
+    to_camera = base.X_BC[:2, 3] - xy
+    wall_xy = xy + 0.05 * to_camera / np.linalg.norm(to_camera)
+    cube = ObjectSpec("cube", "box", (0.03, 0.03, 0.03), (0.8, 0.2, 0.2, 1.0), tuple(xy), 0.0)
+    wall = ObjectSpec("wall", "box", (0.04, 0.12, 0.20), (0.2, 0.2, 0.8, 1.0), tuple(wall_xy),
+                      float(np.arctan2(to_camera[1], to_camera[0])))  # fmt: skip
+    far = ObjectSpec("far", "box", (0.03, 0.03, 0.03), (0.2, 0.8, 0.2, 1.0), (0.25, 1.5), 0.0)
+    with Cell(dataclasses.replace(base, objects=(cube, far))) as cell:
+        alone = cell.visible_fractions()
+        cell.set_objects((cube, wall))
+        hidden = cell.visible_fractions()
+        poses = cell.object_poses_W()
+    assert alone["cube"] > 0.99 and alone["far"] == 0.0, alone
+    assert hidden["cube"] < 0.3 and hidden["wall"] > 0.99, hidden
+    assert np.allclose(poses["cube"][:3, 3], object_pose_W(base, cube)[:3, 3], atol=1e-6)  # put back
