@@ -169,3 +169,24 @@ def test_perception_reports_an_irregular_shape_by_its_footprint():
     assert len(found) >= 0.7 * len(rows), [(r["object"], r["found"]) for r in rows]
     assert np.median([r["err_m"] for r in found]) < 0.006
     assert sum(s["false_positives"] for s in scenes) <= 2
+
+
+def test_a_small_shape_without_a_flat_top_is_found_when_nothing_was_cut_from_its_blob():
+    """Tuning scenes 0 and 1 hold a shape whose top is curved (no flat or sloped patch): found as a
+    whole blob (SegmentConfig.whole_blob_max_rest), lost with the rule off, and no phantom either way."""
+    from dataclasses import replace
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import SegmentConfig
+    from edgegrasp.stages.evaluate import evaluate_suite
+
+    sc = suite_scenario("shapes_tune", 0)
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    found = {}
+    for rest in (0.15, 0.0):
+        rows, scenes = evaluate_suite(sc, intr, sc.X_BC, "shapes_tune", [0, 1], replace(SegmentConfig(),
+                                      whole_blob_max_rest=rest))  # fmt: skip
+        found[rest] = {r["object"] for r in rows if r["found"]}
+        assert sum(s["false_positives"] for s in scenes) == 0
+    assert len(found[0.15]) == 6, found
+    assert found[0.0] < found[0.15], found

@@ -52,6 +52,7 @@ class SegmentConfig:
     flat_tol_m: float = 0.003  # a top face: the filtered height varies less than this over 5 x 5 px
     top_min_height_m: float = 0.010  # ... and stands this far above the table's local level
     sloped_tol_m: float = 0.006  # a region without a level top may have a sloped one (varies this little)
+    whole_blob_max_rest: float = 0.15  # ... or none, when nothing else was cut from its blob (_whole_blob; 0: off)
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     roi_margin_px: int = 8
     grow_px: int = 3
@@ -547,6 +548,8 @@ def _region(
     if not has_top and cfg.sloped_tol_m > cfg.flat_tol_m:  # an irregular object's top: sloped, not level
         sloped = _top_faces(hroi, filled, level, cfg, cfg.sloped_tol_m)
         has_top = cv2.countNonZero(sloped) >= cfg.min_area_px // 4
+    if not has_top and cfg.whole_blob_max_rest > 0:  # a small irregular object with a curved or ragged top
+        has_top = _whole_blob(filled, mask_a, hroi, missing, level, cfg)
     if not has_top and rect < cfg.min_rectangularity:
         return None  # a sliver without a top face of its own (an irregular object has one)
     if not has_top:
@@ -575,6 +578,23 @@ def _region(
     if cfg.subpixel:
         contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
     return Region(roi, mask8 > 0, contour, n, float(rect), hsv_mean, bool(border), route)  # type: ignore[arg-type]
+
+
+def _whole_blob(filled: np.ndarray, mask_a: np.ndarray, hroi: np.ndarray, missing: np.ndarray, level: float,
+                cfg: SegmentConfig) -> bool:  # fmt: skip
+    """A region without a top face is an object of its own, not a piece of side face cut off by an edge,
+    when it is its mask-A blob nearly entire (at most whole_blob_max_rest of its area of that blob lies
+    outside it: nothing else was cut from the blob), depth covers most of it and it stands at least
+    top_min_height_m above the table's local level (the 0.9-quantile of its heights)."""
+    _, labels = cv2.connectedComponents(mask_a, connectivity=8)
+    ids = np.unique(labels[filled > 0])
+    inside = np.count_nonzero(filled)
+    blob = np.isin(labels, ids[ids > 0])
+    rest = np.count_nonzero(blob & (cv2.dilate(filled, _K5) == 0))
+    if rest > cfg.whole_blob_max_rest * inside or 2 * np.count_nonzero(missing[filled > 0]) > inside:
+        return False
+    h = hroi[filled > 0]
+    return len(h) >= cfg.min_depth_pixels and quantile(h, 0.9) >= level + cfg.top_min_height_m
 
 
 def _unlike_table_light(hsv: np.ndarray, hroi: np.ndarray, missing: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
