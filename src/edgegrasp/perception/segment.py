@@ -52,6 +52,8 @@ class SegmentConfig:
     flat_tol_m: float = 0.003  # a top face: the filtered height varies less than this over 5 x 5 px
     top_min_height_m: float = 0.010  # ... and stands this far above the table's local level
     sloped_tol_m: float = 0.006  # a region without a level top may have a sloped one (varies this little)
+    merge_facets: bool = True  # a facet without a level top joins a touching region of its colour (_merge_facets)
+    facet_hue: int = 10  # ... of its colour: mean hues within this (OpenCV units), or values within 3x it
     whole_blob_max_rest: float = 0.15  # ... or none, when nothing else was cut from its blob (_whole_blob; 0: off)
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     roi_margin_px: int = 8
@@ -189,6 +191,7 @@ class Region:
     # "depth": it has a top face of its own in the depth image; "outline": depth is missing on most of
     # it, it was found by colour against the table (perception/outline.py locates it)
     route: str = "depth"
+    level_top: bool = True  # it has a level top face of its own (not only a sloped or curved one)
 
     def full_mask(self, shape: tuple[int, int]) -> np.ndarray:
         """(H, W) bool mask of the region in the full image."""
@@ -477,9 +480,72 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
                       f.table, cfg, f.rough.shape)  # fmt: skip
         if reg is not None:
             regions.append(reg)
-            if f.debug is not None:
-                f.debug["b"][y0:y1, x0:x1][reg.mask] = 255
+    if cfg.merge_facets:
+        regions = _merge_facets(regions, cut_a, f.rgb, f.table, cfg)
+    if f.debug is not None:
+        for reg in regions:
+            f.debug["b"][y0:y1, x0:x1][reg.mask] = 255
     return regions
+
+
+def _same_colour(a: tuple[float, float, float], b: tuple[float, float, float], cfg: SegmentConfig) -> bool:
+    """Two mean HSV colours of one material: hues within facet_hue (circular) when both are saturated,
+    else both unsaturated with values within 3 x facet_hue."""
+    if min(a[1], b[1]) > 60:
+        d = abs(a[0] - b[0])
+        return min(d, 180 - d) <= cfg.facet_hue and abs(a[1] - b[1]) <= 60
+    return max(a[1], b[1]) <= 60 and abs(a[2] - b[2]) <= 3 * cfg.facet_hue
+
+
+def _merge_facets(regions: list[Region], cut_a: np.ndarray, rgb: np.ndarray, table: TableModel,
+                  cfg: SegmentConfig) -> list[Region]:  # fmt: skip
+    """A depth region without a level top face of its own (a sloped or curved facet) that touches a
+    region of the same colour in its ROI is a piece of that region's object (a tall irregular shape
+    cut by the depth edges of its own steep faces): the two become one region. Boxes and cylinders
+    have level tops, so touching ones are never merged."""
+    out = list(regions)
+    merged = True
+    while merged:
+        merged = False
+        for i, a in enumerate(out):
+            if a.level_top or a.route != "depth":
+                continue
+            grown = cv2.dilate(a.mask.astype(np.uint8), _K5) > 0
+            for j, b in enumerate(out):
+                if (
+                    j != i
+                    and b.route == "depth"
+                    and np.count_nonzero(grown & b.mask) >= 3
+                    and _same_colour(a.mean_hsv, b.mean_hsv, cfg)
+                ):
+                    out[j] = _union(b, a, cut_a, rgb, table, cfg)
+                    del out[i]
+                    merged = True
+                    break
+            if merged:
+                break
+    return out
+
+
+def _union(a: Region, b: Region, cut_a: np.ndarray, rgb: np.ndarray, table: TableModel, cfg: SegmentConfig) -> Region:
+    """One region of two in the same ROI: both masks and the cut pixels between them; a's top."""
+    x0, y0, _, _ = a.roi
+    ga, gb = (cv2.dilate(r.mask.astype(np.uint8), _K3) > 0 for r in (a, b))
+    mask = a.mask | b.mask | (ga & gb & (cut_a > 0))
+    parts, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    c = max(parts, key=cv2.contourArea)
+    (_, (rw, rh), _) = cv2.minAreaRect(c)
+    area = cv2.contourArea(c) + 0.5 * len(c)
+    bx, by, bw, bh = cv2.boundingRect(c)
+    contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
+    if cfg.subpixel:
+        contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
+    n = int(np.count_nonzero(mask))
+    wa, wb = a.area_px / (a.area_px + b.area_px), b.area_px / (a.area_px + b.area_px)
+    hue = a.mean_hsv if a.area_px >= b.area_px else b.mean_hsv
+    hsv = (hue[0], wa * a.mean_hsv[1] + wb * b.mean_hsv[1], wa * a.mean_hsv[2] + wb * b.mean_hsv[2])
+    return Region(a.roi, mask, contour, n, float(area / max((rw + 1) * (rh + 1), 1.0)), hsv,
+                  a.touches_border or b.touches_border, "depth", a.level_top)  # fmt: skip
 
 
 def segment(
@@ -544,7 +610,7 @@ def _region(
     filled = np.zeros_like(mask_a)
     cv2.drawContours(filled, [c], -1, 255, thickness=cv2.FILLED)
     route = "depth"
-    has_top = cv2.countNonZero(cv2.bitwise_and(tops, filled)) >= cfg.min_area_px // 4
+    has_top = level_top = cv2.countNonZero(cv2.bitwise_and(tops, filled)) >= cfg.min_area_px // 4
     if not has_top and cfg.sloped_tol_m > cfg.flat_tol_m:  # an irregular object's top: sloped, not level
         sloped = _top_faces(hroi, filled, level, cfg, cfg.sloped_tol_m)
         has_top = cv2.countNonZero(sloped) >= cfg.min_area_px // 4
@@ -577,7 +643,7 @@ def _region(
     contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
     if cfg.subpixel:
         contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
-    return Region(roi, mask8 > 0, contour, n, float(rect), hsv_mean, bool(border), route)  # type: ignore[arg-type]
+    return Region(roi, mask8 > 0, contour, n, float(rect), hsv_mean, bool(border), route, level_top)  # type: ignore[arg-type]
 
 
 def _whole_blob(filled: np.ndarray, mask_a: np.ndarray, hroi: np.ndarray, missing: np.ndarray, level: float,

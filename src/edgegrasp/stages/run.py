@@ -99,6 +99,8 @@ LEGACY_PERCEIVE: dict[str, Any] = {
     "top_min_height_m": lambda p: 2 * p.get("min_height_m", 0.008),
     "sloped_tol_m": lambda p: 0.0,
     "whole_blob_max_rest": lambda p: 0.0,
+    "merge_facets": lambda p: False,
+    "facet_hue": lambda p: 10,
 }
 
 # What format-1 recordings were made with (edgegrasp 0.1 before settings were recorded), in format 2's
@@ -116,7 +118,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
                  "top_band_m": 0.004, "top_quantile": 0.95, "min_depth_pixels": 10, "round_below": 0.85,
                  "edge_pad_m": 0.002, "max_tilt_deg": 10.0, "max_missing_fraction": 0.3, "full_confidence_px": 50,
                  "min_confidence": 0.5, "min_rectangularity_top": 0.55, "irregular_below": 0.0,
-                 "top_min_height_m": 0.016, "sloped_tol_m": 0.0, "whole_blob_max_rest": 0.0},
+                 "top_min_height_m": 0.016, "sloped_tol_m": 0.0, "whole_blob_max_rest": 0.0,
+                 "merge_facets": False, "facet_hue": 10},
     "plan": {"approach_m": 0.08, "lift_m": 0.1, "stroke_margin_m": 0.01, "speed_fraction": 0.5,
              "approach_speed_fraction": 0.15, "accel_per_velocity_s": 2.0, "collision_margin_m": 0.003,
              "max_candidates": 12, "tcp_above_table_m": 0.022,
