@@ -83,8 +83,8 @@ def test_render_workers_follow_the_cores_and_the_environment(monkeypatch):
 
 def test_a_views_frame_does_not_depend_on_the_candidates_checked_before_it():
     """The property the parallel capture rests on: a worker that saw other candidates first renders a
-    view as a fresh world does (TinyRenderer's colour after a window draw depends on earlier window
-    draws' poses; the checks run in a second world, so the rendering world never sees them)."""
+    view as a fresh world does (the checks run in a second world, so the rendering world never sees
+    them; and Cell.render evens TinyRenderer's shadowless-draw state, the next test)."""
     from edgegrasp import streams
     from edgegrasp.arm.kinematics import fk_X_BG
     from edgegrasp.arm.spec import default_arm
@@ -106,3 +106,31 @@ def test_a_views_frame_does_not_depend_on_the_candidates_checked_before_it():
         with Cell(sc) as cell, Cell(sc) as checker:
             fresh.append(digest(render_view(cell, v, checker)))
     assert sum(d is not None for d in fresh) >= 2 and in_order == fresh
+
+
+def test_a_frame_does_not_depend_on_how_many_shadowless_draws_came_before():
+    """pybullet 3.2.7's TinyRenderer: each draw without shadows toggles a state that moves a few shaded
+    pixels by 1 (measured on this view of the sample's scenario: 1 pixel). Before Cell.render evened
+    the count, a parallel capture's frame depended on which worker drew it (the sample's
+    handeye_capture.mcap flipped between two versions)."""
+    import itertools
+
+    from edgegrasp import streams
+    from edgegrasp.arm.kinematics import fk_X_BG
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.scenario import SensorSpec
+    from edgegrasp.sim.handeye_capture import handeye_configurations
+
+    sc = default_scenario(0, 3)
+    cam = replace(sc.camera, width_px=320, height_px=240, fx_px=300.0, fy_px=300.0, cx_px=161.25, cy_px=118.0)
+    sc = replace(sc, camera=cam, sensor=SensorSpec(model="active_stereo"))
+    q = next(itertools.islice(handeye_configurations(sc, streams.HANDEYE_CONFIGURATIONS.rng(sc.seed)), 31, None))
+    frames = []
+    for extra in range(3):
+        with Cell(sc) as cell:
+            cell.set_arm("right", q)
+            cell.set_board(sc.X_WB @ fk_X_BG(default_arm("right"), q) @ sc.X_GK)
+            for _ in range(extra):
+                cell._draw((2, 2), np.eye(3), lit=False)
+            frames.append(cell.render().rgb)
+    assert all(np.array_equal(frames[0], f) for f in frames[1:])

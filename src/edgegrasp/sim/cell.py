@@ -175,6 +175,7 @@ class Cell:
         texture = pb.loadTexture(str(tex_path), physicsClientId=c) if cam.renderer == "supersampled" else -1
         pb.changeVisualShape(self.board, -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
         self._view = gl_view_matrix(cam.X_WC)
+        self._shadowless_draws = 0  # TinyRenderer draws without shadows in this client (_draw)
 
     @functools.cached_property
     def lens(self) -> LensModel:
@@ -188,7 +189,10 @@ class Cell:
         """TinyRenderer's (rgb uint8 (h, w, 3), depth m (h, w), segmentation (h, w)) through pinhole K
         (OpenCV pixels, module doc of sim/camera.py), with the scenario's lights (lit) or without, its
         shadows or none (TinyRenderer's shadow map has the image's resolution: a small window's is
-        too coarse to use)."""
+        too coarse to use). Measured (pybullet 3.2.7): every draw without shadows, lit or not, toggles
+        a state of the client that changes the shaded colour of a few pixels by 1 in the draws after
+        it; render() evens the count before each frame, so a frame depends on its view alone, not on
+        how many windows the process drew before (parallel captures: sim/views.py)."""
         cam, light = self.scenario.camera, self.scenario.lighting
         w, h = size_px
         lights = dict(
@@ -200,6 +204,8 @@ class Cell:
         _, _, rgba, zbuf, seg = pb.getCameraImage(
             w, h, self._view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=self.client, **lights
         )
+        if not lights.get("shadow"):
+            self._shadowless_draws += 1
         rgb = np.reshape(np.asarray(rgba, np.uint8), (h, w, 4))[..., :3]
         depth = depth_from_zbuffer(np.reshape(zbuf, (h, w)), cam.near_m, cam.far_m)
         return rgb, depth, np.reshape(np.asarray(seg), (h, w))
@@ -422,6 +428,8 @@ class Cell:
     def render(self) -> Frame:
         """The camera's frame (distorted, antialiased; camera.renderer, module doc), without noise."""
         cam, light = self.scenario.camera, self.scenario.lighting
+        if self._shadowless_draws % 2:  # every frame starts from the state of a new client (_draw's note)
+            self._draw((2, 2), np.eye(3), lit=False)
         if cam.renderer == "supersampled":
             L = self.lens
             rgb, depth, seg = canvas_from_supersampled(L, *self._draw(L.size_render_px, L.K_render))
