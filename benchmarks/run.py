@@ -641,6 +641,83 @@ def bench_suites(quick: bool) -> dict[str, object]:
     return report
 
 
+REAL_FRAME_ENV = "EDGEGRASP_REAL_FRAME"  # a folder with color.png, depth.png and meta.mat (GraspNet's layout)
+
+
+def bench_real_frame(quick: bool) -> dict[str, object]:
+    """perceive-image on a real RGB-D frame with ground-truth object poses: GraspNet-1Billion's example
+    frame (github.com/graspnet/graspnet-baseline, doc/example_data: a RealSense 1280 x 720 frame of 9
+    everyday objects on a table beside a robot's mount, meta.mat with the intrinsics, the depth factor
+    and each object's pose in C). Its licence is non-commercial, so the frame is not in this
+    repository: point EDGEGRASP_REAL_FRAME at a copy of that folder (or any folder in its layout).
+    Reports how many objects a detection centre lies within 3 cm of (the pose's translation), the
+    detections matching none, the routes, and the milliseconds. The issue's baseline on this frame
+    (before metric sizes, the colour-bounded robot flood and the 0.2 m height cap, at 82093c3): 9
+    detections, 4 of 9 objects matched."""
+    import shutil
+    import tempfile
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.stages.perceive_image import perceive_image
+
+    folder = Path(os.environ.get(REAL_FRAME_ENV, "")) if os.environ.get(REAL_FRAME_ENV) else None
+    if folder is None or not (folder / "meta.mat").is_file():
+        print(f"  skipped: set {REAL_FRAME_ENV} to a folder with color.png, depth.png, meta.mat")
+        return {"skipped": f"{REAL_FRAME_ENV} not set"}
+    import pyarrow.parquet as pq
+    import scipy.io
+
+    meta = scipy.io.loadmat(str(folder / "meta.mat"))
+    gt_C = meta["poses"][:, 3, :].T  # (n, 3) m: each object's frame origin in C
+    tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-real-"))
+    try:
+        depth = cv2_imread_any(folder / "depth.png")
+        h, w = depth.shape
+        intr_path = tmp / "intrinsics.json"
+        CameraIntrinsics(meta["intrinsic_matrix"].astype(float), np.zeros(5), (w, h)).write_json(intr_path)
+        times = []
+        for rep in range(1 if quick else 5):
+            t0 = time.perf_counter()
+            perceive_image(folder / "color.png", folder / "depth.png", intr_path, tmp / f"out{rep}",
+                           1.0 / float(meta["factor_depth"].ravel()[0]))  # fmt: skip
+            times.append(time.perf_counter() - t0)
+        rows = pq.read_table(tmp / "out0" / "detections.parquet").to_pylist()
+        overlay = Path(tempfile.gettempdir(), "edgegrasp-real-frame-overlay.png")  # not in the results: not ours
+        shutil.copyfile(tmp / "out0" / "overlay.png", overlay)
+        print(f"  overlay: {overlay}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    P = np.array([[r["x_m"], r["y_m"], r["z_m"]] for r in rows]).reshape(-1, 3)
+    used: set[int] = set()
+    errors_mm: list[float | None] = []
+    for g in gt_C:
+        e = np.linalg.norm(P - g, axis=1) if len(P) else np.zeros(0)
+        j = int(np.argmin(e)) if len(e) else -1
+        if j >= 0 and e[j] < 0.03 and j not in used:
+            used.add(j)
+            errors_mm.append(1e3 * float(e[j]))
+        else:
+            errors_mm.append(None)
+    report = {
+        "objects": len(gt_C), "detections": len(rows), "matched_within_3cm": len(used),
+        "unmatched_detections": len(rows) - len(used), "matched_error_mm": errors_mm,
+        "routes": {r: sum(1 for x in rows if x["route"] == r) for r in sorted({x["route"] for x in rows})},
+        "median_s": float(np.median(times)), "frame_px": [w, h],
+    }  # fmt: skip
+    print(f"  {len(used)} of {len(gt_C)} objects within 3 cm of a detection; {len(rows) - len(used)} of "
+          f"{len(rows)} detections match none; {report['median_s']:.2f} s per frame (whole command)")  # fmt: skip
+    return report
+
+
+def cv2_imread_any(path: Path) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise SystemExit(f"benchmarks: cannot read {path}")
+    return img  # type: ignore[no-any-return]
+
+
 def bench_robustness(quick: bool) -> dict[str, object]:
     """Ours against the paper's pipeline as written (HSV coarse / fine thresholds, morphology,
     contours, colour only, the table plane: perception/baseline.py) on the same frames, over light
@@ -1040,6 +1117,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "perception": bench_perception,
     "perception_eval": bench_perception_eval,
     "suites": bench_suites,
+    "real_frame": bench_real_frame,
     "robustness": bench_robustness,
     "grasp": bench_grasp,
     "replay": bench_replay,

@@ -68,3 +68,41 @@ def test_bad_frames_are_clear_errors(sim_run):
         segment(np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.int32), intr)
     with pytest.raises(ValueError, match="mostly missing"):
         segment(np.zeros((480, 640, 3), np.uint8), np.full((480, 640), np.nan, np.float32), intr)
+
+
+def test_object_sizes_follow_the_pixel_size_so_a_sharper_camera_finds_the_same_objects():
+    """The same scene of two objects wider than the stroke, through the default camera and one with
+    twice the resolution (fx 1200, 1280 x 960): both find both within 5 mm (at_pixel_scale). With
+    the sizes left in the default camera's pixels (reference_mm_per_px 0) the sharp camera's objects
+    exceed max_area_px and are lost: what happened on a real 1280 x 720 RealSense frame."""
+    from dataclasses import replace
+
+    from edgegrasp import streams
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import SegmentConfig, table_model
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.suites import suite_scenario, suite_scene
+
+    base = suite_scenario("large", 0)
+    c = base.camera
+    sharp = replace(base, camera=replace(c, width_px=1280, height_px=960, fx_px=2 * c.fx_px, fy_px=2 * c.fy_px,
+                                         cx_px=2 * c.cx_px + 0.5, cy_px=2 * c.cy_px + 0.5))  # fmt: skip
+    found = {}
+    for name, sc in (("default", base), ("sharp", sharp)):
+        intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+        with Cell(replace(sc, objects=())) as cell:
+            empty = add_noise(cell.render(), sc, np.random.default_rng(1))
+            table = table_model(empty.rgb, empty.depth_m, intr)
+            scene = suite_scene(sc, streams.evaluation_scene(0))
+            cell.set_objects(scene.objects)
+            cell.set_lighting(scene.lighting)
+            frame = add_noise(cell.render(), scene, np.random.default_rng(2))
+        for ref in (SegmentConfig().reference_mm_per_px, 0.0):
+            dets = locate(segment(frame.rgb, frame.depth_m, intr, table, SegmentConfig(reference_mm_per_px=ref)),
+                          intr, sc.X_BC)  # fmt: skip
+            found[name, ref > 0] = sum(
+                any(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m))) < 0.005 for d in dets) for o in scene.objects
+            )
+    n = len(scene.objects)
+    assert n == 2 and found["default", True] == found["default", False] == found["sharp", True] == n, found
+    assert found["sharp", False] == 0, found

@@ -34,16 +34,19 @@ def test_the_sample_records_every_stage_settings_and_reads_them_typed():
 def test_format_1_settings_are_todays_defaults_written_down():
     """Format 1 recorded no settings: they are read with what format 1 was made with: today's
     defaults but for the perceive parameters added since (LEGACY_PERCEIVE: irregular objects, sloped
-    tops), which keep the values that reproduce old runs; a changed default must not change them."""
+    tops, ...), which keep the values that reproduce old runs, and the defaults changed since
+    (written down here, each with the value format 1 used): a changed default must not change them."""
     import dataclasses
 
     from edgegrasp.stages.run import LEGACY_PERCEIVE
 
+    changed_since = {"max_height_m": 0.12}  # 0.20 from the real-frame work (a box on end is 0.16 m)
     old = RunSettings.from_json_dict(FORMAT_1_SETTINGS)
     now = RunSettings()
     legacy = {k: f(FORMAT_1_SETTINGS["perceive"]) for k, f in LEGACY_PERCEIVE.items()}
-    assert old == dataclasses.replace(now, perceive=dataclasses.replace(now.perceive, **legacy))
-    assert all(getattr(old.perceive, k) != getattr(now.perceive, k) for k in legacy)
+    then = dataclasses.replace(now.perceive, **legacy, **changed_since)
+    assert old == dataclasses.replace(now, perceive=then)
+    assert all(getattr(old.perceive, k) != getattr(now.perceive, k) for k in [*legacy, *changed_since])
 
 
 def test_a_format_1_recording_replays_with_the_settings_it_was_made_with(tmp_path):

@@ -27,6 +27,7 @@ Every intermediate image is kept in ``Segmentation.debug`` when asked for.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -47,7 +48,13 @@ class SegmentConfig:
     min_rectangularity: float = 0.55  # region area / min-area-rectangle area
     min_rectangularity_top: float = 0.3  # ... for a region with a top face of its own (irregular shapes)
     min_width_px: float = 8.0  # thinner regions are edges and slivers, not 3 cm objects
-    max_height_m: float = 0.12  # taller than this above the table: the robot or clutter, not an object
+    # the pixel footprint at the table (mm) the three sizes above are meant at: the default camera's (fx
+    # 600 px, the table 0.89 m away on the optical axis); other cameras and ranges scale them (at_pixel_scale)
+    reference_mm_per_px: float = 1.48
+    # the robot flood (_Flood) stops where Lab changes more than this within 3 x 3 (0: it does not): an
+    # object lying against the robot's mount is another surface (measured on a real frame)
+    flood_colour_edge: int = 50
+    max_height_m: float = 0.20  # taller than this above the table: the robot, not an object (a box on end: 0.16)
     depth_edge_m: float = 0.006  # a height step this large between neighbours separates two objects
     flat_tol_m: float = 0.003  # a top face: the filtered height varies less than this over 5 x 5 px
     top_min_height_m: float = 0.010  # ... and stands this far above the table's local level
@@ -240,6 +247,7 @@ def check_frame(rgb: np.ndarray, depth_m: np.ndarray, intr: CameraIntrinsics) ->
 
 
 _RAYS: dict[bytes, np.ndarray] = {}
+WATERSHED_RANGE_M = 0.12  # _split_by_tops's heights, 8 bits over 0..this (0.47 mm steps)
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _K7 = np.ones((7, 7), np.uint8)
@@ -413,7 +421,7 @@ def _blob_roi(f: _FrameState, blob: np.ndarray) -> tuple[tuple[int, int, int, in
     # standing near the table's edge whose top sticks out (taken in)
     if f.flood is None:
         f.robot = np.zeros_like(f.above)
-        f.flood = _Flood(f.above, f.height_window, f.robot, f.cfg)
+        f.flood = _Flood(f.above, f.height_window, f.robot, f.cfg, f.rgb)
     found = f.flood.pieces(touching, (x0, y0))
     assert f.robot is not None
     if 2 * cv2.countNonZero(cv2.bitwise_and(roi_rough, f.robot[y0:y1, x0:x1])) > cv2.countNonZero(roi_rough):
@@ -562,6 +570,7 @@ def segment(
     missing = check_frame(rgb, depth_m, intr)
     if table is None:
         table = table_model(rgb, depth_m, intr, cfg)
+    cfg = at_pixel_scale(cfg, table, intr)
     f = _coarse(rgb, depth_m, missing, table, cfg)
     dbg: dict[str, np.ndarray] = {}
     if debug:
@@ -580,6 +589,24 @@ def segment(
         a, b = f.debug["a"], f.debug["b"]
         dbg |= {"3_fine": f.debug["fine"], "4_mask_a": a, "5_mask_b": b, "6_mask_c": cv2.bitwise_and(a, b)}
     return Segmentation(tuple(regions), table, f.depth, f.height, table.smooth_px(cfg), dbg)
+
+
+def at_pixel_scale(cfg: SegmentConfig, table: TableModel, intr: CameraIntrinsics) -> SegmentConfig:
+    """cfg with its object sizes in pixels (min_area_px, max_area_px, min_width_px) for this camera and
+    table: they are meant at reference_mm_per_px (the default camera's pixel at the table), so a frame
+    whose pixel at the table (depth along the optical axis over the focal length) is k times smaller
+    takes k^2 times the areas and k times the width. Within 5 % of the reference (the simulated cells),
+    or with reference_mm_per_px 0 (recordings made before), cfg as it is."""
+    n_z, d = float(table.plane_C[2]), float(table.plane_C[3])
+    z_m = -d / n_z if abs(n_z) > 1e-6 else 0.0
+    if cfg.reference_mm_per_px <= 0 or z_m <= 0:
+        return cfg
+    mm_per_px = 1e3 * z_m / math.sqrt(float(intr.K[0, 0]) * float(intr.K[1, 1]))
+    k = cfg.reference_mm_per_px / mm_per_px
+    if abs(k - 1.0) <= 0.05:
+        return cfg
+    lo, hi = max(8, round(cfg.min_area_px * k * k)), max(16, round(cfg.max_area_px * k * k))
+    return dataclasses.replace(cfg, min_area_px=lo, max_area_px=hi, min_width_px=cfg.min_width_px * k)
 
 
 def _region(
@@ -694,12 +721,18 @@ class _Flood:
     region. An object's top in front of the torso is another surface than the torso. Surfaces larger
     than max_area_px, taller than max_height_m or running off the image are the robot (``robot``)."""
 
-    def __init__(self, above: np.ndarray, height_window, robot: np.ndarray, cfg: SegmentConfig) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, above: np.ndarray, height_window, robot: np.ndarray, cfg: SegmentConfig,  # type: ignore[no-untyped-def]
+                 rgb: np.ndarray | None = None) -> None:  # fmt: skip
         # every raised pixel lies in above's bounding box, and a fill only visits raised pixels: the
         # fills run on that window (its height only), in the window's coordinates (ox, oy)
         ox, oy, w, h = cv2.boundingRect(above)
         self.origin, self.shape = (ox, oy), above.shape
         _, blocked = cv2.threshold(above[oy : oy + h, ox : ox + w], 0, 1, cv2.THRESH_BINARY_INV)  # 1: not raised
+        if rgb is not None and cfg.flood_colour_edge > 0:
+            # nor across a colour edge: an object lying flush against the robot's mount is another surface
+            lab = cv2.cvtColor(rgb[oy : oy + h, ox : ox + w], cv2.COLOR_RGB2Lab)
+            step = cv2.subtract(cv2.dilate(lab, _K3), cv2.erode(lab, _K3)).max(axis=2)
+            blocked[step > cfg.flood_colour_edge] = 1
         self.work = cv2.copyMakeBorder(blocked, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)  # 0: raised, unfilled
         self.height = height_window(ox, oy, ox + w, oy + h)
         self.robot, self.cfg = robot, cfg
@@ -762,8 +795,8 @@ def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: 
         markers[labels == i] = j
     markers[cv2.dilate(mask_c, _K3) == 0] = len(keep) + 1  # the table around the region
     # flood over the height map (its steps are the objects' borders; colour says nothing between two
-    # faces of one colour), quantised to 8 bits over 0..max_height_m
-    hq = np.clip(hroi * (255.0 / cfg.max_height_m), 0, 255).astype(np.uint8)
+    # faces of one colour), quantised to 8 bits over 0..WATERSHED_RANGE_M
+    hq = np.clip(hroi * (255.0 / WATERSHED_RANGE_M), 0, 255).astype(np.uint8)
     cv2.watershed(cv2.merge([hq, hq, hq]), markers)
     line = ((markers == -1) & (mask_c > 0)).astype(np.uint8) * 255
     return cv2.dilate(line, _K3)  # 1 px watershed lines leak under 8-connectivity: 3 px wide
