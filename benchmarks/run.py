@@ -579,6 +579,7 @@ def bench_suites(quick: bool) -> dict[str, object]:
         row["recall_visible"] = float(np.mean([r["found"] for r in seen])) if seen else float("nan")
         row["hidden_objects"] = len(hidden)
         row["hidden_found"] = sum(r["found"] for r in hidden)
+        row["hidden_found_unflagged"] = sum(r["found"] and not r["flagged"] for r in hidden)
         row["hidden_found_err_max_mm"] = (1e3 * max(r["err_m"] for r in hidden if r["found"])
                                           if row["hidden_found"] else None)  # fmt: skip
         row["partly_visible_found_unflagged"] = sum(r["partly_visible"] and r["found"] and not r["flagged"]
@@ -630,7 +631,8 @@ def bench_suites(quick: bool) -> dict[str, object]:
     print(f"  sensor model {report['sensor_model_ms']:.0f} ms per frame (render {report['render_ms']:.0f} ms)")
     for row in summary:
         print(f"  {row['condition']:10s} recall {row['recall']:.3f} (at least half visible "
-              f"{row['recall_visible']:.3f}; hidden found {row['hidden_found']}/{row['hidden_objects']}) "
+              f"{row['recall_visible']:.3f}; hidden found {row['hidden_found']}/{row['hidden_objects']}, "
+              f"{row['hidden_found_unflagged']} unflagged) "
               f"precision {row['precision']:.3f} pos "
               f"{row['pos_err_median_mm']:.2f}/{row['pos_err_p95_mm']:.2f} mm  partly visible "
               f"{row['partly_visible']} ({row['partly_visible_found_unflagged']} unflagged)  "

@@ -106,3 +106,39 @@ def test_object_sizes_follow_the_pixel_size_so_a_sharper_camera_finds_the_same_o
     n = len(scene.objects)
     assert n == 2 and found["default", True] == found["default", False] == found["sharp", True] == n, found
     assert found["sharp", False] == 0, found
+
+
+def test_an_object_partly_behind_a_nearer_one_is_flagged_and_one_beside_it_is_not():
+    """A 4 cm cube with a 10 cm wall between it and the camera, shifted sideways: 59 % of the cube in
+    view -> found and flagged 'partly hidden' (its centre comes from what is seen); the wall 6 cm aside
+    (the cube all in view) or no wall -> not flagged."""
+    import dataclasses
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import table_model
+    from edgegrasp.scenario import ObjectSpec, Scenario
+    from edgegrasp.sim.cell import Cell, add_noise
+
+    base = Scenario().validate()
+    intr = CameraIntrinsics(base.camera.K, np.array(base.camera.dist), base.camera.size_px)
+    xy = np.array([0.25, -0.10])
+    u = (base.X_BC[:2, 3] - xy) / np.linalg.norm(base.X_BC[:2, 3] - xy)  # towards the camera, in the table
+    cube = ObjectSpec("cube", "box", (0.04, 0.04, 0.04), (0.8, 0.2, 0.2, 1.0), tuple(xy), 0.0)
+    flags = {}
+    with Cell(dataclasses.replace(base, objects=())) as cell:
+        empty = add_noise(cell.render(), base, np.random.default_rng(0))
+        table = table_model(empty.rgb, empty.depth_m, intr)
+        for name, aside_m in (("behind", 0.04), ("beside", 0.06), ("alone", None)):
+            objects = (cube,)
+            if aside_m is not None:
+                wall_xy = xy + 0.055 * u + aside_m * np.array([-u[1], u[0]])
+                objects += (ObjectSpec("wall", "box", (0.03, 0.08, 0.10), (0.2, 0.2, 0.8, 1.0), tuple(wall_xy),
+                                       float(np.arctan2(u[1], u[0]))),)  # fmt: skip
+            cell.set_objects(objects)
+            frame = add_noise(cell.render(), cell.scenario, np.random.default_rng(1))
+            dets = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, base.X_BC)
+            near = [d for d in dets if np.hypot(*(d.p_BO_m[:2] - xy)) < 0.02]
+            assert len(near) == 1, (name, len(near))
+            flags[name] = near[0].flags
+    assert any("partly hidden" in f for f in flags["behind"]), flags
+    assert flags["beside"] == () and flags["alone"] == (), flags

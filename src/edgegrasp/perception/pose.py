@@ -26,6 +26,7 @@ from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, qu
 from edgegrasp.scenario import ObjectSpec
 
 _K3 = np.ones((3, 3), np.uint8)
+_K5 = np.ones((5, 5), np.uint8)
 SQUARE_TOL_M = 0.005  # a box whose sides differ by less than this is treated as square (yaw mod pi/2)
 
 
@@ -225,6 +226,8 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
         size = (length_m, width_m, height)
     conf = float(min(1.0, r.rectangularity) * min(1.0, m / cfg.full_confidence_px) * (1.0 - missing))
     flags = _flags(r, size, conf, gripper_stroke_m, cfg, missing)
+    if cfg.max_occluded_border > 0 and (hidden := _occluded_border(seg, r, cfg)) > cfg.max_occluded_border:
+        flags = (*flags, f"partly hidden by a nearer surface ({hidden:.0%} of its border)")
     notes = (f"top tilted {math.degrees(tilt):.0f} deg",) if math.degrees(tilt) > cfg.max_tilt_deg else ()
     x0, y0, _, _ = r.roi
     centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
@@ -308,6 +311,24 @@ def _flags(r: Region, size_m: tuple[float, float, float], conf: float, gripper_s
     if conf < cfg.min_confidence:
         flags.append(f"low confidence ({conf:.2f})")
     return tuple(flags)
+
+
+def _occluded_border(seg: Segmentation, r: Region, cfg: SegmentConfig) -> float:
+    """The fraction of a region's border (the pixels just outside it, with depth) where a surface at
+    least occluder_step_m nearer to the camera than the region's own edge lies: something in front
+    hides part of the object, so its outline and centre are not all seen."""
+    x0, y0, x1, y1 = r.roi
+    depth = seg.depth_m[y0:y1, x0:x1]
+    mask = r.mask.astype(np.uint8)
+    ring = (cv2.dilate(mask, _K5) > 0) & ~r.mask
+    edge = r.mask & ~(cv2.erode(mask, _K5) > 0)
+    inner = depth[edge]
+    inner = inner[np.isfinite(inner)]
+    outer = depth[ring]
+    outer = outer[np.isfinite(outer)]
+    if len(inner) < 3 or len(outer) < 3:
+        return 0.0
+    return float(np.count_nonzero(outer < float(np.median(inner)) - cfg.occluder_step_m)) / len(outer)
 
 
 def _region_heights(seg: Segmentation, r: Region, min_pixels: int) -> tuple[np.ndarray, ...] | None:

@@ -80,6 +80,8 @@ class SegmentConfig:
     max_tilt_deg: float = 10.0  # a top face tilted more than this: noted (Detection.notes), not refused
     irregular_below: float = 0.3  # the top band holds less of the raised pixels than this: not a prism
     max_missing_fraction: float = 0.3  # flagged when depth is missing on more of the region
+    max_occluded_border: float = 0.25  # flagged when more of its border lies behind a nearer surface (0: off)
+    occluder_step_m: float = 0.02  # ... a surface this much nearer to the camera than the region's edge
     full_confidence_px: int = 50  # top-face pixels for full confidence (fewer scale it down)
     min_confidence: float = 0.5  # flagged below
     # where depth is missing (perception/outline.py): found by colour and brightness against the table,
