@@ -23,14 +23,17 @@ def test_help_reads_well():
     group = typer.main.get_command(app)
     names = sorted(group.commands)  # type: ignore[attr-defined]
     assert {"fk", "ik", "grasp-ik", "urdf", "demo", "run", "replay", "batch", "workspace", "perceive"} <= set(names)
-    r = run("--help")
+    from typer.testing import CliRunner
+
+    r = run("--help")  # the installed entry point, in its own process
     assert r.returncode == 0
-    for cmd in names:
+    runner = CliRunner()
+    for cmd in names:  # each command's help in this process (a process each cost ~1 s)
         assert cmd in r.stdout, cmd
-        h = run(cmd, "--help")
+        h = runner.invoke(app, [cmd, "--help"], terminal_width=100)
         first = (group.commands[cmd].help or "").strip().splitlines()[0]  # type: ignore[attr-defined]
-        assert h.returncode == 0 and first, cmd
-        assert " ".join(first.split()[:4]) in " ".join(h.stdout.split()), (cmd, first)
+        assert h.exit_code == 0 and first, cmd
+        assert " ".join(first.split()[:4]) in " ".join(h.output.split()), (cmd, first)
 
 
 def test_fk_prints_pose_json():
