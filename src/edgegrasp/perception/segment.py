@@ -544,18 +544,32 @@ def _union(a: Region, b: Region, cut_a: np.ndarray, rgb: np.ndarray, table: Tabl
     mask = a.mask | b.mask | (ga & gb & (cut_a > 0))
     parts, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     c = max(parts, key=cv2.contourArea)
-    (_, (rw, rh), _) = cv2.minAreaRect(c)
-    area = cv2.contourArea(c) + 0.5 * len(c)
-    bx, by, bw, bh = cv2.boundingRect(c)
-    contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
-    if cfg.subpixel:
-        contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
+    _, rect, _ = _area_rect(c)
+    contour = _image_contour(c, (x0, y0), rgb, table, cfg)
     n = int(np.count_nonzero(mask))
     wa, wb = a.area_px / (a.area_px + b.area_px), b.area_px / (a.area_px + b.area_px)
     hue = a.mean_hsv if a.area_px >= b.area_px else b.mean_hsv
     hsv = (hue[0], wa * a.mean_hsv[1] + wb * b.mean_hsv[1], wa * a.mean_hsv[2] + wb * b.mean_hsv[2])
-    return Region(a.roi, mask, contour, n, float(area / max((rw + 1) * (rh + 1), 1.0)), hsv,
-                  a.touches_border or b.touches_border, "depth", a.level_top)  # fmt: skip
+    return Region(a.roi, mask, contour, n, rect, hsv, a.touches_border or b.touches_border, "depth", a.level_top)
+
+
+def _area_rect(c: np.ndarray) -> tuple[float, float, float]:
+    """(area px, rectangularity, the min-area rectangle's shorter side px) of a pixel contour (n, 1, 2);
+    contourArea runs through pixel centres: the half border is added."""
+    area = cv2.contourArea(c) + 0.5 * len(c)
+    (_, (rw, rh), _) = cv2.minAreaRect(c)
+    return area, float(area / max((rw + 1) * (rh + 1), 1.0)), min(rw, rh)
+
+
+def _image_contour(c: np.ndarray, origin: tuple[int, int], rgb: np.ndarray, table: TableModel,
+                   cfg: SegmentConfig) -> np.ndarray:  # fmt: skip
+    """A ROI's pixel contour (n, 1, 2) as full-image coordinates (n, 2) float, sub-pixel if cfg.subpixel."""
+    x0, y0 = origin
+    contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
+    if cfg.subpixel:
+        bx, by, bw, bh = cv2.boundingRect(c)
+        contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
+    return contour
 
 
 def segment(
@@ -629,12 +643,10 @@ def _region(
 ) -> Region | None:
     """5. region features -> is it an object? 6. its mask (holes filled, the cut edge given back)."""
     x0, y0, x1, y1 = roi
-    area = cv2.contourArea(c) + 0.5 * len(c)  # contourArea runs through pixel centres: add the half border
+    area, rect, side = _area_rect(c)
     if not (cfg.min_area_px <= area <= cfg.max_area_px):
         return None
-    (_, (rw, rh), _) = cv2.minAreaRect(c)
-    rect = area / max((rw + 1) * (rh + 1), 1.0)
-    if rect < cfg.min_rectangularity_top or min(rw, rh) + 1 < cfg.min_width_px:
+    if rect < cfg.min_rectangularity_top or side + 1 < cfg.min_width_px:
         return None
     filled = np.zeros_like(mask_a)
     cv2.drawContours(filled, [c], -1, 255, thickness=cv2.FILLED)
@@ -669,10 +681,8 @@ def _region(
     bx, by, bw, bh = cv2.boundingRect(c)  # ROI coordinates
     border = bx + x0 <= 1 or by + y0 <= 1 or bx + x0 + bw >= W - 1 or by + y0 + bh >= H - 1
     hsv_mean = tuple(float(v) for v in cv2.mean(hsv, mask=mask8)[:3])
-    contour = c.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float64)
-    if cfg.subpixel:
-        contour = subpixel_contour(rgb, contour, table.table_rgb, (bx + x0, by + y0, bw, bh))
-    return Region(roi, mask8 > 0, contour, n, float(rect), hsv_mean, bool(border), route, level_top)  # type: ignore[arg-type]
+    contour = _image_contour(c, (x0, y0), rgb, table, cfg)
+    return Region(roi, mask8 > 0, contour, n, rect, hsv_mean, bool(border), route, level_top)  # type: ignore[arg-type]
 
 
 def _whole_blob(filled: np.ndarray, mask_a: np.ndarray, hroi: np.ndarray, missing: np.ndarray, level: float,
@@ -724,13 +734,13 @@ class _Flood:
     than max_area_px, taller than max_height_m or running off the image are the robot (``robot``)."""
 
     def __init__(self, above: np.ndarray, height_window, robot: np.ndarray, cfg: SegmentConfig,  # type: ignore[no-untyped-def]
-                 rgb: np.ndarray | None = None) -> None:  # fmt: skip
+                 rgb: np.ndarray) -> None:  # fmt: skip
         # every raised pixel lies in above's bounding box, and a fill only visits raised pixels: the
         # fills run on that window (its height only), in the window's coordinates (ox, oy)
         ox, oy, w, h = cv2.boundingRect(above)
         self.origin, self.shape = (ox, oy), above.shape
         _, blocked = cv2.threshold(above[oy : oy + h, ox : ox + w], 0, 1, cv2.THRESH_BINARY_INV)  # 1: not raised
-        if rgb is not None and cfg.flood_colour_edge > 0:
+        if cfg.flood_colour_edge > 0:
             # nor across a colour edge: an object lying flush against the robot's mount is another surface
             lab = cv2.cvtColor(rgb[oy : oy + h, ox : ox + w], cv2.COLOR_RGB2Lab)
             step = cv2.subtract(cv2.dilate(lab, _K3), cv2.erode(lab, _K3)).max(axis=2)
