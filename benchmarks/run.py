@@ -1015,11 +1015,22 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
                 }
                 ws[m]["cold_runs_s"] = colds[m]  # type: ignore[assignment]
             res["dask"] = _workspace_on_dask(n, tmp, api)
+            # grasp: cold runs alternate the modes (medians of 3); "chain" is the same job with its stages one
+            # after the other in one process (EDGEGRASP_STAGE_WORKERS=1, as before edgegrasp.stages.pool)
+            gmodes = {**modes, "plain_chain": (modes["plain"][0], dict(modes["plain"][1], EDGEGRASP_STAGE_WORKERS="1")),
+                      "embedded_chain": (modes["embedded"][0],
+                                         dict(modes["embedded"][1], EDGEGRASP_STAGE_WORKERS="1"))}  # fmt: skip
+            gcolds: dict[str, list[float]] = {m: [] for m in gmodes}
+            for rep in range(1 if quick else 3):
+                for m, (flag, env) in gmodes.items():
+                    out = tmp / f"grasp_{m}_{rep}"
+                    cmd = [exe, "run", "--seed", "0", "--trials", str(trials), "--out", str(out), *flag]
+                    gcolds[m].append(_child_peak(cmd, env)[0])
             gr: dict[str, dict[str, float]] = {}
-            for m, (flag, env) in modes.items():
-                out = tmp / f"grasp_{m}"
-                cmd = [exe, "run", "--seed", "0", "--trials", str(trials), "--out", str(out), *flag]
-                gr[m] = {"cold_s": _child_peak(cmd, env)[0], "rerun_s": _child_peak(cmd, env)[0]}
+            for m, (flag, env) in gmodes.items():
+                cmd = [exe, "run", "--seed", "0", "--trials", str(trials), "--out", str(tmp / f"grasp_{m}_0"), *flag]
+                gr[m] = {"cold_s": float(np.median(gcolds[m])), "rerun_s": _child_peak(cmd, env)[0]}
+                gr[m]["cold_runs_s"] = gcolds[m]  # type: ignore[assignment]
         finally:
             server.terminate()
             try:
@@ -1035,6 +1046,7 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
     speed = min(raw_s / ISSUE_16_REFERENCE["raw_frame_s"], plain_ws / ISSUE_16_REFERENCE["workspace_plain_12M_s"])
     res["make_demo"] = {
         "seconds": gr["embedded"]["cold_s"] if not quick else math.nan,
+        "stages_in_a_chain_s": gr["embedded_chain"]["cold_s"] if not quick else math.nan,
         "raw_tiny_renderer_frame_s": raw_s,
         "issue_reference": ISSUE_16_REFERENCE,
         "this_machine_slower_by": speed if not quick else math.nan,
@@ -1052,6 +1064,8 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
             "grasp_server_cold_over_plain_cold": gr["server"]["cold_s"] / plain_gr,
             "grasp_embedded_cold_minus_startup_over_plain_cold": (gr["embedded"]["cold_s"] - startup) / plain_gr,
             "grasp_embedded_cold_over_plain_cold": gr["embedded"]["cold_s"] / plain_gr,
+            "grasp_plain_over_plain_chain": plain_gr / gr["plain_chain"]["cold_s"],
+            "grasp_embedded_over_embedded_chain": gr["embedded"]["cold_s"] / gr["embedded_chain"]["cold_s"],
         },
         targets={"cold_over_plain_max": 1.3, "workspace_cached_rerun_s_max": 2.0},
     )
@@ -1064,8 +1078,9 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
     )
     print(f"  import prefect {res['import_prefect_s']:.2f} s; embedded server start-up {startup:.1f} s")
     md = res["make_demo"]
-    print(f"  make demo's job {md['seconds']:.1f} s here; this machine is {md['this_machine_slower_by']:.2f}x slower "  # type: ignore[index]
-          f"than the issue's: {md['scaled_to_the_issue_machine_s']:.1f} s there (target 35 s)")  # type: ignore[index]  # fmt: skip
+    print(f"  make demo's job {md['seconds']:.1f} s here ({md['stages_in_a_chain_s']:.1f} s with its stages "  # type: ignore[index]
+          f"in a chain); this machine is {md['this_machine_slower_by']:.2f}x slower than the issue's: "  # type: ignore[index]
+          f"{md['scaled_to_the_issue_machine_s']:.1f} s there (target 35 s)")  # type: ignore[index]  # fmt: skip
     dk = res["dask"]
     print(f"  workspace flow on a Dask LocalCluster: 1 worker {dk['workers_1_s']:.1f} s, 2 workers "  # type: ignore[index]
           f"{dk['workers_2_s']:.1f} s (x{dk['speedup_2_workers']:.2f})")  # type: ignore[index]  # fmt: skip
@@ -1074,6 +1089,10 @@ def bench_prefect_overhead(quick: bool) -> dict[str, object]:
     for job, table in (("workspace", ws), ("grasp", gr)):
         for k in (k for k, v in table["plain"].items() if isinstance(v, float)):
             print(f"  | {job} {k} | " + " | ".join(f"{table[m][k]:.1f} s" for m in modes) + " |")
+    print(
+        f"  grasp cold with the stages in a chain: plain {gr['plain_chain']['cold_s']:.1f} s, embedded "
+        f"{gr['embedded_chain']['cold_s']:.1f} s"
+    )
     return res
 
 

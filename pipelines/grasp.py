@@ -1,8 +1,10 @@
 """Prefect flow ``grasp``: the online pipeline, one task per stage, into one run directory.
 
-capture -> calibrate -> table model -> hand-eye -> workspace (the planner's gate) -> ``trials`` x (place objects,
-perceive, plan, execute). The stages are thin wrappers over ``edgegrasp.stages.online`` and read their
-settings from the run (recorded when the flow claims it); each skips
+capture -> calibrate -> table model, the hand-eye capture -> hand-eye, the workspace (the planner's gate),
+then ``trials`` x (place objects, perceive, plan, execute): tasks submitted together, each running in the
+process's stage workers as soon as what it reads is done (edgegrasp.stages.pool). The stages are thin
+wrappers over ``edgegrasp.stages.online`` and read their settings from the run (recorded when the flow
+claims it); each skips
 itself when the run directory already holds its output for the same inputs (scenario, settings, code
 version), so a rerun of the same scenario redoes only what is missing, with or without a Prefect
 server. Parameters are validated before any stage runs. The flow ends with ``summary.parquet`` and a
@@ -14,40 +16,23 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
+from prefect.futures import PrefectFuture
 
 from edgegrasp.stages import online
+from edgegrasp.stages.pool import DEPENDS, TRIAL_DEPENDS, shared_pool, waits_for
 from edgegrasp.stages.run import Run, RunSettings
 from edgegrasp.stages.trial import TrialResult, write_summary
 
 
-@task(cache_policy=NO_CACHE)
-def capture_task(run_dir: str) -> bool:
-    return online.stage_capture(Run.open(run_dir))
-
-
-@task(cache_policy=NO_CACHE)
-def calibrate_task(run_dir: str) -> bool:
-    return online.stage_calibrate(Run.open(run_dir))
-
-
-@task(cache_policy=NO_CACHE)
-def table_task(run_dir: str) -> bool:
-    return online.stage_table(Run.open(run_dir))
-
-
-@task(cache_policy=NO_CACHE)
-def handeye_task(run_dir: str) -> bool:
-    return online.stage_handeye(Run.open(run_dir))
-
-
-@task(cache_policy=NO_CACHE)
-def workspace_task(run_dir: str) -> bool:
-    return online.stage_workspace(Run.open(run_dir))
+@task(cache_policy=NO_CACHE, task_run_name="{stage}")
+def stage_task(run_dir: str, stage: str) -> bool:
+    """One online stage (edgegrasp.stages.pool.DEPENDS) in the process's stage workers; True when it ran."""
+    return shared_pool().stage(run_dir, stage).result()
 
 
 @task(cache_policy=NO_CACHE, task_run_name="trial-{trial}")
 def trial_task(run_dir: str, trial: int) -> TrialResult:
-    return online.run_trial(Run.open(run_dir), trial)
+    return shared_pool().trial(run_dir, trial).result()  # type: ignore[no-any-return]
 
 
 @flow(name="grasp")
@@ -74,14 +59,19 @@ def grasp_flow(
 
 
 def _stages(run: Run, trials: int) -> dict:
+    """The stages as tasks submitted together, each waiting for what it reads (edgegrasp.stages.pool):
+    the hand-eye capture and the workspace run beside the camera's chain, the trials side by side."""
     log = get_run_logger()
     root = str(run.root)
-    stages = (("capture", capture_task), ("calibrate", calibrate_task), ("table", table_task),
-              ("hand-eye", handeye_task))  # fmt: skip
-    for name, t in stages:
-        log.info("%s: %s", name, "done" if t(root) else "reused from the run directory")
-    workspace_task(root)
-    rows = [trial_task(root, k) for k in range(trials)]
+    shared_pool().warm()
+    stages: dict[str, PrefectFuture[bool]] = {}
+    for name in DEPENDS:  # in dependency order
+        stages[name] = stage_task.submit(root, name, wait_for=[stages[d] for d in waits_for(name)])  # type: ignore[call-overload]
+    after = [stages[d] for d in TRIAL_DEPENDS]
+    trial_runs = [trial_task.submit(root, k, wait_for=after) for k in range(trials)]  # type: ignore[call-overload]
+    for name, future in stages.items():
+        log.info("%s: %s", name, "done" if future.result() else "reused from the run directory")
+    rows = [f.result() for f in trial_runs]
     run = Run.open(root)
     online.drop_extra_trials(run, trials)
     path = write_summary(run, rows)

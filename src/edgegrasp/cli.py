@@ -587,6 +587,9 @@ def run_cmd(
         except ValueError as exc:
             raise InputError(str(exc).replace("trials", "--trials").replace("objects_per_trial", "--objects")) from None
         scenario_for(seed, cfg, scenario, suite)  # validate before any stage runs (raises ValueError -> exit 2)
+        from edgegrasp.stages.pool import shared_pool
+
+        shared_pool().warm()  # the stage workers import their libraries while Prefect's server boots
         t0 = time.perf_counter()
         try:
             if api is not None:

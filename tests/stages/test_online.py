@@ -10,6 +10,7 @@ import pyarrow.parquet as pq
 from edgegrasp.recording.mcap_io import summary_counts
 from edgegrasp.recording.tables import units_of
 from edgegrasp.stages.online import OnlineConfig, run_online
+from edgegrasp.stages.pool import STAGE_NAMES
 
 
 def test_trials_grasp_and_lift_the_object(online_run):
@@ -41,7 +42,8 @@ def test_rerun_skips_finished_stages_and_reproduces_the_rows(online_run):
     run = online_run["run"]
     lines: list[str] = []
     _, rows = run_online(run.root, 0, OnlineConfig(trials=2), echo=lines.append)
-    assert all("reused" in ln for ln in lines if ln.split(":")[0] in ("capture", "calibrate", "hand-eye", "workspace"))
+    stage_lines = [ln for ln in lines if ln.split(":")[0] in STAGE_NAMES]
+    assert len(stage_lines) == len(STAGE_NAMES) and all("reused" in ln for ln in stage_lines), stage_lines
     assert rows == online_run["rows"]  # not rerun: the recorded results come back
     # a trial computed again from scratch gives the same outcome and errors (seeded)
     info = json.loads(run.path("meta/info.json").read_text())

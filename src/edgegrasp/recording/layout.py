@@ -9,13 +9,18 @@
 Readers refuse an unknown format version with a clear message. Format 2 records the settings of every
 stage (``settings``: {stage: config record}, read by edgegrasp.stages.run); format 1 recorded only the
 scenario and is read with the settings format 1 was made with (edgegrasp.stages.run.FORMAT_1_SETTINGS).
-info.json is rewritten atomically each time a stage registers its files.
+info.json is rewritten atomically each time a stage registers its files, under an exclusive lock
+(``meta/info.lock``, fcntl) held from the read to the rename: stages running side by side in worker
+processes (edgegrasp.stages.pool) do not erase each other's entries.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Self
@@ -26,6 +31,7 @@ from edgegrasp.atomic import atomic_write_text
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)  # 1: no recorded settings (read with format 1's)
 INFO = Path("meta") / "info.json"
+INFO_LOCK = Path("meta") / "info.lock"
 
 
 def sha256_file(path: Path) -> str:
@@ -88,6 +94,18 @@ class RunDir:
     def _write(self) -> None:
         atomic_write_text(self.root / INFO, json.dumps(self.info, indent=2, sort_keys=True) + "\n")
 
+    @contextmanager
+    def _updating(self) -> Iterator[None]:
+        """Re-read info.json, let the block change ``info``, write it back: one writer at a time."""
+        with open(self.root / INFO_LOCK, "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                self.info = RunDir.open(self.root).info
+                yield
+                self._write()
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
     def path(self, name: str) -> Path:
         return self.root / name
 
@@ -104,9 +122,8 @@ class RunDir:
     def set_settings(self, settings: dict) -> None:
         """Record the settings of the run's stages (the latest run's; each stage's inputs key guards
         what may be reused)."""
-        self.info = RunDir.open(self.root).info
-        self.info["settings"] = settings
-        self._write()
+        with self._updating():
+            self.info["settings"] = settings
 
     def refresh(self) -> Self:
         """Re-read info.json (stages run through another RunDir object register there)."""
@@ -115,29 +132,26 @@ class RunDir:
 
     def mark(self, stage: str, key: str) -> None:
         """Record the inputs key of a registered stage (see is_done)."""
-        self.info = RunDir.open(self.root).info
-        self.info.setdefault("stage_keys", {})[stage] = key
-        self._write()
+        with self._updating():
+            self.info.setdefault("stage_keys", {})[stage] = key
 
     def register(self, stage: str, files: list[Path | str], key: str | None = None) -> None:
         """Record a stage's files (relative to the run) with size and sha256, and the key of its inputs.
         Re-reads info.json first, so stages that hold their own RunDir do not erase each other's entries."""
-        self.info = RunDir.open(self.root).info
-        if key is not None:
-            self.info.setdefault("stage_keys", {})[stage] = key
         entries = []
         for f in files:
             p = self.root / f if not Path(f).is_absolute() else Path(f)
             entries.append({"path": str(p.relative_to(self.root)), "bytes": p.stat().st_size, "sha256": sha256_file(p)})
-        self.info["stages"][stage] = entries
-        self._write()
+        with self._updating():
+            if key is not None:
+                self.info.setdefault("stage_keys", {})[stage] = key
+            self.info["stages"][stage] = entries
 
     def unregister(self, stage: str) -> None:
         """Forget a stage (its files and inputs key), e.g. a trial the run no longer holds."""
-        self.info = RunDir.open(self.root).info
-        self.info["stages"].pop(stage, None)
-        self.info.get("stage_keys", {}).pop(stage, None)
-        self._write()
+        with self._updating():
+            self.info["stages"].pop(stage, None)
+            self.info.get("stage_keys", {}).pop(stage, None)
 
     def verify(self) -> list[str]:
         """Problems found (missing files, changed hashes); empty when the run is intact."""

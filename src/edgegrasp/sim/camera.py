@@ -100,8 +100,26 @@ class LensModel:
     map_y: np.ndarray
 
 
+_LENSES: dict[tuple[bytes, bytes, tuple[int, ...], int], LensModel] = {}
+MAX_LENSES = 8  # a process renders one or two cameras; the maps are ~4 MB at 640 x 480
+
+
 def lens_model(K: np.ndarray, dist: np.ndarray, size_px: tuple[int, int], supersample: int = 3) -> LensModel:
-    """Precompute the canvas and maps for a camera with intrinsics K, distortion dist."""
+    """Precompute the canvas and maps for a camera with intrinsics K, distortion dist (~0.2 s at
+    640 x 480: kept per process, read-only, for every later world of the same camera)."""
+    key = (np.asarray(K, float).tobytes(), np.asarray(dist, float).tobytes(), tuple(size_px), int(supersample))
+    lens = _LENSES.get(key)
+    if lens is None:
+        lens = _lens_model(np.asarray(K, float), np.asarray(dist, float), size_px, supersample)
+        for a in (lens.K, lens.dist, lens.K_canvas, lens.K_render, lens.map_x, lens.map_y):
+            a.setflags(write=False)
+        if len(_LENSES) >= MAX_LENSES:
+            _LENSES.pop(next(iter(_LENSES)))
+        _LENSES[key] = lens
+    return lens
+
+
+def _lens_model(K: np.ndarray, dist: np.ndarray, size_px: tuple[int, int], supersample: int) -> LensModel:
     W, H = size_px
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
     pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)

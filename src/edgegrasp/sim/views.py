@@ -82,13 +82,27 @@ def render_view(cell: Cell, view: View, checker: Cell | None = None) -> Frame | 
 def render_workers(frames: int) -> int:
     """How many processes render ``frames`` frames: WORKERS_ENV if set, else the cores this process may
     use (at most MAX_WORKERS), or 1 for fewer than MIN_PARALLEL_FRAMES frames or a single core."""
-    env = os.environ.get(WORKERS_ENV, "").strip()
-    if env:
-        if not env.isdigit() or int(env) < 1:
-            raise ValueError(f"{WORKERS_ENV} must be a positive integer, got {env!r}")
-        return int(env)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    env = env_workers(WORKERS_ENV)
+    if env is not None:
+        return env
+    cores = usable_cores()
     return 1 if frames < MIN_PARALLEL_FRAMES or cores < 2 else min(cores, MAX_WORKERS)
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity where the OS tells it)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def env_workers(name: str) -> int | None:
+    """A worker count from environment variable ``name`` (None when unset or blank); ValueError unless a
+    positive integer."""
+    env = os.environ.get(name, "").strip()
+    if not env:
+        return None
+    if not env.isdigit() or int(env) < 1:
+        raise ValueError(f"{name} must be a positive integer, got {env!r}")
+    return int(env)
 
 
 _WORKER_CELLS: tuple[Cell, Cell] | None = None

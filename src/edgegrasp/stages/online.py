@@ -115,15 +115,16 @@ def drop_extra_trials(run: Run, trials: int) -> list[str]:
     return dropped
 
 
-def stage_capture(run: Run) -> bool:
-    """Calibration views and one scene frame; True when it ran (False: skipped, already done)."""
+def stage_capture(run: Run, render_workers: int | None = None) -> bool:
+    """Calibration views and one scene frame; True when it ran (False: skipped, already done).
+    render_workers: rendering processes (None: sim/views.py's choice; the file is the same for any)."""
     from edgegrasp.sim.capture import capture
 
     sc = run.scenario()
     key = _key("capture", sc.to_json_dict())
     if run.is_done("capture", key):
         return False
-    capture(sc, run, scene_frames=1)
+    capture(sc, run, scene_frames=1, workers=render_workers)
     run.mark("capture", key)
     return True
 
@@ -146,24 +147,30 @@ def handeye_config(run: Run):  # type: ignore[no-untyped-def]
     return cfg if cfg.intrinsics_std else replace(cfg, intrinsics_std=run.intrinsics().pinhole_std())
 
 
-def stage_handeye(run: Run) -> bool:
+def stage_handeye_capture(run: Run, render_workers: int | None = None) -> bool:
+    """The hand-eye views (needs only the scenario); True when it ran. render_workers: as stage_capture."""
     from edgegrasp.sim.handeye_capture import capture_handeye
-    from edgegrasp.stages.handeye import handeye_run
 
     sc = run.scenario()
     key = _key("handeye_capture", sc.to_json_dict())
-    ran = False
-    if not run.is_done("handeye_capture", key):
-        capture_handeye(sc, run)
-        run.mark("handeye_capture", key)
-        ran = True
+    if run.is_done("handeye_capture", key):
+        return False
+    capture_handeye(sc, run, workers=render_workers)
+    run.mark("handeye_capture", key)
+    return True
+
+
+def stage_handeye_solve(run: Run) -> bool:
+    """X_BC from the hand-eye views and the calibrated intrinsics; True when it ran."""
+    from edgegrasp.stages.handeye import handeye_run
+
     cfg = handeye_config(run)
     key = _key("handeye", run.refresh().info["stages"]["handeye_capture"], run.info["stages"]["calibrate"], asdict(cfg))
-    if ran or not run.is_done("handeye", key):
-        handeye_run(str(run.root), cfg)
-        run.mark("handeye", key)
-        ran = True
-    return ran
+    if run.is_done("handeye", key):
+        return False
+    handeye_run(str(run.root), cfg)
+    run.mark("handeye", key)
+    return True
 
 
 def stage_table(run: Run) -> bool:
@@ -309,20 +316,17 @@ def run_online(
         return _run_stages(run, cfg, echo)
 
 
-STAGES = (("capture", stage_capture), ("calibrate", stage_calibrate), ("table", stage_table),
-          ("hand-eye", stage_handeye), ("workspace", stage_workspace))  # fmt: skip
-
-
 def _run_stages(run: Run, cfg: OnlineConfig, echo) -> tuple[Run, list[TrialResult]]:  # type: ignore[no-untyped-def]
-    for name, fn in STAGES:
-        t0 = time.perf_counter()
-        ran = fn(run)
-        echo(f"{name}: {'done' if ran else 'reused'} ({time.perf_counter() - t0:.1f} s)")
-    results = []
-    for k in range(cfg.trials):
-        r = run_trial(run, k)
-        results.append(r)
-        echo(f"trial {k}: {'success' if r.success else 'FAILED ' + r.failure_stage + ': ' + r.reason}")
+    from edgegrasp.stages.pool import run_graph, shared_pool
+
+    t0 = time.perf_counter()
+
+    def said(name: str, ran: bool) -> None:
+        echo(f"{name}: {'done' if ran else 'reused'} (at {time.perf_counter() - t0:.1f} s)")
+
+    results = run_graph(shared_pool(), str(run.root), range(cfg.trials), said)
+    for r in results:
+        echo(f"trial {r.trial}: {'success' if r.success else 'FAILED ' + r.failure_stage + ': ' + r.reason}")
     drop_extra_trials(run, cfg.trials)
     write_summary(run, results)
     atomic_write_text(run.path("summary.md"), summary_markdown(run, results))

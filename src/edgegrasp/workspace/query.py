@@ -35,8 +35,29 @@ def voxels_table(grid: VoxelGrid, frame: str) -> pa.Table:
     ).replace_schema_metadata(meta)
 
 
+_GRIDS: dict[tuple[str, int, int], tuple[VoxelGrid, str]] = {}
+MAX_GRIDS = 4
+
+
 def read_voxels(path: str | Path) -> tuple[VoxelGrid, str]:
-    """Load a voxels parquet -> (grid, frame name). Raises ValueError on a file we cannot read."""
+    """Load a voxels parquet -> (grid, frame name); its grid is read-only and kept per process for the
+    same file (path, size, modification time: every trial of a run asks for it, ~0.15 s a read).
+    Raises ValueError on a file we cannot read."""
+    try:
+        st = Path(path).stat()
+    except OSError as exc:
+        raise ValueError(f"cannot read voxel file {path}: {exc.strerror or exc}") from None
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _GRIDS:
+        grid, frame = _read_voxels(path)
+        grid.occupied.setflags(write=False)
+        if len(_GRIDS) >= MAX_GRIDS:
+            _GRIDS.pop(next(iter(_GRIDS)))
+        _GRIDS[key] = (grid, frame)
+    return _GRIDS[key]
+
+
+def _read_voxels(path: str | Path) -> tuple[VoxelGrid, str]:
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowInvalid) as exc:
