@@ -63,7 +63,6 @@ def _stages(run: Run, trials: int) -> dict:
     the hand-eye capture and the workspace run beside the camera's chain, the trials side by side."""
     log = get_run_logger()
     root = str(run.root)
-    shared_pool().warm()
     stages: dict[str, PrefectFuture[bool]] = {}
     for name in DEPENDS:  # in dependency order
         stages[name] = stage_task.submit(root, name, wait_for=[stages[d] for d in waits_for(name)])  # type: ignore[call-overload]

@@ -589,7 +589,8 @@ def run_cmd(
         scenario_for(seed, cfg, scenario, suite)  # validate before any stage runs (raises ValueError -> exit 2)
         from edgegrasp.stages.pool import shared_pool
 
-        shared_pool().warm()  # the stage workers import their libraries while Prefect's server boots
+        if not (out / "meta" / "info.json").exists():  # a new run: its stages will need the workers
+            shared_pool().warm()  # they import their libraries while Prefect's server boots
         t0 = time.perf_counter()
         try:
             if api is not None:

@@ -35,6 +35,42 @@ def _key(*parts: object) -> str:
     return hashlib.sha256(json.dumps([__version__, *parts], sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def stage_key(run: Run, stage: str) -> str:
+    """The inputs key of an online stage (edgegrasp.stages.pool.DEPENDS): what its output depends on
+    (the scenario, its settings, the files of the stages it reads, the code version). A stage whose
+    recorded key and files match is current and is skipped."""
+    info = run.refresh().info["stages"]
+    if stage in ("capture", "handeye_capture"):
+        return _key(stage, run.scenario().to_json_dict())
+    if stage == "calibrate":
+        return _key("calibrate", info["capture"], asdict(run.settings().calibrate))
+    if stage == "table":
+        return _key("table", info["capture"], info["calibrate"], asdict(run.settings().perceive))
+    if stage == "handeye":
+        return _key("handeye", info["handeye_capture"], info["calibrate"], asdict(handeye_config(run)))
+    if stage == "workspace":
+        return _key("workspace", run.settings().online.workspace_samples)
+    raise ValueError(f"unknown stage {stage!r}")
+
+
+def trial_key(run: Run, trial: int) -> str:
+    """A trial's inputs key (how many trials the run has does not change one of them)."""
+    settings = run.settings()
+    online = replace(settings.online, trials=0)
+    stages = run.info["stages"]
+    return _key(f"trial_{trial:03d}", asdict(online), asdict(settings.plan), asdict(settings.perceive),
+                asdict(settings.execute), stages.get("handeye"), stages.get("table"))  # fmt: skip
+
+
+def is_current(run: Run, stage: str) -> bool:
+    """Whether an online stage's output is in the run for today's inputs (it would be skipped); False
+    while a stage it reads has not run."""
+    try:
+        return run.is_done(stage, stage_key(run, stage))
+    except KeyError:  # a stage it reads is not registered yet
+        return False
+
+
 def same_scenario(run: Run, scenario: Scenario) -> bool:
     return json.dumps(run.info["scenario"], sort_keys=True) == json.dumps(scenario.to_json_dict(), sort_keys=True)
 
@@ -120,11 +156,10 @@ def stage_capture(run: Run, render_workers: int | None = None) -> bool:
     render_workers: rendering processes (None: sim/views.py's choice; the file is the same for any)."""
     from edgegrasp.sim.capture import capture
 
-    sc = run.scenario()
-    key = _key("capture", sc.to_json_dict())
+    key = stage_key(run, "capture")
     if run.is_done("capture", key):
         return False
-    capture(sc, run, scene_frames=1, workers=render_workers)
+    capture(run.scenario(), run, scene_frames=1, workers=render_workers)
     run.mark("capture", key)
     return True
 
@@ -132,11 +167,10 @@ def stage_capture(run: Run, render_workers: int | None = None) -> bool:
 def stage_calibrate(run: Run) -> bool:
     from edgegrasp.stages.calibrate import calibrate_run
 
-    cfg = run.settings().calibrate
-    key = _key("calibrate", run.refresh().info["stages"]["capture"], asdict(cfg))
+    key = stage_key(run, "calibrate")
     if run.is_done("calibrate", key):
         return False
-    calibrate_run(run.root, cfg)
+    calibrate_run(run.root, run.settings().calibrate)
     run.mark("calibrate", key)
     return True
 
@@ -151,11 +185,10 @@ def stage_handeye_capture(run: Run, render_workers: int | None = None) -> bool:
     """The hand-eye views (needs only the scenario); True when it ran. render_workers: as stage_capture."""
     from edgegrasp.sim.handeye_capture import capture_handeye
 
-    sc = run.scenario()
-    key = _key("handeye_capture", sc.to_json_dict())
+    key = stage_key(run, "handeye_capture")
     if run.is_done("handeye_capture", key):
         return False
-    capture_handeye(sc, run, workers=render_workers)
+    capture_handeye(run.scenario(), run, workers=render_workers)
     run.mark("handeye_capture", key)
     return True
 
@@ -164,11 +197,10 @@ def stage_handeye_solve(run: Run) -> bool:
     """X_BC from the hand-eye views and the calibrated intrinsics; True when it ran."""
     from edgegrasp.stages.handeye import handeye_run
 
-    cfg = handeye_config(run)
-    key = _key("handeye", run.refresh().info["stages"]["handeye_capture"], run.info["stages"]["calibrate"], asdict(cfg))
+    key = stage_key(run, "handeye")
     if run.is_done("handeye", key):
         return False
-    handeye_run(str(run.root), cfg)
+    handeye_run(str(run.root), handeye_config(run))
     run.mark("handeye", key)
     return True
 
@@ -180,7 +212,7 @@ def stage_table(run: Run) -> bool:
     from edgegrasp.stages.perceive import scene_frames
 
     seg_cfg = run.settings().perceive
-    key = _key("table", run.refresh().info["stages"]["capture"], run.info["stages"]["calibrate"], asdict(seg_cfg))
+    key = stage_key(run, "table")
     if run.is_done("table", key):
         return False
     intr = run.intrinsics()
@@ -202,7 +234,7 @@ def stage_workspace(run: Run) -> bool:
     from edgegrasp.workspace.store import ChunkStore, default_store_dir
 
     samples = run.settings().online.workspace_samples
-    key = _key("workspace", samples)
+    key = stage_key(run, "workspace")
     if run.is_done("workspace", key):
         return False
     cfg = WorkspaceConfig(samples=samples, seed=0, point="tcp")
@@ -228,9 +260,8 @@ def run_trial(run: Run, trial: int) -> TrialResult:
     folder = run.path(f"trials/trial_{trial:03d}")
     stage = f"trial_{trial:03d}"
     settings = run.settings()
-    online = replace(settings.online, trials=0)  # how many trials the run has does not change this one
-    key = _key(stage, asdict(online), asdict(settings.plan), asdict(settings.perceive), asdict(settings.execute),
-               run.info["stages"].get("handeye"), run.info["stages"].get("table"))  # fmt: skip
+    online = replace(settings.online, trials=0)
+    key = trial_key(run, trial)
     if run.is_done(stage, key):
         return TrialResult.from_row(json.loads((folder / "result.json").read_text()))
     t_trial = time.perf_counter()

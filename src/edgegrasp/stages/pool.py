@@ -108,6 +108,16 @@ def run_trial(run_dir: str, trial: int) -> Any:
     return online.run_trial(Run.open(run_dir), trial)
 
 
+def _current(run_dir: str, stage: str) -> bool:
+    """Whether a stage (or "trial_NNN") would only be skipped: its output is in the run for today's inputs."""
+    from edgegrasp.stages import online
+
+    run = Run.open(run_dir)
+    if stage.startswith("trial_"):
+        return run.is_done(stage, online.trial_key(run, int(stage.removeprefix("trial_"))))
+    return online.is_current(run, stage)
+
+
 def _now(fn: Callable[..., Any], *args: Any) -> Future[Any]:
     done: Future[Any] = Future()
     try:
@@ -136,13 +146,16 @@ class StagePool:
                 f.add_done_callback(lambda _: None)
 
     def stage(self, run_dir: str, stage: str) -> Future[bool]:
-        # side by side, the two captures each render in their own process (see the module doc)
-        if self._pool is None:
+        """The stage's future (its result: whether it ran). A stage that is current (its output is in
+        the run for today's inputs) is answered here, False, without starting a worker."""
+        if self._pool is None or _current(run_dir, stage):
             return _now(run_stage, run_dir, stage)
+        # side by side, the two captures each render in their own process (see the module doc)
         return self._submit(run_stage, run_dir, stage, 1)
 
     def trial(self, run_dir: str, trial: int) -> Future[Any]:
-        if self._pool is None:
+        """The trial's future (its TrialResult); a finished trial is read here, from its result.json."""
+        if self._pool is None or _current(run_dir, f"trial_{trial:03d}"):
             return _now(run_trial, run_dir, trial)
         return self._submit(run_trial, run_dir, trial)
 
