@@ -13,7 +13,7 @@ from edgegrasp.stages.pool import DEPENDS, StagePool, run_graph, stage_workers, 
 from edgegrasp.stages.run import RunSettings
 
 SKIP = {".edgegrasp-output.json", "meta/info.lock"}  # the folder's owner marker and the lock: no output
-TIMES = ("perceive_ms", "plan_ms", "execute_s", "render_s", "trial_s")  # a trial's wall-clock times
+TIMES = ("perceive_ms", "plan_ms", "motion_ms", "execute_s", "render_s", "trial_s")  # a trial's wall-clock times
 # the workspace's run notes (its folder, its times, how many chunks the shared chunk store already held)
 NOTES = ("workspace/manifest.json", "workspace/left/summary.json", "workspace/right/summary.json")
 

@@ -38,15 +38,17 @@ def test_format_1_settings_are_todays_defaults_written_down():
     (written down here, each with the value format 1 used): a changed default must not change them."""
     import dataclasses
 
-    from edgegrasp.stages.run import LEGACY_PERCEIVE
+    from edgegrasp.stages.run import LEGACY_PERCEIVE, LEGACY_PLAN
 
     changed_since = {"max_height_m": 0.12}  # 0.20 from the real-frame work (a box on end is 0.16 m)
     old = RunSettings.from_json_dict(FORMAT_1_SETTINGS)
     now = RunSettings()
     legacy = {k: f(FORMAT_1_SETTINGS["perceive"]) for k, f in LEGACY_PERCEIVE.items()}
     then = dataclasses.replace(now.perceive, **legacy, **changed_since)
-    assert old == dataclasses.replace(now, perceive=then)
+    plan_then = dataclasses.replace(now.plan, **{k: f(FORMAT_1_SETTINGS["plan"]) for k, f in LEGACY_PLAN.items()})
+    assert old == dataclasses.replace(now, perceive=then, plan=plan_then)
     assert all(getattr(old.perceive, k) != getattr(now.perceive, k) for k in [*legacy, *changed_since])
+    assert all(getattr(old.plan, k) != getattr(now.plan, k) for k in LEGACY_PLAN)
 
 
 def test_a_format_1_recording_replays_with_the_settings_it_was_made_with(tmp_path):

@@ -1,5 +1,8 @@
 """Grasp planning for one detected object: workspace gate, grasp family + IK, pre-grasp / grasp / lift,
 quintic joint trajectories, and a collision check along them against the table and the other objects.
+The free motion to the pre-grasp is a straight joint-space segment when it is clear, else (``replan``)
+a path around the obstacles from OMPL (edgegrasp.planning.motion); the last approach and the lift stay
+straight.
 
 Frames: B the arm's base, G the TCP (fingers close along y_G, approach along +z_G), O the object (x_O
 along its longer side). The TCP goes to the object's centre p_BO (fingertips 5 mm below it), raised
@@ -21,6 +24,7 @@ from edgegrasp.arm.ik import GraspFamilyConfig, GraspIkResult, IkConfig, grasp_p
 from edgegrasp.arm.model import ArmModel
 from edgegrasp.frames import make_X
 from edgegrasp.perception.pose import Detection
+from edgegrasp.planning.motion import MotionConfig, plan_motion
 from edgegrasp.planning.trajectory import quintic
 from edgegrasp.planning.world import CollisionWorld, Obstacle
 from edgegrasp.robot.interface import JointTrajectory
@@ -40,6 +44,9 @@ class PlanConfig:
     tcp_above_table_m: float = 0.022  # the TCP at least this high (fingertips 5 mm below it, tilt)
     # 6 yaws over [0, pi) for a cylinder (x2 finger orders): the family's 12 cost ~3x the planning time
     family: GraspFamilyConfig = field(default_factory=lambda: GraspFamilyConfig(cylinder_yaw_samples=6))
+    # a free motion that collides: plan around (OMPL) instead of trying the next candidate
+    replan: bool = True
+    motion: MotionConfig = field(default_factory=MotionConfig)
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,8 @@ class GraspPlan:
     in_cooperative_workspace: bool | None = None
     candidates_tried: int = 0
     plan_ms: float = 0.0
+    planner: str = ""  # the free motion's: "straight" or "ompl" ("" without a plan)
+    motion_ms: float = 0.0  # of plan_ms: planning the free motion around obstacles (OMPL)
 
 
 READY_TCP_B_M = (0.10, -0.15, -0.15)  # the working home: TCP above the table's near edge, pointing down
@@ -157,6 +166,7 @@ def _first_complete(
     ik = IkConfig(timeout_ms=5.0, max_attempts=4)
     rng = np.random.default_rng(0)
     why = "no candidate"
+    motion_ms = 0.0
     for k, g in enumerate(ranked, start=1):
         assert g.q_rad is not None and g.X_BG is not None
         X_pre = g.X_BG @ make_X(np.eye(3), np.array([0.0, 0.0, -cfg.approach_m]))
@@ -170,13 +180,20 @@ def _first_complete(
         slow_v = cfg.approach_speed_fraction * v
         last, _ = quintic([pre.q_rad, g.q_rad], slow_v, cfg.accel_per_velocity_s * slow_v)
         up, _ = quintic([g.q_rad, lift.q_rad], slow_v, cfg.accel_per_velocity_s * slow_v)
-        approach = JointTrajectory(
-            np.concatenate([free.t_s, free.t_s[-1] + last.t_s[1:]]),
-            np.vstack([free.q_rad, last.q_rad[1:]]),
-            np.vstack([free.qd_rad_s, last.qd_rad_s[1:]]),
-        )
+        approach = _joined(free, last)
+        planner = "straight"
         if checker is not None:
             hit = checker.first_collision(approach.q_rad, obstacles)
+            in_free = hit is not None and hit[0] < len(free.t_s) - 1
+            if in_free and cfg.replan and checker.first_collision(last.q_rad, obstacles) is None:
+                motion = plan_motion(q_start_rad, pre.q_rad, arm.spec.lower_rad, arm.spec.upper_rad, checker,
+                                     obstacles, cfg.motion)  # fmt: skip
+                motion_ms += motion.planning_ms
+                if not motion.ok:
+                    why = f"candidate {k}: approach collides with {hit[1]}; around it: {motion.reason}"  # type: ignore[index]
+                    continue
+                free, _ = quintic(list(motion.waypoints_rad), cfg.speed_fraction * v, cfg.accel_per_velocity_s * v)
+                approach, planner, hit = _joined(free, last), motion.planner, None
             if hit is not None:
                 why = f"candidate {k}: approach collides with {hit[1]} at t = {approach.t_s[hit[0]]:.2f} s"
                 continue
@@ -184,5 +201,12 @@ def _first_complete(
             if hit is not None:
                 why = f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s"
                 continue
-        return GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up), why, k
+        plan = GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, planner=planner, motion_ms=motion_ms)
+        return plan, why, k
     return None, why, len(ranked)
+
+
+def _joined(a: JointTrajectory, b: JointTrajectory) -> JointTrajectory:
+    """Trajectory a, then b (which starts where a ends, at rest)."""
+    return JointTrajectory(np.concatenate([a.t_s, a.t_s[-1] + b.t_s[1:]]), np.vstack([a.q_rad, b.q_rad[1:]]),
+                           np.vstack([a.qd_rad_s, b.qd_rad_s[1:]]))  # fmt: skip

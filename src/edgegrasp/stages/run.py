@@ -82,14 +82,17 @@ class RunSettings:
 
 
 def _with_legacy(recorded: dict[str, Any]) -> dict[str, Any]:
-    """Recorded settings with the perceive parameters added since they were recorded set to what the
-    run was made with (LEGACY_PERCEIVE: a run that recorded min_rectangularity alone knew no irregular
-    objects), so a replay reproduces it."""
-    perceive = recorded.get("perceive")
-    if not isinstance(perceive, dict):
-        return recorded
-    extra = {k: v(perceive) for k, v in LEGACY_PERCEIVE.items() if k not in perceive}
-    return {**recorded, "perceive": {**perceive, **extra}} if extra else recorded
+    """Recorded settings with the perceive and plan parameters added since they were recorded set to
+    what the run was made with (LEGACY_PERCEIVE: a run that recorded min_rectangularity alone knew no
+    irregular objects; LEGACY_PLAN: nor planning around obstacles), so a replay reproduces it."""
+    out = dict(recorded)
+    for stage, legacy in (("perceive", LEGACY_PERCEIVE), ("plan", LEGACY_PLAN)):
+        params = recorded.get(stage)
+        if isinstance(params, dict):
+            extra = {k: v(params) for k, v in legacy.items() if k not in params}
+            if extra:
+                out[stage] = {**params, **extra}
+    return out
 
 
 # perceive parameters newer than some recordings: the values that reproduce those, from what they did record
@@ -103,6 +106,11 @@ LEGACY_PERCEIVE: dict[str, Any] = {
     "reference_mm_per_px": lambda p: 0.0,
     "flood_colour_edge": lambda p: 0,
     "max_occluded_border": lambda p: 0.0,
+}
+
+# plan parameters newer than some recordings, likewise
+LEGACY_PLAN: dict[str, Any] = {
+    "replan": lambda p: False,
 }
 
 # What format-1 recordings were made with (edgegrasp 0.1 before settings were recorded), in format 2's
@@ -132,7 +140,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
                         "ik": {"mode": "pose", "method": "auto", "dls_fallback": False, "tol": 1e-09,
                                "success_tol": 1e-05, "max_iterations": 60, "max_attempts": 4, "timeout_ms": 2.0,
                                "damping": 0.001, "min_damping": 1e-12, "max_step_rad": 1.0, "stall_ratio": 0.999,
-                               "stall_window": 8, "seed": 0}}},
+                               "stall_window": 8, "seed": 0}},
+             "replan": False, "motion": {"timeout_s": 0.5, "attempts": 2, "range_rad": 0.0, "seed": 0}},
     "execute": {"grip_force_N": 20.0, "settle_s": 0.3, "hold_s": 1.0, "success_lift_m": 0.08},
     "online": {"trials": 3, "objects_per_trial": 3, "workspace_samples": 500000, "record_hz": 30.0,
                "trial_capture_compression": "none"},

@@ -63,6 +63,8 @@ class TrialResult:
     execute_s: float | None = _f("s")
     render_s: float | None = _f("s")
     candidates_tried: int = 0
+    planner: str = ""  # the free motion's: straight, or ompl (planned around obstacles)
+    motion_ms: float | None = _f("ms")  # of plan_ms: OMPL's part
     planned: bool = False
     q_grasp_rad: tuple[float, ...] = field(default=(), metadata={"unit": "rad"})
     trial_s: float | None = _f("s")
@@ -186,7 +188,8 @@ def perceive_and_plan(
     if not plan.ok:
         return r.failed("plan", plan.reason), dets, plan
     q = plan.grasp.q_rad if plan.grasp is not None and plan.grasp.q_rad is not None else np.zeros(0)
-    return replace(r, planned=True, q_grasp_rad=tuple(float(a) for a in q)), dets, plan
+    r = replace(r, planned=True, q_grasp_rad=tuple(float(a) for a in q), planner=plan.planner, motion_ms=plan.motion_ms)
+    return r, dets, plan
 
 
 def nearest(truth: dict[str, tuple[np.ndarray, float]], p_B: np.ndarray) -> str:

@@ -1,0 +1,116 @@
+"""Collision-free motion (edgegrasp.planning.motion) in a real PyBullet cell: straight when clear, OMPL's
+RRT-Connect around an obstacle that blocks the straight segment, the same path on the same inputs,
+refusals with reasons."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
+from edgegrasp.arm.model import ArmModel
+from edgegrasp.arm.spec import default_arm
+from edgegrasp.frames import make_X
+from edgegrasp.planning.grasp import ready_configuration
+from edgegrasp.planning.motion import MotionConfig, plan_motion, segment_clear, shortcut
+from edgegrasp.planning.world import ShapeAt
+
+
+@pytest.fixture(scope="module")
+def world():
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    arm = ArmModel(default_arm("right"))
+    sc = default_scenario(0, 0)
+    with Cell(sc) as cell:
+        yield arm, sc, cell, arm_collision_world(cell, "right", 0.003)
+
+
+def _ik(arm, p_B, q_seed):
+    res = solve_ik(arm, grasp_pose(np.array(p_B), 0.0, 0.0, 0.0), q_seed, IkConfig(timeout_ms=50.0, max_attempts=20),
+                   np.random.default_rng(0))  # fmt: skip
+    assert res.success, res.reason
+    return res.q_rad
+
+
+def _wall(sc, arm, centre_B, size_m=(0.10, 0.04, 0.16)):
+    """A block standing on the TCP's straight way between two reach points, as a primitive in W."""
+    return ShapeAt.at("box", size_m, sc.X_WB @ make_X(np.eye(3), np.array(centre_B)))
+
+
+def test_straight_when_clear_and_ompl_around_a_wall(world):
+    arm, sc, cell, checker = world
+    spec = arm.spec
+    q_ready = ready_configuration(arm)
+    a = _ik(arm, (0.22, -0.22, -0.20), q_ready)
+    b = _ik(arm, (0.22, -0.02, -0.20), q_ready)
+    free = plan_motion(a, b, spec.lower_rad, spec.upper_rad, checker, {"table": cell.table})
+    assert free.ok and free.planner == "straight" and len(free.waypoints_rad) == 2
+    obstacles = {"table": cell.table, "wall": _wall(sc, arm, (0.22, -0.12, -0.25))}
+    assert not segment_clear(checker, obstacles, a, b)  # the wall stands in the straight segment's way
+    around = plan_motion(a, b, spec.lower_rad, spec.upper_rad, checker, obstacles, MotionConfig(timeout_s=2.0))
+    assert around.ok, around.reason
+    assert around.planner == "ompl" and 3 <= len(around.waypoints_rad) <= around.ompl_states
+    path = around.waypoints_rad
+    assert np.array_equal(path[0], a) and np.array_equal(path[-1], b)
+    assert np.all(path >= spec.lower_rad - 1e-9) and np.all(path <= spec.upper_rad + 1e-9)
+    for qa, qb in itertools.pairwise(path):  # every segment of the result is clear
+        assert segment_clear(checker, obstacles, qa, qb)
+    again = plan_motion(a, b, spec.lower_rad, spec.upper_rad, checker, obstacles, MotionConfig(timeout_s=2.0))
+    assert np.array_equal(again.waypoints_rad, path)  # reseeded: the same path on the same inputs
+
+
+def test_refusals_name_the_reason(world):
+    arm, sc, cell, checker = world
+    spec = arm.spec
+    q_ready = ready_configuration(arm)
+    inside = _ik(arm, (0.22, -0.12, -0.22), q_ready)
+    obstacles = {"table": cell.table, "wall": _wall(sc, arm, (0.22, -0.12, -0.25))}
+    res = plan_motion(q_ready, inside, spec.lower_rad, spec.upper_rad, checker, obstacles)
+    assert not res.ok and "goal configuration collides with wall" in res.reason
+    out = q_ready.copy()
+    out[0] = spec.upper_rad[0] + 0.1
+    res = plan_motion(out, inside, spec.lower_rad, spec.upper_rad, checker, obstacles)
+    assert not res.ok and "start configuration is outside the joint limits" in res.reason
+    with pytest.raises(ValueError, match="attempts"):
+        MotionConfig(attempts=0)
+
+
+def test_shortcut_keeps_the_ends_and_skips_what_it_can():
+    pts = np.arange(6, dtype=float)[:, None] * np.ones((1, 6))
+
+    def clear(a, b):  # a blocked stretch: nothing may jump over index 3
+        return not (a[0] < 3 < b[0])
+
+    out = shortcut(pts, clear)
+    assert out[:, 0].tolist() == [0.0, 3.0, 5.0]
+    assert shortcut(pts, lambda a, b: True)[:, 0].tolist() == [0.0, 5.0]
+
+
+def test_a_grasp_behind_a_wall_is_planned_around_it_not_given_up(world):
+    """A 25 cm wall between the ready pose and the object: every straight approach hits it; with
+    ``replan`` the first candidate's free motion goes around (OMPL), the whole approach is clear and
+    within the velocity limits; without it every candidate is refused."""
+    import dataclasses
+
+    from edgegrasp.perception.pose import Detection
+    from edgegrasp.planning.grasp import PlanConfig, plan_grasp
+
+    arm, sc, cell, checker = world
+    top = sc.table.top_z_B_m
+    det = Detection((0.0, 0.0), 1000, np.array([0.27, -0.02, top + 0.025]), 0.3, 0.0, (0.05, 0.04, 0.05), False,
+                    0.9, (), np.zeros((0, 2)))  # fmt: skip
+    wall = ShapeAt.at("box", (0.02, 0.14, 0.25), sc.X_WB @ make_X(np.eye(3), np.array([0.18, -0.06, top + 0.125])))
+    obstacles = {"table": cell.table, "wall": wall}
+    q0 = ready_configuration(arm)
+    plan = plan_grasp(arm, det, q0, checker, obstacles, PlanConfig())
+    assert plan.ok and plan.planner == "ompl" and plan.candidates_tried == 1 and 0 < plan.motion_ms <= plan.plan_ms
+    assert checker.first_collision(plan.approach.q_rad, obstacles) is None
+    assert np.allclose(plan.approach.q_rad[0], q0) and np.allclose(plan.approach.q_rad[-1], plan.grasp.q_rad)
+    assert np.all(np.abs(plan.approach.qd_rad_s) <= arm.spec.velocity_limits_rad_s + 1e-9)
+    again = plan_grasp(arm, det, q0, checker, obstacles, PlanConfig())
+    assert np.array_equal(again.approach.q_rad, plan.approach.q_rad)
+    straight_only = plan_grasp(arm, det, q0, checker, obstacles, dataclasses.replace(PlanConfig(), replan=False))
+    assert not straight_only.ok and "approach collides with wall" in straight_only.reason
