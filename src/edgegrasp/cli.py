@@ -705,6 +705,63 @@ def demo(
     sys.stdout.write(f"\nwrote {report} in {time.perf_counter() - t0:.1f} s\n")
 
 
+@app.command()
+def clear(
+    out: Annotated[Path, typer.Option("--out", help="Run directory (calibration, hand-eye, then clear/).")],
+    suite: Annotated[
+        str, typer.Option("--suite", help=f"The scene suite to clear: {', '.join(SUITE_NAMES)} (edgegrasp.suites).")
+    ] = "clutter",
+    seed: Annotated[int, typer.Option(help="Scenario seed (0 .. 2**32 - 1).", min=0, max=2**32 - 1)] = 0,
+    objects: Annotated[int, typer.Option(help="Objects for the suites that take a count (1-5).", min=1, max=5)] = 3,
+    retries: Annotated[int, typer.Option(help="Further attempts at one place after a failed one (>= 0).")] = 1,
+    max_attempts: Annotated[
+        int, typer.Option("--max-attempts", help="Attempts in all (0: two per object, plus two).")
+    ] = 0,
+    bin_xy: Annotated[
+        str | None,
+        typer.Option("--bin", help="The bin's centre 'x,y' m in the right arm's base B (default 0.51,-0.07)."),
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="If --out holds a run of another scenario, move it aside (never deleted).")
+    ] = False,
+) -> None:
+    """Clear a table: perceive, grasp the best object, drop it in the bin, until nothing graspable is left."""
+    from dataclasses import replace as _replace
+
+    from edgegrasp.stages.clear import ClearConfig, drop_configuration
+    from edgegrasp.stages.online import OnlineConfig, claim_run, scenario_for
+
+    try:
+        cfg = ClearConfig(max_attempts=max_attempts, retries=retries)
+    except ValueError as exc:
+        raise InputError(str(exc).replace("max_attempts", "--max-attempts").replace("retries", "--retries")) from None
+    if bin_xy is not None:
+        cfg = _replace(cfg, bin_xy_B_m=tuple(float(v) for v in _floats(bin_xy, 2, "--bin")))  # type: ignore[arg-type]
+    online = OnlineConfig(trials=0, objects_per_trial=objects)
+    sc = scenario_for(seed, online, None, suite)  # an unknown suite: ValueError -> exit 2
+    try:
+        drop_configuration(cfg, sc.table.top_z_B_m)
+    except ValueError as exc:
+        raise InputError(f"--bin: {exc}") from None
+    from edgegrasp.stages.clear import clear_table
+    from edgegrasp.stages.pool import run_graph, shared_pool
+    from edgegrasp.stages.run import RunSettings
+
+    t0 = time.perf_counter()
+    try:
+        with claim_run(out, sc, RunSettings(online=online), force, typer.echo) as run:
+            run_graph(
+                shared_pool(), str(run.root), [], lambda name, ran: typer.echo(f"{name}: {'done' if ran else 'reused'}")
+            )
+            summary = clear_table(run, run.path("clear"), cfg, typer.echo)
+            folder = run.path("clear")
+            run.register("clear", sorted(p for p in folder.rglob("*") if p.is_file()))
+    except OSError as exc:
+        raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
+    typer.echo(f"removed {summary.removed}/{summary.objects} in {summary.attempts} attempts ({summary.stopped}); "
+               f"{folder}/attempts.parquet, summary.json in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+
+
 def _prefect_api():  # type: ignore[no-untyped-def]
     """pipelines.temporary_server.prefect_api, its messages on stderr."""
     from pipelines.temporary_server import prefect_api

@@ -388,6 +388,27 @@ class Cell:
         info = pb.getDynamicsInfo(body, -1, physicsClientId=self.client)
         return X_from_pybullet(info[3], info[4])
 
+    def add_bin(self, centre_B_m: tuple[float, float], size_m: tuple[float, float, float],
+                rgba: tuple[float, ...] = (0.30, 0.32, 0.36, 1.0), wall_m: float = 0.005) -> int:  # fmt: skip
+        """A static open tray standing on the table, centred at (x, y) of B, outer size (lx, ly, height)
+        m along B's axes: a floor and four walls (wall_m thick). Its body id."""
+        lx, ly, h = size_m
+        top = self.scenario.table.top_z_B_m
+        parts = [((0.0, 0.0, wall_m / 2), (lx / 2, ly / 2, wall_m / 2))]  # (centre in the tray, half extents)
+        for sx in (-1, 1):
+            parts.append(((sx * (lx - wall_m) / 2, 0.0, h / 2), (wall_m / 2, ly / 2, h / 2)))
+        for sy in (-1, 1):
+            parts.append(((0.0, sy * (ly - wall_m) / 2, h / 2), (lx / 2, wall_m / 2, h / 2)))
+        c = self.client
+        kw = dict(halfExtents=[list(e) for _, e in parts], collisionFramePositions=[list(p) for p, _ in parts])
+        col = pb.createCollisionShapeArray(shapeTypes=[pb.GEOM_BOX] * len(parts), physicsClientId=c, **kw)
+        vis = pb.createVisualShapeArray(shapeTypes=[pb.GEOM_BOX] * len(parts), rgbaColors=[list(rgba)] * len(parts),
+                                        visualFramePositions=kw["collisionFramePositions"],
+                                        halfExtents=kw["halfExtents"], physicsClientId=c)  # fmt: skip
+        pos, quat = X_to_pybullet(self.X_WB @ make_X(np.eye(3), np.array([centre_B_m[0], centre_B_m[1], top])))
+        self.bin = pb.createMultiBody(0.0, col, vis, pos, quat, physicsClientId=c)
+        return self.bin
+
     def object_poses_W(self) -> dict[str, np.ndarray]:
         """{object name: X_WO (4, 4)} as the simulation holds them now (after settling: the truth)."""
         c = self.client

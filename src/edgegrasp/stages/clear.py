@@ -1,0 +1,368 @@
+"""Clear the table: perceive, pick the best object, grasp it, carry it to the bin, drop it; repeat until
+the table is empty or nothing graspable is left (issue 18's task).
+
+One PyBullet cell holds a suite's scene (edgegrasp.suites: scene 0 of the run's scenario) and a bin: an
+open tray at a fixed place on the table (``ClearConfig.bin_xy_B_m``, beside the objects' region; a
+suite object that would stand where the bin stands is left out of the scene and says so). Every attempt
+renders a new frame, so what earlier attempts moved is seen as it is. Perception runs through the
+run's *estimated* calibration (edgegrasp.stages.trial.perceive); detections inside the bin's footprint
+are the bin and what it holds, and are not targets. The target is the best unflagged detection
+(trial.target_order) that has not failed ``retries + 1`` times at that place (2 cm); its grasp is
+planned with every other object, the table and the bin as obstacles (OMPL around them where the
+straight free motion collides), executed, judged (lift and finger contacts: execution.execute_grasp),
+then carried to the drop pose above the bin (OMPL) and released. An attempt that misses leaves its
+object where it lies; the arm returns to its ready pose (reset: the simulation's shortcut for the
+return motion).
+
+Writes into the clear folder: ``attempts.parquet`` (one row per attempt: ``Attempt``), ``summary.json``
+(``ClearSummary``: removed, left, attempts, why it stopped), ``execution.mcap`` (joint states, TCP and
+every object's pose through the whole task) and each attempt's ``attempt_NNN.png`` (the frame with the
+detections drawn). The held object's own clearance during the carry is not checked (the arm's is).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from edgegrasp import streams
+from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
+from edgegrasp.atomic import atomic_write_text, output_dir
+from edgegrasp.planning.motion import plan_motion
+from edgegrasp.planning.trajectory import quintic
+from edgegrasp.planning.world import ShapeAt
+from edgegrasp.recording import tables
+from edgegrasp.records import from_row, to_row
+from edgegrasp.scenario import Scenario
+from edgegrasp.stages.run import Run, RunSettings
+
+__all__ = ["Attempt", "ClearConfig", "ClearSummary", "clear_scenario", "clear_table", "drop_configuration"]
+
+
+def _f(unit: str) -> float | None:
+    return field(default=None, metadata={"unit": unit})  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class ClearConfig:
+    """The task's settings: attempts in all (0: 2 per object + 2), further attempts at one place after a
+    failed one, the bin (centre in B, outer size), the drop point (TCP, m: inset from the bin's centre
+    towards the arm, height above the table)."""
+
+    max_attempts: int = 0
+    retries: int = 1
+    # beyond the suites' object region (x_B <= 0.44 m), inside the arm's reach with the TCP pointing down
+    bin_xy_B_m: tuple[float, float] = (0.51, -0.07)
+    bin_size_m: tuple[float, float, float] = (0.12, 0.18, 0.06)
+    drop_inset_m: float = 0.0  # the drop point: the bin's centre moved this much towards the arm (x_B)
+    drop_above_table_m: float = 0.14
+    settle_s: float = 0.5  # after a drop, before the next frame
+    carry_speed_fraction: float = 0.25  # of the joint velocity limits, holding the object (by friction)
+
+    def __post_init__(self) -> None:
+        if self.max_attempts < 0:
+            raise ValueError(f"max_attempts must be >= 0, got {self.max_attempts}")
+        if self.retries < 0:
+            raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if not all(math.isfinite(v) for v in (*self.bin_xy_B_m, *self.bin_size_m, self.drop_above_table_m)):
+            raise ValueError("the bin's position and size must be finite numbers")
+        if min(self.bin_size_m) <= 0.02 or max(self.bin_size_m) > 0.5:
+            raise ValueError(f"bin_size_m must be within 0.02 .. 0.5 m, got {self.bin_size_m}")
+        if not 0 <= self.drop_inset_m < self.bin_size_m[0] / 2:
+            raise ValueError(f"drop_inset_m must be within [0, half the bin's length), got {self.drop_inset_m}")
+
+    @property
+    def drop_xy_B_m(self) -> tuple[float, float]:
+        return (self.bin_xy_B_m[0] - self.drop_inset_m, self.bin_xy_B_m[1])
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One attempt's row (attempts.parquet). target: the true object nearest the chosen detection;
+    outcome: removed (in the bin), dropped (lifted, not in the bin), missed (not lifted), refused (no
+    plan: every candidate detection, with the last reason)."""
+
+    attempt: int
+    detections: int = 0
+    target: str = ""
+    candidates_tried: int = 0
+    planner: str = ""
+    outcome: str = ""
+    reason: str = ""
+    pos_err_mm: float | None = _f("mm")
+    lift_m: float | None = _f("m")
+    perceive_ms: float | None = _f("ms")
+    plan_ms: float | None = _f("ms")
+    motion_ms: float | None = _f("ms")
+    execute_s: float | None = _f("s")
+    carry_plan_ms: float | None = _f("ms")
+    arm_contacts: int = 0  # recorded samples with the arm touching an object other than the target
+
+    def to_row(self) -> dict:
+        return to_row(self)
+
+    @staticmethod
+    def from_row(row: dict) -> Attempt:
+        return from_row(Attempt, row)
+
+
+@dataclass(frozen=True)
+class ClearSummary:
+    """The task's outcome (summary.json)."""
+
+    suite: str
+    seed: int
+    objects: int
+    removed: int  # objects in the bin at the end
+    attempts: int
+    attempts_per_removed: float | None
+    stopped: str
+    left: dict[str, str]  # object -> why it is still out of the bin
+    left_out: dict[str, str]  # suite objects not placed (where the bin stands)
+    arm_contacts_with_others: int  # recorded samples (record_hz) with the arm touching a non-target object
+    seconds: float
+
+
+def clear_scenario(sc: Scenario, cfg: ClearConfig) -> tuple[Scenario, dict[str, str]]:
+    """The run's scene (its suite's scene 0, or its own objects) without the objects whose footprint
+    comes within 1 cm of the bin's: (scenario, {left-out object: why})."""
+    from edgegrasp.suites import footprint_xy, suite_scene
+
+    scene = suite_scene(sc, 0, max(1, len(sc.objects))) if sc.suite else sc
+    lo = np.array(cfg.bin_xy_B_m) - np.array(cfg.bin_size_m[:2]) / 2 - 0.01
+    hi = np.array(cfg.bin_xy_B_m) + np.array(cfg.bin_size_m[:2]) / 2 + 0.01
+    keep, out = [], {}
+    for o in scene.objects:
+        fp = footprint_xy(o)
+        if np.any(np.all((fp >= lo) & (fp <= hi), axis=1)) or _inside(np.array(o.xy_B_m), lo, hi):
+            out[o.name] = "stands where the bin stands"
+        else:
+            keep.append(o)
+    return replace(scene, objects=tuple(keep)), out
+
+
+def _inside(p_xy: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    return bool(np.all(p_xy >= lo) and np.all(p_xy <= hi))
+
+
+EMPTY_CLOSE_M = 0.002  # a missed grasp whose fingers closed to within this, touching nothing, held nothing
+DROP_TILTS_DEG = (0.0, 15.0, 30.0, 45.0)  # tried in this order: the most upright reachable drop pose
+
+
+def drop_configuration(cfg: ClearConfig, table_z_B_m: float) -> np.ndarray:
+    """(6,) rad: the right arm's TCP at the drop point above the bin (IK from the ready pose), pointing
+    down or, where the arm cannot reach that, tilted by the smallest of DROP_TILTS_DEG towards one of 8
+    azimuths; ValueError when none is reachable."""
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.planning.grasp import ready_configuration
+
+    arm = ArmModel(default_arm("right"))
+    q_ready = ready_configuration(arm)
+    p = np.array([*cfg.drop_xy_B_m, table_z_B_m + cfg.drop_above_table_m])
+    ik = IkConfig(timeout_ms=20.0, max_attempts=8)
+    why = ""
+    for tilt in DROP_TILTS_DEG:
+        for azimuth in np.arange(8) * math.pi / 4 if tilt else [0.0]:
+            for yaw in (0.0, math.pi / 2):
+                X = grasp_pose(p, yaw, math.radians(tilt), float(azimuth))
+                res = solve_ik(arm, X, q_ready, ik, np.random.default_rng(0))
+                if res.success:
+                    return res.q_rad  # type: ignore[no-any-return]
+                why = res.reason
+    raise ValueError(f"the bin's drop point ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in B is outside the arm's reach, "
+                     f"even tilted {DROP_TILTS_DEG[-1]:.0f} deg ({why})")  # fmt: skip
+
+
+def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print) -> ClearSummary:  # type: ignore[no-untyped-def]
+    """Clear the run's scene (module doc) into folder ``out``; the run must hold a calibrated run's
+    stages (capture, calibrate, table, handeye, workspace). ValueError for a bin the arm cannot reach."""
+    from edgegrasp.execution import execute_grasp
+    from edgegrasp.perception.pose import Detection
+    from edgegrasp.planning.grasp import plan_grasp
+    from edgegrasp.planning.world import scene_obstacles
+    from edgegrasp.recording.mcap_io import Recorder
+    from edgegrasp.sim.arm import PyBulletArm
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.sim.collision import arm_collision_world
+    from edgegrasp.stages.trial import TrialInputs, _observer, nearest, perceive, target_order, write_overlay
+
+    t_task = time.perf_counter()
+    settings: RunSettings = run.settings()
+    inp = TrialInputs.load(run)
+    sc, left_out = clear_scenario(run.scenario(), cfg)
+    top = sc.table.top_z_B_m
+    q_drop = drop_configuration(cfg, top)
+    n_objects = len(sc.objects)
+    budget = cfg.max_attempts or 2 * n_objects + 2
+    bin_lo = np.array(cfg.bin_xy_B_m) - np.array(cfg.bin_size_m[:2]) / 2
+    bin_hi = np.array(cfg.bin_xy_B_m) + np.array(cfg.bin_size_m[:2]) / 2
+    rows: list[Attempt] = []
+    failed_at: list[np.ndarray] = []  # where attempts failed (p_BO of their detections)
+    stopped = f"attempt budget ({budget}) used"
+    with output_dir(Path(out)) as tmp, Cell(sc) as cell, Recorder(tmp / "execution.mcap") as rec:
+        cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
+        every = max(1, round(240 / settings.online.record_hz))
+        holder: list[PyBulletArm] = []
+        record = _observer(rec, cell, lambda: holder[0])
+        watch: list[int] = []  # the bodies the arm must not touch now (every object but the target)
+        touched = [0]  # recorded samples with a contact between the arm and one of them
+
+        def observe(t_s: float) -> None:
+            record(t_s)
+            if _arm_contacts(cell, watch):
+                touched[0] += 1
+
+        robot = PyBulletArm(cell, "right", observe, every, inp.q_ready_rad)
+        holder.append(robot)
+        robot.connect()
+        robot.enable()
+        robot.reset()
+        robot.wait(settings.execute.settle_s)
+        collision = arm_collision_world(cell, "right", settings.plan.collision_margin_m)
+        X_BW = np.linalg.inv(sc.X_WB)
+        X_W_bin = sc.X_WB @ _translation(cfg.bin_xy_B_m[0], cfg.bin_xy_B_m[1], top + cfg.bin_size_m[2] / 2)
+        bin_shape = ShapeAt.at("box", cfg.bin_size_m, X_W_bin)  # its outer box: the planner keeps out of it
+
+        def on_table() -> dict[str, np.ndarray]:
+            """Objects still on the table (not in the bin, not fallen off): {name: p_BO}."""
+            poses = cell.object_poses_W()
+            p_B = {n: (X_BW @ X)[:3, 3] for n, X in poses.items()}
+            return {n: p for n, p in p_B.items() if p[2] > top - 0.02 and not _inside(p[:2], bin_lo, bin_hi)}
+
+        def done(row: Attempt, outcome: str, reason: str) -> None:
+            rows.append(replace(row, outcome=outcome, reason=reason, arm_contacts=touched[0] - touched_before))
+
+        for k in range(budget):
+            watch.clear()
+            touched_before = touched[0]
+            remaining = on_table()
+            if not remaining:
+                stopped = "the table is empty"
+                break
+            X_WO = cell.object_poses_W()
+            truth = {n: ((X_BW @ X)[:3, 3], 0.0) for n, X in X_WO.items()}
+            frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 10_000 + k))
+            dets, perceive_ms = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
+            write_overlay_as(tmp, f"attempt_{k:03d}.png", frame.rgb, dets, write_overlay)
+            row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
+            targets = [i for i in target_order(dets) if not _in_bin(dets[i], bin_lo, bin_hi)
+                       and _failures_near(dets[i].p_BO_m, failed_at) <= cfg.retries]  # fmt: skip
+            if not targets:
+                stopped = "nothing graspable is left" if dets else "nothing is detected"
+                break
+            placed, table = scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)
+            placed = {n: b for n, b in placed.items() if n in remaining}  # the bin's box holds the others
+            t0 = time.perf_counter()
+            plan, det, name = None, None, ""
+            tried = 0
+            for i in targets:
+                det = dets[i]
+                name = nearest(truth, det.p_BO_m)
+                obstacles = {"table": table, "bin": bin_shape} | {n: b for n, b in placed.items() if n != name}
+                plan = plan_grasp(inp.arm, det, robot.joint_state().q_rad, collision, obstacles, settings.plan,
+                                  inp.workspace, inp.cooperative)  # fmt: skip
+                tried += plan.candidates_tried
+                if plan.ok:
+                    break
+                failed_at.append(np.asarray(det.p_BO_m, float))  # refused here: counted like a miss
+            assert plan is not None and isinstance(det, Detection)
+            row = replace(row, target=name, candidates_tried=tried, plan_ms=(time.perf_counter() - t0) * 1e3,
+                          pos_err_mm=1000 * float(np.linalg.norm(det.p_BO_m - truth[name][0])),
+                          planner=plan.planner, motion_ms=plan.motion_ms)  # fmt: skip
+            if not plan.ok:
+                done(row, "refused", plan.reason)
+                continue
+            watch[:] = [b for n, b in cell.objects.items() if n != name]
+            res = execute_grasp(robot, plan, settings.execute, lambda n=name: cell.object_z_W_m(n),  # type: ignore[misc]
+                                cell.objects[name])  # fmt: skip
+            row = replace(row, lift_m=res.lift_m, execute_s=res.execute_s)
+            if not res.success:
+                empty = res.opening_m < EMPTY_CLOSE_M and not any(res.contacts)
+                # the fingers closed on nothing: nothing is there to retry (a phantom, or it moved away)
+                failed_at.extend([np.asarray(det.p_BO_m, float)] * (cfg.retries + 1 if empty else 1))
+                why = res.reason + ("; closed on nothing: not retried there" if empty else "")
+                done(row, "missed", why)
+                robot.open_gripper()
+                robot.reset()
+                robot.wait(cfg.settle_s)
+                continue
+            spec = inp.arm.spec
+            carry = plan_motion(robot.joint_state().q_rad, q_drop, spec.lower_rad, spec.upper_rad, collision,
+                                obstacles, settings.plan.motion)  # fmt: skip
+            row = replace(row, carry_plan_ms=carry.planning_ms)
+            if not carry.ok:
+                failed_at.append(np.asarray(det.p_BO_m, float))
+                done(row, "dropped", f"no path to the bin: {carry.reason}")
+                robot.open_gripper()
+                robot.reset()
+                robot.wait(cfg.settle_s)
+                continue
+            v = inp.arm.spec.velocity_limits_rad_s
+            v_carry = cfg.carry_speed_fraction * v
+            traj, _ = quintic(list(carry.waypoints_rad), v_carry, settings.plan.accel_per_velocity_s * v_carry)
+            robot.move_joints(traj)
+            watch.clear()  # the release may drop the object onto another: that is not the arm's contact
+            robot.open_gripper()
+            robot.wait(cfg.settle_s)
+            p = (X_BW @ cell.object_poses_W()[name])[:3, 3]
+            if _inside(p[:2], bin_lo, bin_hi) and p[2] > top - 0.02:  # in the bin (on what it holds, maybe)
+                done(row, "removed", "in the bin")
+            else:
+                failed_at.append(np.asarray(det.p_BO_m, float))
+                where = f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in B"
+                done(row, "dropped", f"released, came to rest at {where}, not in the bin")
+            robot.reset()
+            robot.wait(cfg.settle_s)
+        else:
+            if not on_table():
+                stopped = "the table is empty"
+        last = {r.target: f"last attempt {r.attempt}: {r.outcome}, {r.reason}" for r in rows if r.target}
+        left = {n: last.get(n, "never a target (not detected, or within 1 cm of the bin)") for n in on_table()}
+        # what the bin holds at the end (an object that rolled out again is not counted)
+        poses_B = {n: (X_BW @ X)[:3, 3] for n, X in cell.object_poses_W().items()}
+        removed = int(sum(_inside(p[:2], bin_lo, bin_hi) and p[2] > top - 0.02 for p in poses_B.values()))
+        summary = ClearSummary(
+            suite=sc.suite or "", seed=sc.seed, objects=n_objects, removed=removed, attempts=len(rows),
+            attempts_per_removed=(len(rows) / removed) if removed else None, stopped=stopped, left=left,
+            left_out=left_out, arm_contacts_with_others=touched[0],
+            seconds=time.perf_counter() - t_task,
+        )  # fmt: skip
+        tables.write(tmp / "attempts.parquet", tables.records_table(Attempt, [r.to_row() for r in rows]))
+        atomic_write_text(tmp / "summary.json", json.dumps(asdict(summary), indent=2) + "\n")
+    echo(f"clear: {removed}/{n_objects} objects in the bin in {len(rows)} attempts ({stopped})")
+    return summary
+
+
+def _translation(x: float, y: float, z: float) -> np.ndarray:
+    X = np.eye(4)
+    X[:3, 3] = (x, y, z)
+    return X
+
+
+def _in_bin(det, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.01) -> bool:  # type: ignore[no-untyped-def]
+    """Whether a detection lies over the bin's footprint (grown by margin_m): the bin, or what it holds."""
+    return _inside(np.asarray(det.p_BO_m[:2], float), lo - margin_m, hi + margin_m)
+
+
+def _failures_near(p_B: np.ndarray, failed_at: list[np.ndarray], radius_m: float = 0.02) -> int:
+    """How many failed attempts were at (within radius_m in x, y of) this place."""
+    return sum(float(np.hypot(*(np.asarray(p_B)[:2] - f[:2]))) < radius_m for f in failed_at)
+
+
+def _arm_contacts(cell, bodies: list[int]) -> int:  # type: ignore[no-untyped-def]
+    """PyBullet contact points between the robot and these bodies, now (after a motion)."""
+    import pybullet as pb
+
+    return sum(len(pb.getContactPoints(cell.robot, b, physicsClientId=cell.client)) for b in bodies)
+
+
+def write_overlay_as(folder: Path, name: str, rgb: np.ndarray, dets, write_overlay) -> None:  # type: ignore[no-untyped-def]
+    """The frame with its detections drawn, as folder/name (trial.write_overlay writes perception.png)."""
+    write_overlay(folder, rgb, dets)
+    (folder / "perception.png").replace(folder / name)

@@ -1,0 +1,77 @@
+"""Clearing the table (edgegrasp.stages.clear) in PyBullet on a calibrated run: objects end in the bin,
+one row per attempt with units, the same attempts on the same inputs, bad input refused before anything
+is written."""
+
+import json
+
+import pyarrow.parquet as pq
+import pytest
+
+from edgegrasp.recording.tables import units_of
+from edgegrasp.stages.clear import Attempt, ClearConfig, clear_table, drop_configuration
+
+TIMES = ("perceive_ms", "plan_ms", "motion_ms", "execute_s", "carry_plan_ms")
+
+
+@pytest.fixture(scope="module")
+def cleared(online_run, tmp_path_factory):
+    run = online_run["run"]
+    folder = tmp_path_factory.mktemp("clear")
+    first = clear_table(run, folder / "a", ClearConfig(), echo=lambda s: None)
+    again = clear_table(run, folder / "b", ClearConfig(), echo=lambda s: None)
+    return run, folder, first, again
+
+
+def test_objects_end_in_the_bin_and_every_attempt_is_a_row(cleared):
+    run, folder, summary, _ = cleared
+    assert summary.objects == len(run.scenario().objects) == 3
+    assert summary.removed >= 2 and summary.attempts >= summary.removed  # 3 of 3 here on 2026-12-17
+    t = pq.read_table(folder / "a" / "attempts.parquet")
+    assert t.num_rows == summary.attempts
+    assert units_of(t)["pos_err_mm"] == "mm" and units_of(t)["execute_s"] == "s"
+    rows = [Attempt.from_row(r) for r in t.to_pylist()]
+    assert [r.attempt for r in rows] == list(range(len(rows)))
+    assert all(r.outcome in ("removed", "dropped", "missed", "refused") and r.reason for r in rows)
+    assert sum(r.outcome == "removed" for r in rows) >= summary.removed
+    saved = json.loads((folder / "a" / "summary.json").read_text())
+    assert saved["removed"] == summary.removed and saved["stopped"] == summary.stopped
+    assert summary.removed + len(summary.left) <= summary.objects  # each object in the bin, left, or fallen off
+    assert all(reason for reason in summary.left.values())
+    assert (folder / "a" / "execution.mcap").is_file() and (folder / "a" / "attempt_000.png").is_file()
+    assert summary.arm_contacts_with_others == sum(r.arm_contacts for r in rows)
+
+
+def test_the_same_inputs_give_the_same_attempts(cleared):
+    _, folder, first, again = cleared
+
+    def untimed(name):
+        return [
+            {k: v for k, v in r.items() if k not in TIMES}
+            for r in pq.read_table(folder / name / "attempts.parquet").to_pylist()
+        ]
+
+    assert untimed("a") == untimed("b")
+    assert (first.removed, first.attempts, first.left) == (again.removed, again.attempts, again.left)
+
+
+def test_a_bin_out_of_reach_and_bad_counts_are_refused():
+    with pytest.raises(ValueError, match="outside the arm's reach"):
+        drop_configuration(ClearConfig(bin_xy_B_m=(0.60, 0.25)), -0.33)
+    with pytest.raises(ValueError, match="retries must be >= 0"):
+        ClearConfig(retries=-1)
+
+
+def test_cli_refuses_bad_input_with_one_line_and_writes_nothing(tmp_path, capsys):
+    from edgegrasp.cli import main
+
+    out = tmp_path / "run"
+    for args, needle in (
+        (["--suite", "kitchen"], "unknown suite 'kitchen'"),
+        (["--retries", "-2"], "--retries must be >= 0"),
+        (["--bin", "0.60,0.25"], "--bin: the bin's drop point"),
+        (["--bin", "0.5"], "--bin: expected 2 numbers"),
+    ):
+        assert main(["clear", "--out", str(out), *args]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err, err
+        assert not out.exists()
