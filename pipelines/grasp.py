@@ -58,18 +58,30 @@ def grasp_flow(
         return _stages(run, trials)
 
 
-def _stages(run: Run, trials: int) -> dict:
-    """The stages as tasks submitted together, each waiting for what it reads (edgegrasp.stages.pool):
-    the hand-eye capture and the workspace run beside the camera's chain, the trials side by side."""
-    log = get_run_logger()
-    root = str(run.root)
+def submit_stages(root: str) -> dict[str, PrefectFuture[bool]]:
+    """The online stages as tasks submitted together, each waiting for what it reads
+    (edgegrasp.stages.pool): the hand-eye capture and the workspace run beside the camera's chain."""
     stages: dict[str, PrefectFuture[bool]] = {}
     for name in DEPENDS:  # in dependency order
         stages[name] = stage_task.submit(root, name, wait_for=[stages[d] for d in waits_for(name)])  # type: ignore[call-overload]
-    after = [stages[d] for d in TRIAL_DEPENDS]
-    trial_runs = [trial_task.submit(root, k, wait_for=after) for k in range(trials)]  # type: ignore[call-overload]
+    return stages
+
+
+def log_stages(stages: dict[str, PrefectFuture[bool]]) -> None:
+    """Wait for every stage (raising the first failure) and log whether it ran."""
+    log = get_run_logger()
     for name, future in stages.items():
         log.info("%s: %s", name, "done" if future.result() else "reused from the run directory")
+
+
+def _stages(run: Run, trials: int) -> dict:
+    """The stages (submit_stages), then the trials side by side."""
+    log = get_run_logger()
+    root = str(run.root)
+    stages = submit_stages(root)
+    after = [stages[d] for d in TRIAL_DEPENDS]
+    trial_runs = [trial_task.submit(root, k, wait_for=after) for k in range(trials)]  # type: ignore[call-overload]
+    log_stages(stages)
     rows = [f.result() for f in trial_runs]
     run = Run.open(root)
     online.drop_extra_trials(run, trials)

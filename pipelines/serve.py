@@ -3,8 +3,9 @@
     PREFECT_API_URL=http://127.0.0.1:4200/api python pipelines/serve.py
 
 Deployments: ``grasp/default`` (the online pipeline: calibrate once, then trials of perceive, plan,
-execute), ``replay/default`` and ``batch/default`` (reprocess recordings), and ``workspace/default``
-(the offline workspace analysis). Parameters can be overridden per
+execute), ``clear/default`` (calibrate, then clear a scene suite's table into the bin),
+``replay/default`` and ``batch/default`` (reprocess recordings), and ``workspace/default`` (the offline
+workspace analysis). Parameters can be overridden per
 run, e.g. ``prefect deployment run grasp/default -p trials=5 --watch`` or
 ``prefect deployment run workspace/default --param samples=12000000 --param arm=dual``.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 from prefect import serve
 from prefect.deployments.runner import RunnerDeployment
 
+from pipelines.clear import clear_flow
 from pipelines.grasp import grasp_flow
 from pipelines.replay import batch_flow, replay_flow
 from pipelines.workspace import workspace_flow
@@ -25,6 +27,11 @@ def deployments() -> list[RunnerDeployment]:
             name="default",
             description="Online grasping: capture, calibrate, hand-eye, then trials of perceive, plan, execute.",
             parameters={"seed": 0, "trials": 3, "out": "recordings/grasp"},
+        ),
+        clear_flow.to_deployment(
+            name="default",
+            description="Clear the table: calibrate, then grasp every object of a scene suite into the bin.",
+            parameters={"suite": "clutter", "seed": 0, "out": "recordings/clear"},
         ),
         replay_flow.to_deployment(
             name="default",

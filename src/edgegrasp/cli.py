@@ -724,6 +724,7 @@ def clear(
     force: Annotated[
         bool, typer.Option("--force", help="If --out holds a run of another scenario, move it aside (never deleted).")
     ] = False,
+    prefect: Annotated[bool, typer.Option("--prefect", help="Run as the Prefect flow `clear` (embedded).")] = False,
 ) -> None:
     """Clear a table: perceive, grasp the best object, drop it in the bin, until nothing graspable is left."""
     from dataclasses import replace as _replace
@@ -743,23 +744,36 @@ def clear(
         drop_configuration(cfg, sc.table.top_z_B_m)
     except ValueError as exc:
         raise InputError(f"--bin: {exc}") from None
-    from edgegrasp.stages.clear import clear_table
+    from edgegrasp.stages.clear import clear_run, summary_markdown
     from edgegrasp.stages.pool import run_graph, shared_pool
     from edgegrasp.stages.run import RunSettings
 
+    def said(name: str, ran: bool) -> None:
+        typer.echo(f"{name}: {'done' if ran else 'reused'}")
+
     t0 = time.perf_counter()
     try:
-        with claim_run(out, sc, RunSettings(online=online), force, typer.echo) as run:
-            run_graph(
-                shared_pool(), str(run.root), [], lambda name, ran: typer.echo(f"{name}: {'done' if ran else 'reused'}")
-            )
-            summary = clear_table(run, run.path("clear"), cfg, typer.echo)
-            folder = run.path("clear")
-            run.register("clear", sorted(p for p in folder.rglob("*") if p.is_file()))
+        if prefect:
+            from edgegrasp.stages.clear import ClearSummary
+            from edgegrasp.stages.run import Run
+
+            with _prefect_api() as api:
+                from pipelines.clear import clear_flow
+
+                with api.ready():
+                    d = clear_flow(suite=suite, seed=seed, out=str(out), objects=objects, retries=retries,
+                                   max_attempts=max_attempts, bin_xy_B_m=cfg.bin_xy_B_m, force=force)  # fmt: skip
+            run, summary = Run.open(out), ClearSummary(**d)
+        else:
+            with claim_run(out, sc, RunSettings(online=online), force, typer.echo) as run:
+                run_graph(shared_pool(), str(run.root), [], said)
+                summary = clear_run(run, cfg, typer.echo)
     except OSError as exc:
         raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
-    typer.echo(f"removed {summary.removed}/{summary.objects} in {summary.attempts} attempts ({summary.stopped}); "
-               f"{folder}/attempts.parquet, summary.json in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+    typer.echo("")
+    typer.echo(summary_markdown(run, summary))
+    typer.echo(f"recording: {run.path('clear')} (attempts.parquet, summary.json, execution.mcap) in "
+               f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
 
 
 def _prefect_api():  # type: ignore[no-untyped-def]

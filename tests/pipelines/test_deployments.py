@@ -66,7 +66,7 @@ def prefect_server(tmp_path_factory):
 
 @pytest.mark.service  # a prefect server and every deployment: `make test-services`
 def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
-    """The four deployments served by pipelines/serve.py (workspace, grasp, replay, batch), run with
+    """The deployments served by pipelines/serve.py (workspace, grasp, clear, replay, batch), run with
     `prefect deployment run ... --watch`. The grasp run reuses the online fixture's run directory: its
     calibrated stages and two trials are skipped, the third trial is computed (perceive, plan,
     execute) under the deployment."""
@@ -81,7 +81,7 @@ def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
         deadline = time.time() + 120
         while True:  # wait until the deployment is registered
             ls = subprocess.run([PREFECT, "deployment", "ls"], env=env, capture_output=True, text=True)
-            if all(f"{d}/default" in ls.stdout for d in ("workspace", "replay", "batch")) or time.time() > deadline:
+            if all(f"{d}/default" in ls.stdout for d in ("workspace", "clear", "batch")) or time.time() > deadline:
                 break
             time.sleep(1)
         run = subprocess.run(
@@ -102,6 +102,16 @@ def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         rows = pq.read_table(grasp_out / "summary.parquet").to_pylist()
         assert len(rows) == 3 and (grasp_out / "trials" / "trial_002" / "execution.mcap").is_file()
+        clear_out = tmp_path / "clear"  # a scene suite's scenario: calibrated afresh under the deployment
+        run = subprocess.run(
+            [PREFECT, "deployment", "run", "clear/default", "--param", "suite=easy", "--param", "objects=2",
+             "--param", f"out={clear_out}", "--watch"],
+            env=env, capture_output=True, text=True, timeout=400,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+        cleared = json.loads((clear_out / "clear" / "summary.json").read_text())
+        attempts = pq.read_table(clear_out / "clear" / "attempts.parquet").num_rows
+        assert cleared["objects"] == 2 and cleared["attempts"] == attempts >= 1 and cleared["removed"] >= 1
         replay_out = tmp_path / "replayed"
         run = subprocess.run(
             [PREFECT, "deployment", "run", "replay/default", "--param", f"out={replay_out}",

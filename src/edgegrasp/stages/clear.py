@@ -1,18 +1,19 @@
-"""Clear the table: perceive, pick the best object, grasp it, carry it to the bin, drop it; repeat until
-the table is empty or nothing graspable is left (issue 18's task).
+"""Clear the table: perceive, pick the best object, grasp it, carry it to the bin, drop it; repeat until the
+table is empty or nothing graspable is left (issue 18's task).
 
 One PyBullet cell holds a suite's scene (edgegrasp.suites: scene 0 of the run's scenario) and a bin: an
-open tray at a fixed place on the table (``ClearConfig.bin_xy_B_m``, beside the objects' region; a
-suite object that would stand where the bin stands is left out of the scene and says so). Every attempt
-renders a new frame, so what earlier attempts moved is seen as it is. Perception runs through the
-run's *estimated* calibration (edgegrasp.stages.trial.perceive); detections inside the bin's footprint
-are the bin and what it holds, and are not targets. The target is the best unflagged detection
-(trial.target_order) that has not failed ``retries + 1`` times at that place (2 cm); its grasp is
-planned with every other object, the table and the bin as obstacles (OMPL around them where the
-straight free motion collides), executed, judged (lift and finger contacts: execution.execute_grasp),
-then carried to the drop pose above the bin (OMPL) and released. An attempt that misses leaves its
-object where it lies; the arm returns to its ready pose (reset: the simulation's shortcut for the
-return motion).
+open tray at a fixed place on the table (``ClearConfig.bin_xy_B_m``, beside the objects' region; a suite
+object that would stand where the bin stands is left out of the scene and says so). Every attempt renders
+a new frame, so what earlier attempts moved is seen as it is. Perception runs through the run's
+*estimated* calibration (edgegrasp.stages.trial.perceive); detections inside the bin's footprint are the
+bin and what it holds, and detections off the table's top (its rectangle, which the cell knows as the
+planner does: the 2D route's blobs on the floor beyond its edge) are not targets either. The target is
+the best unflagged detection (trial.target_order) that has not failed ``retries + 1`` times at that place
+(2 cm); its grasp is planned with every other object, the table and the bin as obstacles (OMPL around
+them where the straight free motion collides), executed, judged (lift and finger contacts:
+execution.execute_grasp), then carried to the drop pose above the bin (OMPL) and released. An attempt
+that misses leaves its object where it lies; the arm returns to its ready pose (reset: the simulation's
+shortcut for the return motion).
 
 Writes into the clear folder: ``attempts.parquet`` (one row per attempt: ``Attempt``), ``summary.json``
 (``ClearSummary``: removed, left, attempts, why it stopped), ``execution.mcap`` (joint states, TCP and
@@ -200,6 +201,9 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print) -> Clea
     q_drop = drop_configuration(cfg, top)
     n_objects = len(sc.objects)
     budget = cfg.max_attempts or 2 * n_objects + 2
+    # what stands off the table's top (the cell knows its table, as the planner does) is no target
+    table_lo = np.array(sc.table.centre_xy_B_m) - np.array(sc.table.size_xy_m) / 2
+    table_hi = np.array(sc.table.centre_xy_B_m) + np.array(sc.table.size_xy_m) / 2
     bin_lo = np.array(cfg.bin_xy_B_m) - np.array(cfg.bin_size_m[:2]) / 2
     bin_hi = np.array(cfg.bin_xy_B_m) + np.array(cfg.bin_size_m[:2]) / 2
     rows: list[Attempt] = []
@@ -252,6 +256,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print) -> Clea
             write_overlay_as(tmp, f"attempt_{k:03d}.png", frame.rgb, dets, write_overlay)
             row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
             targets = [i for i in target_order(dets) if not _in_bin(dets[i], bin_lo, bin_hi)
+                       and _inside(dets[i].p_BO_m[:2], table_lo, table_hi)
                        and _failures_near(dets[i].p_BO_m, failed_at) <= cfg.retries]  # fmt: skip
             if not targets:
                 stopped = "nothing graspable is left" if dets else "nothing is detected"
@@ -366,3 +371,32 @@ def write_overlay_as(folder: Path, name: str, rgb: np.ndarray, dets, write_overl
     """The frame with its detections drawn, as folder/name (trial.write_overlay writes perception.png)."""
     write_overlay(folder, rgb, dets)
     (folder / "perception.png").replace(folder / name)
+
+
+def clear_run(run: Run, cfg: ClearConfig, echo=print) -> ClearSummary:  # type: ignore[no-untyped-def]
+    """clear_table into the run's clear/ folder, registered as the run's stage "clear"."""
+    folder = run.path("clear")
+    summary = clear_table(run, folder, cfg, echo)
+    run.register("clear", sorted(p for p in folder.rglob("*") if p.is_file()))
+    return summary
+
+
+def summary_markdown(run: Run, summary: ClearSummary) -> str:
+    """The task's outcome and its attempts, for a Prefect artifact and the terminal."""
+    import pyarrow.parquet as pq
+
+    rows = [Attempt.from_row(r) for r in pq.read_table(run.path("clear/attempts.parquet")).to_pylist()]
+    per = "-" if summary.attempts_per_removed is None else f"{summary.attempts_per_removed:.2f}"
+    lines = [f"# edgegrasp clear `{run.root}`", "",
+             f"**{summary.removed}/{summary.objects}** objects in the bin in {summary.attempts} attempts "
+             f"({per} per object removed); stopped: {summary.stopped}; arm touching other objects in "
+             f"{summary.arm_contacts_with_others} recorded samples", "",
+             "| attempt | target | planner | outcome | reason | pos err (mm) | plan (ms) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for r in rows:
+        err = "-" if r.pos_err_mm is None else f"{r.pos_err_mm:.1f}"
+        plan = "-" if r.plan_ms is None else f"{r.plan_ms:.1f}"
+        lines.append(f"| {r.attempt} | {r.target} | {r.planner} | {r.outcome} | {r.reason[:80]} | {err} | {plan} |")
+    for name, why in {**summary.left, **summary.left_out}.items():
+        lines.append(f"\n- {name}: {why}")
+    return "\n".join(lines) + "\n"
