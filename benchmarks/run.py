@@ -1129,6 +1129,115 @@ def bench_batch(quick: bool) -> dict[str, object]:
     return out
 
 
+CLEAR_SUITES = ("easy", "clutter", "shapes", "edge", "large")
+
+
+def bench_clear(quick: bool) -> dict[str, object]:
+    """Clearing the table (edgegrasp.stages.clear) on seeded scenes of each suite, and the same scenes by
+    an oracle that plans from the true poses and shapes (no perception, no calibration error), in the
+    same run: objects in the bin (pipeline, oracle, their ratio), attempts per object removed, how many
+    attempts went to objects outside the arm's workspace or wider than the stroke (each must be a
+    refusal), samples with the arm touching a non-target object, perception + planning milliseconds per
+    attempt (median) and OMPL's share and planning time (median, p95). Scenes per suite: 10
+    (EDGEGRASP_CLEAR_SCENES overrides; quick: 1); one calibrated run per suite (seed 0). Writes
+    benchmarks/results/clear/ (attempts.parquet: every attempt of both, report.json)."""
+    import shutil
+    import tempfile
+
+    import pyarrow.parquet as pq
+
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.atomic import atomic_write_text
+    from edgegrasp.recording import tables
+    from edgegrasp.stages.clear import ClearConfig, clear_table
+    from edgegrasp.stages.online import OnlineConfig, claim_run, scenario_for
+    from edgegrasp.stages.pool import StagePool, run_graph
+    from edgegrasp.stages.run import RunSettings
+    from edgegrasp.stages.trial import TrialInputs
+
+    n = 1 if quick else int(os.environ.get("EDGEGRASP_CLEAR_SCENES", "10"))
+    cfg = ClearConfig()
+    stroke = default_arm("right").gripper.stroke_m
+    rows: list[dict] = []
+    report: dict[str, object] = {"scenes_per_suite": n}
+    tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
+    try:
+        for suite in CLEAR_SUITES:
+            online = OnlineConfig(trials=0)
+            sc = scenario_for(0, online, None, suite)
+            with (
+                claim_run(tmp / suite, sc, RunSettings(online=online), echo=lambda s: None) as run,
+                StagePool() as pool,
+            ):
+                run_graph(pool, str(run.root), [])
+            inp = TrialInputs.load(run)
+            margin = run.settings().plan.stroke_margin_m
+            per: dict[str, dict[str, float]] = {}
+            for who in ("pipeline", "oracle"):
+                objects = removed = attempts = contacts = wrong = 0
+                for scene in range(n):
+                    out = tmp / f"{suite}_{who}_{scene}"
+                    summary = clear_table(run, out, cfg, echo=lambda s: None, scene=scene, oracle=who == "oracle")
+                    objects, removed, attempts = (
+                        objects + summary.objects,
+                        removed + summary.removed,
+                        attempts + summary.attempts,
+                    )
+                    contacts += summary.arm_contacts_with_others
+                    scene_sc = _clear_scene(run, cfg, scene)
+                    for r in pq.read_table(out / "attempts.parquet").to_pylist():
+                        o = next((x for x in scene_sc.objects if x.name == r["target"]), None)
+                        too_wide = o is not None and min(o.size_m[:2]) > stroke - margin
+                        outside = o is not None and not bool(
+                            inp.workspace.in_workspace(np.array([*o.xy_B_m, sc.table.top_z_B_m + o.size_m[2] / 2]))[0]
+                        )
+                        executed = r["outcome"] in ("removed", "dropped", "missed")
+                        wrong += int(executed and (too_wide or outside))
+                        rows.append(
+                            {"suite": suite, "who": who, "scene": scene, **r, "too_wide": too_wide, "outside": outside}
+                        )
+                    shutil.rmtree(out, ignore_errors=True)
+                mine = [r for r in rows if r["suite"] == suite and r["who"] == who]
+                ompl = [r["motion_ms"] for r in mine if r["planner"] == "ompl" and r["motion_ms"] is not None]
+                work = [
+                    (r["perceive_ms"] or 0.0) + (r["plan_ms"] or 0.0) - (r["motion_ms"] or 0.0)
+                    for r in mine
+                    if r["plan_ms"] is not None
+                ]
+                per[who] = {
+                    "objects": objects, "removed": removed,
+                    "removed_fraction": removed / objects if objects else math.nan,
+                    "attempts": attempts, "attempts_per_removed": attempts / removed if removed else math.nan,
+                    "attempts_on_unreachable_or_too_wide": wrong, "arm_contact_samples": contacts,
+                    "perceive_plan_ms_median": float(np.median(work)) if work else math.nan,
+                    "ompl_fraction": len(ompl) / len(mine) if mine else math.nan,
+                    "ompl_ms_median": float(np.median(ompl)) if ompl else math.nan,
+                    "ompl_ms_p95": float(np.percentile(ompl, 95)) if ompl else math.nan,
+                }  # fmt: skip
+            p, o = per["pipeline"], per["oracle"]
+            per["pipeline_over_oracle"] = {"removed": p["removed"] / o["removed"] if o["removed"] else math.nan}
+            report[suite] = per
+            ratio = per["pipeline_over_oracle"]["removed"]
+            print(f"  {suite}: pipeline {p['removed']}/{p['objects']} in {p['attempts']} attempts, oracle "
+                  f"{o['removed']}/{o['objects']} in {o['attempts']}; ratio {ratio:.3f}; "
+                  f"wrong attempts {p['attempts_on_unreachable_or_too_wide']}, contacts {p['arm_contact_samples']}; "
+                  f"perceive+plan {p['perceive_plan_ms_median']:.0f} ms, OMPL {p['ompl_fraction']:.2f} "
+                  f"(p95 {p['ompl_ms_p95']:.0f} ms)")  # fmt: skip
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    out_dir = _OUT["dir"] / "clear"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tables.write(out_dir / "attempts.parquet", tables.table({k: [r[k] for r in rows] for k in rows[0]}, {}))
+    atomic_write_text(out_dir / "report.json", json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def _clear_scene(run, cfg, scene):  # type: ignore[no-untyped-def]
+    from edgegrasp.stages.clear import clear_scenario
+
+    return clear_scenario(run.scenario(), cfg, scene)[0]
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "ik_tracik": bench_ik_tracik,
     "fk_vectorised": bench_fk_vectorised,
@@ -1144,6 +1253,7 @@ BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
     "replay": bench_replay,
     "batch": bench_batch,
     "prefect_overhead": bench_prefect_overhead,
+    "clear": bench_clear,
 }
 
 

@@ -75,3 +75,24 @@ def test_cli_refuses_bad_input_with_one_line_and_writes_nothing(tmp_path, capsys
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and needle in err, err
         assert not out.exists()
+
+
+def test_the_oracle_reports_each_named_object_where_it_is():
+    import math
+
+    import numpy as np
+
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import object_pose_W
+    from edgegrasp.stages.clear import oracle_detections
+
+    sc = default_scenario(0, 3)
+    X_WO = {o.name: object_pose_W(sc, o) for o in sc.objects}
+    names = {o.name for o in sc.objects[:2]}
+    dets = oracle_detections(sc, X_WO, names)
+    assert len(dets) == 2
+    for d, o in zip(dets, sc.objects[:2], strict=True):
+        p_B = (np.linalg.inv(sc.X_WB) @ X_WO[o.name])[:3, 3]
+        assert np.allclose(d.p_BO_m, p_B) and d.flags == () and d.round == (o.kind == "cylinder")
+        assert d.size_m[0] >= d.size_m[1] and sorted(d.size_m[:2]) == sorted(o.size_m[:2])
+        assert abs(d.yaw_rad) <= math.pi / 2

@@ -129,22 +129,22 @@ class ClearSummary:
     seconds: float
 
 
-def clear_scenario(sc: Scenario, cfg: ClearConfig) -> tuple[Scenario, dict[str, str]]:
-    """The run's scene (its suite's scene 0, or its own objects) without the objects whose footprint
-    comes within 1 cm of the bin's: (scenario, {left-out object: why})."""
+def clear_scenario(sc: Scenario, cfg: ClearConfig, scene: int = 0) -> tuple[Scenario, dict[str, str]]:
+    """The run's scene (its suite's scene ``scene``, or its own objects) without the objects whose
+    footprint comes within 1 cm of the bin's: (scenario, {left-out object: why})."""
     from edgegrasp.suites import footprint_xy, suite_scene
 
-    scene = suite_scene(sc, 0, max(1, len(sc.objects))) if sc.suite else sc
+    scene_sc = suite_scene(sc, scene, max(1, len(sc.objects))) if sc.suite else sc
     lo = np.array(cfg.bin_xy_B_m) - np.array(cfg.bin_size_m[:2]) / 2 - 0.01
     hi = np.array(cfg.bin_xy_B_m) + np.array(cfg.bin_size_m[:2]) / 2 + 0.01
     keep, out = [], {}
-    for o in scene.objects:
+    for o in scene_sc.objects:
         fp = footprint_xy(o)
         if np.any(np.all((fp >= lo) & (fp <= hi), axis=1)) or _inside(np.array(o.xy_B_m), lo, hi):
             out[o.name] = "stands where the bin stands"
         else:
             keep.append(o)
-    return replace(scene, objects=tuple(keep)), out
+    return replace(scene_sc, objects=tuple(keep)), out
 
 
 def _inside(p_xy: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
@@ -180,9 +180,33 @@ def drop_configuration(cfg: ClearConfig, table_z_B_m: float) -> np.ndarray:
                      f"even tilted {DROP_TILTS_DEG[-1]:.0f} deg ({why})")  # fmt: skip
 
 
-def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print) -> ClearSummary:  # type: ignore[no-untyped-def]
-    """Clear the run's scene (module doc) into folder ``out``; the run must hold a calibrated run's
-    stages (capture, calibrate, table, handeye, workspace). ValueError for a bin the arm cannot reach."""
+def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]) -> list:  # type: ignore[type-arg]
+    """What a perfect perception would report of the named objects: each one's true centre p_BO, yaw
+    of its longer side and size (a URDF object: the box of its extents), nothing flagged. The
+    benchmark's oracle plans from these, to separate perception and calibration from planning."""
+    from edgegrasp.perception.pose import Detection
+    from edgegrasp.stages.run import truth_B
+
+    truth = truth_B({n: X for n, X in X_WO.items() if n in names}, sc.X_WB)
+    out = []
+    for o in sc.objects:
+        if o.name not in truth:
+            continue
+        p, yaw = truth[o.name]
+        lx, ly, lz = o.size_m
+        if ly > lx:
+            lx, ly, yaw = ly, lx, yaw + math.pi / 2
+        out.append(Detection((0.0, 0.0), 0, p, math.remainder(yaw, math.pi), 0.0, (lx, ly, lz),
+                             o.kind == "cylinder", 1.0, (), np.zeros((0, 2))))  # fmt: skip
+    return out
+
+
+def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: int = 0,  # type: ignore[no-untyped-def]
+                oracle: bool = False) -> ClearSummary:  # fmt: skip
+    """Clear the run's scene (module doc; a suite's scene ``scene``) into folder ``out``; the run must hold
+    a calibrated run's stages (capture, calibrate, table, handeye, workspace). ``oracle``: plan from the
+    true poses and shapes (oracle_detections) instead of perceiving. ValueError for a bin the arm
+    cannot reach."""
     from edgegrasp.execution import execute_grasp
     from edgegrasp.perception.pose import Detection
     from edgegrasp.planning.grasp import plan_grasp
@@ -196,7 +220,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print) -> Clea
     t_task = time.perf_counter()
     settings: RunSettings = run.settings()
     inp = TrialInputs.load(run)
-    sc, left_out = clear_scenario(run.scenario(), cfg)
+    sc, left_out = clear_scenario(run.scenario(), cfg, scene)
     top = sc.table.top_z_B_m
     q_drop = drop_configuration(cfg, top)
     n_objects = len(sc.objects)
@@ -251,9 +275,12 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print) -> Clea
                 break
             X_WO = cell.object_poses_W()
             truth = {n: ((X_BW @ X)[:3, 3], 0.0) for n, X in X_WO.items()}
-            frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 10_000 + k))
-            dets, perceive_ms = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
-            write_overlay_as(tmp, f"attempt_{k:03d}.png", frame.rgb, dets, write_overlay)
+            if oracle:
+                dets, perceive_ms = oracle_detections(sc, X_WO, set(remaining)), 0.0
+            else:
+                frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 10_000 + k))
+                dets, perceive_ms = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
+                write_overlay_as(tmp, f"attempt_{k:03d}.png", frame.rgb, dets, write_overlay)
             row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
             targets = [i for i in target_order(dets) if not _in_bin(dets[i], bin_lo, bin_hi)
                        and _inside(dets[i].p_BO_m[:2], table_lo, table_hi)
