@@ -59,7 +59,7 @@ class ClearConfig:
     retries: int = 1
     # beyond the suites' object region (x_B <= 0.44 m), inside the arm's reach with the TCP pointing down
     bin_xy_B_m: tuple[float, float] = (0.51, -0.07)
-    bin_size_m: tuple[float, float, float] = (0.12, 0.18, 0.06)
+    bin_size_m: tuple[float, float, float] = (0.12, 0.18, 0.08)  # 6 cm walls let dropped cylinders roll out
     drop_inset_m: float = 0.0  # the drop point: the bin's centre moved this much towards the arm (x_B)
     drop_above_table_m: float = 0.14
     settle_s: float = 0.5  # after a drop, before the next frame
@@ -123,7 +123,7 @@ class ClearSummary:
     attempts: int
     attempts_per_removed: float | None
     stopped: str
-    left: dict[str, str]  # object -> why it is still out of the bin
+    left: dict[str, str]  # object -> why it is still out of the bin (on the table, or fallen off it)
     left_out: dict[str, str]  # suite objects not placed (where the bin stands)
     arm_contacts_with_others: int  # recorded samples (record_hz) with the arm touching a non-target object
     seconds: float
@@ -356,6 +356,9 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 stopped = "the table is empty"
         last = {r.target: f"last attempt {r.attempt}: {r.outcome}, {r.reason}" for r in rows if r.target}
         left = {n: last.get(n, "never a target (not detected, or within 1 cm of the bin)") for n in on_table()}
+        fell = {n: f"fell off the table ({last.get(n, 'not a target')})" for n, X in cell.object_poses_W().items()
+                if (X_BW @ X)[2, 3] < top - 0.02}  # fmt: skip
+        left |= fell
         # what the bin holds at the end (an object that rolled out again is not counted)
         poses_B = {n: (X_BW @ X)[:3, 3] for n, X in cell.object_poses_W().items()}
         removed = int(sum(_inside(p[:2], bin_lo, bin_hi) and p[2] > top - 0.02 for p in poses_B.values()))
