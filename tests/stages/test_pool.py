@@ -92,3 +92,23 @@ def test_stage_workers_reads_the_environment(monkeypatch):
     monkeypatch.setenv("EDGEGRASP_STAGE_WORKERS", "two")
     with pytest.raises(ValueError, match="EDGEGRASP_STAGE_WORKERS must be a positive integer"):
         stage_workers()
+
+
+def test_a_finished_run_is_current_and_a_changed_setting_is_not(online_run, tmp_path):
+    """What the pool answers without a worker: every stage of a finished run is current; a changed
+    calibration setting makes calibrate stale and nothing else yet (what reads it goes stale when its
+    files change: their keys hold calibrate's file hashes)."""
+    import shutil
+
+    from edgegrasp.stages.online import is_current
+    from edgegrasp.stages.run import Run
+
+    root = tmp_path / "run"
+    shutil.copytree(online_run["run"].root, root)
+    run = Run.open(root)
+    assert all(is_current(run, name) for name in DEPENDS)
+    settings = run.settings()
+    run.set_settings(replace(settings, calibrate=replace(settings.calibrate, outlier_factor=4.0)).to_json_dict())
+    current = {name: is_current(Run.open(root), name) for name in DEPENDS}
+    assert current == {"capture": True, "handeye_capture": True, "workspace": True, "calibrate": False,
+                       "table": True, "handeye": True}  # fmt: skip
