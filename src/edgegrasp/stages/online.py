@@ -16,7 +16,7 @@ import json
 import math
 import shutil
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -151,28 +151,29 @@ def drop_extra_trials(run: Run, trials: int) -> list[str]:
     return dropped
 
 
+def _once(run: Run, stage: str, body: Callable[[], object]) -> bool:
+    """Run a stage's body unless the run holds its output for today's inputs (stage_key), then record
+    the key; True when it ran."""
+    key = stage_key(run, stage)
+    if run.is_done(stage, key):
+        return False
+    body()
+    run.mark(stage, key)
+    return True
+
+
 def stage_capture(run: Run, render_workers: int | None = None) -> bool:
     """Calibration views and one scene frame; True when it ran (False: skipped, already done).
     render_workers: rendering processes (None: sim/views.py's choice; the file is the same for any)."""
     from edgegrasp.sim.capture import capture
 
-    key = stage_key(run, "capture")
-    if run.is_done("capture", key):
-        return False
-    capture(run.scenario(), run, scene_frames=1, workers=render_workers)
-    run.mark("capture", key)
-    return True
+    return _once(run, "capture", lambda: capture(run.scenario(), run, scene_frames=1, workers=render_workers))
 
 
 def stage_calibrate(run: Run) -> bool:
     from edgegrasp.stages.calibrate import calibrate_run
 
-    key = stage_key(run, "calibrate")
-    if run.is_done("calibrate", key):
-        return False
-    calibrate_run(run.root, run.settings().calibrate)
-    run.mark("calibrate", key)
-    return True
+    return _once(run, "calibrate", lambda: calibrate_run(run.root, run.settings().calibrate))
 
 
 def handeye_config(run: Run):  # type: ignore[no-untyped-def]
@@ -185,24 +186,14 @@ def stage_handeye_capture(run: Run, render_workers: int | None = None) -> bool:
     """The hand-eye views (needs only the scenario); True when it ran. render_workers: as stage_capture."""
     from edgegrasp.sim.handeye_capture import capture_handeye
 
-    key = stage_key(run, "handeye_capture")
-    if run.is_done("handeye_capture", key):
-        return False
-    capture_handeye(run.scenario(), run, workers=render_workers)
-    run.mark("handeye_capture", key)
-    return True
+    return _once(run, "handeye_capture", lambda: capture_handeye(run.scenario(), run, workers=render_workers))
 
 
 def stage_handeye_solve(run: Run) -> bool:
     """X_BC from the hand-eye views and the calibrated intrinsics; True when it ran."""
     from edgegrasp.stages.handeye import handeye_run
 
-    key = stage_key(run, "handeye")
-    if run.is_done("handeye", key):
-        return False
-    handeye_run(str(run.root), handeye_config(run))
-    run.mark("handeye", key)
-    return True
+    return _once(run, "handeye", lambda: handeye_run(str(run.root), handeye_config(run)))
 
 
 def stage_table(run: Run) -> bool:
