@@ -34,6 +34,7 @@ import numpy as np
 from edgegrasp import streams
 from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
 from edgegrasp.atomic import atomic_write_text, output_dir
+from edgegrasp.frames import make_X
 from edgegrasp.planning.motion import plan_motion
 from edgegrasp.planning.trajectory import quintic
 from edgegrasp.planning.world import ShapeAt
@@ -254,7 +255,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
         robot.wait(settings.execute.settle_s)
         collision = arm_collision_world(cell, "right", settings.plan.collision_margin_m)
         X_BW = np.linalg.inv(sc.X_WB)
-        X_W_bin = sc.X_WB @ _translation(cfg.bin_xy_B_m[0], cfg.bin_xy_B_m[1], top + cfg.bin_size_m[2] / 2)
+        X_W_bin = sc.X_WB @ make_X(np.eye(3), np.array([*cfg.bin_xy_B_m, top + cfg.bin_size_m[2] / 2]))
         bin_shape = ShapeAt.at("box", cfg.bin_size_m, X_W_bin)  # its outer box: the planner keeps out of it
 
         def on_table() -> dict[str, np.ndarray]:
@@ -280,7 +281,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             else:
                 frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 10_000 + k))
                 dets, perceive_ms = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
-                write_overlay_as(tmp, f"attempt_{k:03d}.png", frame.rgb, dets, write_overlay)
+                write_overlay(tmp, frame.rgb, dets, f"attempt_{k:03d}.png")
             row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
             targets = [i for i in target_order(dets) if not _in_bin(dets[i], bin_lo, bin_hi)
                        and _inside(dets[i].p_BO_m[:2], table_lo, table_hi)
@@ -374,12 +375,6 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     return summary
 
 
-def _translation(x: float, y: float, z: float) -> np.ndarray:
-    X = np.eye(4)
-    X[:3, 3] = (x, y, z)
-    return X
-
-
 def _in_bin(det, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.01) -> bool:  # type: ignore[no-untyped-def]
     """Whether a detection lies over the bin's footprint (grown by margin_m): the bin, or what it holds."""
     return _inside(np.asarray(det.p_BO_m[:2], float), lo - margin_m, hi + margin_m)
@@ -395,12 +390,6 @@ def _arm_contacts(cell, bodies: list[int]) -> int:  # type: ignore[no-untyped-de
     import pybullet as pb
 
     return sum(len(pb.getContactPoints(cell.robot, b, physicsClientId=cell.client)) for b in bodies)
-
-
-def write_overlay_as(folder: Path, name: str, rgb: np.ndarray, dets, write_overlay) -> None:  # type: ignore[no-untyped-def]
-    """The frame with its detections drawn, as folder/name (trial.write_overlay writes perception.png)."""
-    write_overlay(folder, rgb, dets)
-    (folder / "perception.png").replace(folder / name)
 
 
 def clear_run(run: Run, cfg: ClearConfig, echo=print) -> ClearSummary:  # type: ignore[no-untyped-def]

@@ -270,13 +270,13 @@ def _observer(rec, cell, robot):  # type: ignore[no-untyped-def]
     return observe
 
 
-def write_overlay(out: Path, rgb: np.ndarray, dets: list[Detection]) -> None:
-    """perception.png: the frame with the detections' contours and poses drawn."""
+def write_overlay(out: Path, rgb: np.ndarray, dets: list[Detection], name: str = "perception.png") -> None:
+    """out/name: the frame with the detections' contours and poses drawn."""
     import cv2
 
     from edgegrasp.stages.perceive import overlay
 
-    atomic_write_bytes(out / "perception.png", cv2.imencode(".png", overlay(rgb, dets))[1].tobytes())
+    atomic_write_bytes(out / name, cv2.imencode(".png", overlay(rgb, dets))[1].tobytes())
 
 
 def write_joint_curves(out: Path, plan: GraspPlan) -> None:
