@@ -114,3 +114,41 @@ def test_a_grasp_behind_a_wall_is_planned_around_it_not_given_up(world):
     assert np.array_equal(again.approach.q_rad, plan.approach.q_rad)
     straight_only = plan_grasp(arm, det, q0, checker, obstacles, dataclasses.replace(PlanConfig(), replan=False))
     assert not straight_only.ok and "approach collides with wall" in straight_only.reason
+
+
+def test_the_free_motion_clears_the_target_but_the_last_approach_may_touch_it(world):
+    """The target's own shape is an obstacle for the free motion only: its true box lets the plan
+    through (the last 8 cm and the lift come to it by design); a box grown to 12 cm around it holds the
+    pre-grasp, and every candidate is refused naming it."""
+    from edgegrasp.perception.pose import Detection
+    from edgegrasp.planning.grasp import PlanConfig, plan_grasp
+    from edgegrasp.planning.world import detection_shape
+
+    arm, sc, cell, checker = world
+    top = sc.table.top_z_B_m
+    det = Detection((0.0, 0.0), 1000, np.array([0.27, -0.12, top + 0.025]), 0.3, 0.0, (0.05, 0.04, 0.05), False,
+                    0.9, (), np.zeros((0, 2)))  # fmt: skip
+    q0 = ready_configuration(arm)
+    obstacles = {"table": cell.table}
+    cfg = PlanConfig(replan=False)
+    plan = plan_grasp(arm, det, q0, checker, obstacles, cfg, target=detection_shape(det, sc.X_WB))
+    assert plan.ok, plan.reason
+    big = plan_grasp(arm, det, q0, checker, obstacles, cfg, target=detection_shape(det, sc.X_WB, pad_m=0.06))
+    assert not big.ok and "collides with the target" in big.reason
+
+
+def test_a_detection_becomes_its_primitive_in_the_world():
+    from edgegrasp.frames import X_from_pybullet
+    from edgegrasp.perception.pose import Detection
+    from edgegrasp.planning.world import detection_shape
+
+    X_WB = make_X(np.eye(3), np.array([0.1, 0.2, 0.3]))
+    box = Detection((0.0, 0.0), 1, np.array([0.3, -0.1, -0.3]), 0.5, 0.0, (0.06, 0.04, 0.05), False, 0.9, (),
+                    np.zeros((0, 2)))  # fmt: skip
+    sh = detection_shape(box, X_WB, pad_m=0.005)
+    assert sh.kind == "box" and np.allclose(sh.size_m, (0.07, 0.05, 0.06))
+    X = X_from_pybullet(sh.position_W_m, sh.quat_W_xyzw)
+    assert np.allclose(X[:3, 3], (0.4, 0.1, 0.0)) and np.isclose(np.arctan2(X[1, 0], X[0, 0]), 0.5)
+    can = detection_shape(Detection((0.0, 0.0), 1, np.zeros(3), 0.0, 0.0, (0.05, 0.048, 0.08), True, 0.9, (),
+                                    np.zeros((0, 2))), X_WB)  # fmt: skip
+    assert can.kind == "cylinder" and can.size_m == (0.05, 0.05, 0.08)

@@ -4,6 +4,7 @@ is written."""
 
 import json
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -39,6 +40,12 @@ def test_objects_end_in_the_bin_and_every_attempt_is_a_row(cleared):
     assert all(reason for reason in summary.left.values())
     assert (folder / "a" / "execution.mcap").is_file() and (folder / "a" / "attempt_000.png").is_file()
     assert summary.arm_contacts_with_others == sum(r.arm_contacts for r in rows)
+    assert summary.carry_contacts_with_others == sum(r.carry_contacts for r in rows)
+    # every executed attempt ends with a planned return to the ready pose, not a reset of the joints
+    executed = [r for r in rows if r.outcome != "refused"]
+    assert executed and all(r.return_planner in ("straight", "ompl") for r in executed), [
+        r.return_planner for r in rows
+    ]  # noqa: E501
 
 
 def test_the_same_inputs_give_the_same_attempts(cleared):
@@ -96,3 +103,20 @@ def test_the_oracle_reports_each_named_object_where_it_is():
         assert np.allclose(d.p_BO_m, p_B) and d.flags == () and d.round == (o.kind == "cylinder")
         assert d.size_m[0] >= d.size_m[1] and sorted(d.size_m[:2]) == sorted(o.size_m[:2])
         assert abs(d.yaw_rad) <= math.pi / 2
+
+
+def test_drops_go_to_the_freest_point_of_the_bin():
+    from edgegrasp.stages.clear import drop_configurations, freest_drop
+
+    cfg = ClearConfig()
+    points = cfg.drop_points_B_m()
+    assert points[0] == cfg.bin_xy_B_m and len(points) == 5
+    assert freest_drop(points, []) == points[0]  # empty: the centre
+    pick = freest_drop(points, [np.array([*cfg.bin_xy_B_m, -0.3])])
+    assert pick != points[0] and pick in points[1:]  # something at the centre: a corner
+    corner = np.array([*points[1], -0.3])
+    assert np.hypot(*(np.array(freest_drop(points, [corner])) - corner[:2])) > 0.1  # the opposite corner
+    reach = drop_configurations(cfg, -0.33)
+    assert points[0] in reach and len(reach) >= 3  # the centre and the corners the arm reaches
+    with pytest.raises(ValueError, match="drop_spread_m"):
+        ClearConfig(drop_spread_m=(0.08, 0.0))

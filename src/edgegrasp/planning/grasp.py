@@ -105,10 +105,13 @@ def plan_grasp(
     cfg: PlanConfig | None = None,
     workspace=None,  # type: ignore[no-untyped-def]  # WorkspaceModel (TCP point) or None
     cooperative=None,  # type: ignore[no-untyped-def]  # CooperativeModel or None
+    target: Obstacle | None = None,
 ) -> GraspPlan:
     """Plan the grasp of one detection (p_BO, yaw, size). Refuses, with the reason, a flagged detection,
     a target outside the saved workspace, an object too wide for the gripper, no IK solution, or every
-    candidate colliding."""
+    candidate colliding. ``obstacles``: everything but the target; ``target`` (optional): the target's
+    own shape, which the free motion to the pre-grasp must clear (the last ``approach_m`` and the lift
+    are checked against the others only)."""
     cfg = cfg or PlanConfig()
     t0 = time.perf_counter()
 
@@ -142,7 +145,7 @@ def plan_grasp(
         if not best.success:
             last_reason = best.reason
             continue
-        plan, why, n = _first_complete(arm, ranked[: cfg.max_candidates], q_start_rad, checker, obstacles, cfg)
+        plan, why, n = _first_complete(arm, ranked[: cfg.max_candidates], q_start_rad, checker, obstacles, cfg, target)
         tried += n
         if plan is not None:
             return dataclasses.replace(plan, closing_width_m=width, in_cooperative_workspace=coop,
@@ -159,9 +162,12 @@ def _first_complete(
     checker: CollisionWorld | None,
     obstacles: Mapping[str, Obstacle],
     cfg: PlanConfig,
+    target: Obstacle | None = None,
 ) -> tuple[GraspPlan | None, str, int]:
     """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
-    (plan or None, why the last one failed, candidates tried)."""
+    (plan or None, why the last one failed, candidates tried). The free motion is checked against the
+    target too (``target``), the last approach and the lift against the others only."""
+    free_obstacles = {**obstacles, "the target": target} if target is not None else obstacles
     v = arm.spec.velocity_limits_rad_s
     ik = IkConfig(timeout_ms=5.0, max_attempts=4)
     rng = np.random.default_rng(0)
@@ -184,10 +190,12 @@ def _first_complete(
         planner = "straight"
         if checker is not None:
             hit = checker.first_collision(approach.q_rad, obstacles)
+            if hit is None and target is not None:  # the free motion must clear the target as well
+                hit = checker.first_collision(free.q_rad, {"the target": target})
             in_free = hit is not None and hit[0] < len(free.t_s) - 1
             if in_free and cfg.replan and checker.first_collision(last.q_rad, obstacles) is None:
                 motion = plan_motion(q_start_rad, pre.q_rad, arm.spec.lower_rad, arm.spec.upper_rad, checker,
-                                     obstacles, cfg.motion)  # fmt: skip
+                                     free_obstacles, cfg.motion)  # fmt: skip
                 motion_ms += motion.planning_ms
                 if not motion.ok:
                     why = f"candidate {k}: approach collides with {hit[1]}; around it: {motion.reason}"  # type: ignore[index]

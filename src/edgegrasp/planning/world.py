@@ -14,6 +14,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from edgegrasp.perception.pose import Detection
 from edgegrasp.scenario import ObjectSpec, TableSpec
 
 
@@ -64,6 +65,20 @@ def scene_obstacles(
         if o.name in X_WO
     }
     return placed, ShapeAt.at("box", table.box_size_m, X_WB @ make_X(np.eye(3), np.array(table.box_centre_B_m)))
+
+
+def detection_shape(det: Detection, X_WB: np.ndarray, pad_m: float = 0.0) -> ShapeAt:
+    """A detection as the planner's primitive in W: a round one as an upright cylinder of its larger
+    horizontal size, any other (boxes; irregular shapes by their principal-axis extents, which hold
+    their outline) as a box at its yaw; p_BO is its centre, grown by pad_m on every side."""
+    from edgegrasp.frames import make_X, rot_z
+
+    lx, ly, lz = (float(v) + 2 * pad_m for v in det.size_m)
+    X_W = X_WB @ make_X(rot_z(det.yaw_rad), np.asarray(det.p_BO_m, float))
+    if det.round:
+        d = max(lx, ly)
+        return ShapeAt.at("cylinder", (d, d, lz), X_W)
+    return ShapeAt.at("box", (lx, ly, lz), X_W)
 
 
 class CollisionWorld(Protocol):

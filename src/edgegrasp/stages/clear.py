@@ -9,11 +9,14 @@ a new frame, so what earlier attempts moved is seen as it is. Perception runs th
 bin and what it holds, and detections off the table's top (its rectangle, which the cell knows as the
 planner does: the 2D route's blobs on the floor beyond its edge) are not targets either. The target is
 the best unflagged detection (trial.target_order) that has not failed ``retries + 1`` times at that place
-(2 cm); its grasp is planned with every other object, the table and the bin as obstacles (OMPL around
-them where the straight free motion collides), executed, judged (lift and finger contacts:
+(2 cm); its grasp is planned with every other detection (as perception saw it:
+planning.world.detection_shape; the oracle's: the true shapes), the table and the bin as obstacles, and
+the target itself along the free motion to the pre-grasp (OMPL around them where the straight free
+motion collides), executed, judged (lift and finger contacts:
 execution.execute_grasp), then carried to the drop pose above the bin (OMPL) and released. An attempt
-that misses leaves its object where it lies; the arm returns to its ready pose (reset: the simulation's
-shortcut for the return motion).
+that misses leaves its object where it lies. After each attempt the arm returns to its ready pose along a
+planned path (straight, else OMPL around the table's objects; the joints are reset only when no path is
+found, and the row says so).
 
 Writes into the clear folder: ``attempts.parquet`` (one row per attempt: ``Attempt``), ``summary.json``
 (``ClearSummary``: removed, left, attempts, why it stopped), ``execution.mcap`` (joint states, TCP and
@@ -59,9 +62,12 @@ class ClearConfig:
     max_attempts: int = 0
     retries: int = 1
     # beyond the suites' object region (x_B <= 0.44 m), inside the arm's reach with the TCP pointing down
-    bin_xy_B_m: tuple[float, float] = (0.51, -0.07)
-    bin_size_m: tuple[float, float, float] = (0.12, 0.18, 0.08)  # 6 cm walls let dropped cylinders roll out
-    drop_inset_m: float = 0.0  # the drop point: the bin's centre moved this much towards the arm (x_B)
+    bin_xy_B_m: tuple[float, float] = (0.52, -0.08)
+    # 6 cm walls let dropped cylinders roll out; 12 x 18 cm overflowed with the clutter suite's 8 cm boxes
+    bin_size_m: tuple[float, float, float] = (0.14, 0.24, 0.08)
+    # the drop points: the bin's centre and the 4 corners of a rectangle this far (x, y) from it; each
+    # drop goes to the one farthest from what the bin holds (as seen), so a pile does not build up
+    drop_spread_m: tuple[float, float] = (0.035, 0.07)
     drop_above_table_m: float = 0.14
     settle_s: float = 0.5  # after a drop, before the next frame
     carry_speed_fraction: float = 0.25  # of the joint velocity limits, holding the object (by friction)
@@ -75,12 +81,14 @@ class ClearConfig:
             raise ValueError("the bin's position and size must be finite numbers")
         if min(self.bin_size_m) <= 0.02 or max(self.bin_size_m) > 0.5:
             raise ValueError(f"bin_size_m must be within 0.02 .. 0.5 m, got {self.bin_size_m}")
-        if not 0 <= self.drop_inset_m < self.bin_size_m[0] / 2:
-            raise ValueError(f"drop_inset_m must be within [0, half the bin's length), got {self.drop_inset_m}")
+        if not all(0 <= d < h / 2 for d, h in zip(self.drop_spread_m, self.bin_size_m[:2], strict=False)):
+            raise ValueError(f"drop_spread_m must be within [0, half the bin's size), got {self.drop_spread_m}")
 
-    @property
-    def drop_xy_B_m(self) -> tuple[float, float]:
-        return (self.bin_xy_B_m[0] - self.drop_inset_m, self.bin_xy_B_m[1])
+    def drop_points_B_m(self) -> list[tuple[float, float]]:
+        """The drop points (x, y in B, m): the bin's centre first, then the corners at drop_spread_m."""
+        (x, y), (dx, dy) = self.bin_xy_B_m, self.drop_spread_m
+        corners = [(x + sx * dx, y + sy * dy) for sx in (-1, 1) for sy in (-1, 1)] if dx or dy else []
+        return [(x, y), *corners]
 
 
 @dataclass(frozen=True)
@@ -103,7 +111,13 @@ class Attempt:
     motion_ms: float | None = _f("ms")
     execute_s: float | None = _f("s")
     carry_plan_ms: float | None = _f("ms")
-    arm_contacts: int = 0  # recorded samples with the arm touching an object other than the target
+    # recorded samples (record_hz) with the arm touching an object on the table other than the target:
+    # during the approach, the grasp and the lift; during the carry to the bin and the return
+    arm_contacts: int = 0
+    carry_contacts: int = 0
+    # the return to the ready pose: "straight" or "ompl" (planned around the table's objects), or
+    # "reset: why" when no path was found (the simulation's shortcut: the joints are set)
+    return_planner: str = ""
 
     def to_row(self) -> dict:
         return to_row(self)
@@ -126,7 +140,8 @@ class ClearSummary:
     stopped: str
     left: dict[str, str]  # object -> why it is still out of the bin (on the table, or fallen off it)
     left_out: dict[str, str]  # suite objects not placed (where the bin stands)
-    arm_contacts_with_others: int  # recorded samples (record_hz) with the arm touching a non-target object
+    arm_contacts_with_others: int  # recorded samples (record_hz), arm touching a non-target object: approach
+    carry_contacts_with_others: int  # the same during the carries and the returns
     seconds: float
 
 
@@ -156,17 +171,17 @@ EMPTY_CLOSE_M = 0.002  # a missed grasp whose fingers closed to within this, tou
 DROP_TILTS_DEG = (0.0, 15.0, 30.0, 45.0)  # tried in this order: the most upright reachable drop pose
 
 
-def drop_configuration(cfg: ClearConfig, table_z_B_m: float) -> np.ndarray:
-    """(6,) rad: the right arm's TCP at the drop point above the bin (IK from the ready pose), pointing
-    down or, where the arm cannot reach that, tilted by the smallest of DROP_TILTS_DEG towards one of 8
-    azimuths; ValueError when none is reachable."""
+def drop_configuration(cfg: ClearConfig, table_z_B_m: float, xy_B_m: tuple[float, float] | None = None) -> np.ndarray:
+    """(6,) rad: the right arm's TCP at a drop point above the bin (xy_B_m; default its centre; IK from
+    the ready pose), pointing down or, where the arm cannot reach that, tilted by the smallest of
+    DROP_TILTS_DEG towards one of 8 azimuths; ValueError when none is reachable."""
     from edgegrasp.arm.model import ArmModel
     from edgegrasp.arm.spec import default_arm
     from edgegrasp.planning.grasp import ready_configuration
 
     arm = ArmModel(default_arm("right"))
     q_ready = ready_configuration(arm)
-    p = np.array([*cfg.drop_xy_B_m, table_z_B_m + cfg.drop_above_table_m])
+    p = np.array([*(xy_B_m or cfg.bin_xy_B_m), table_z_B_m + cfg.drop_above_table_m])
     ik = IkConfig(timeout_ms=20.0, max_attempts=8)
     why = ""
     for tilt in DROP_TILTS_DEG:
@@ -179,6 +194,29 @@ def drop_configuration(cfg: ClearConfig, table_z_B_m: float) -> np.ndarray:
                 why = res.reason
     raise ValueError(f"the bin's drop point ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in B is outside the arm's reach, "
                      f"even tilted {DROP_TILTS_DEG[-1]:.0f} deg ({why})")  # fmt: skip
+
+
+def drop_configurations(cfg: ClearConfig, table_z_B_m: float) -> dict[tuple[float, float], np.ndarray]:
+    """{drop point: configuration} of the bin's drop points the arm reaches (drop_configuration); the
+    centre must be reachable (ValueError), a corner that is not is left out."""
+    points = cfg.drop_points_B_m()
+    out = {points[0]: drop_configuration(cfg, table_z_B_m)}
+    for xy in points[1:]:
+        try:
+            out[xy] = drop_configuration(cfg, table_z_B_m, xy)
+        except ValueError:
+            continue
+    return out
+
+
+def freest_drop(points: list[tuple[float, float]], held_xy_B_m: list[np.ndarray]) -> tuple[float, float]:
+    """The drop point farthest (in x, y) from everything the bin holds (the first point when it is
+    empty; the earlier point on a tie)."""
+    if not held_xy_B_m:
+        return points[0]
+    held = np.asarray(held_xy_B_m, float)[:, :2]
+    gaps = [float(np.min(np.hypot(*(held - np.asarray(p)).T))) for p in points]
+    return points[int(np.argmax(gaps))]
 
 
 def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]) -> list:  # type: ignore[type-arg]
@@ -211,7 +249,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     from edgegrasp.execution import execute_grasp
     from edgegrasp.perception.pose import Detection
     from edgegrasp.planning.grasp import plan_grasp
-    from edgegrasp.planning.world import scene_obstacles
+    from edgegrasp.planning.world import detection_shape, scene_obstacles
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.sim.arm import PyBulletArm
     from edgegrasp.sim.cell import Cell, add_noise
@@ -223,7 +261,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     inp = TrialInputs.load(run)
     sc, left_out = clear_scenario(run.scenario(), cfg, scene)
     top = sc.table.top_z_B_m
-    q_drop = drop_configuration(cfg, top)
+    q_drops = drop_configurations(cfg, top)
     n_objects = len(sc.objects)
     budget = cfg.max_attempts or 2 * n_objects + 2
     # what stands off the table's top (the cell knows its table, as the planner does) is no target
@@ -232,20 +270,24 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     bin_lo = np.array(cfg.bin_xy_B_m) - np.array(cfg.bin_size_m[:2]) / 2
     bin_hi = np.array(cfg.bin_xy_B_m) + np.array(cfg.bin_size_m[:2]) / 2
     rows: list[Attempt] = []
-    failed_at: list[np.ndarray] = []  # where attempts failed (p_BO of their detections)
+    failed_at: list[np.ndarray] = []  # where executed attempts failed (p_BO of their detections)
+    # where plans were refused since the arm last moved an object (a neighbour in the way may be gone then)
+    refused_at: list[np.ndarray] = []
     stopped = f"attempt budget ({budget}) used"
     with output_dir(Path(out)) as tmp, Cell(sc) as cell, Recorder(tmp / "execution.mcap") as rec:
         cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
         every = max(1, round(240 / settings.online.record_hz))
         holder: list[PyBulletArm] = []
         record = _observer(rec, cell, lambda: holder[0])
-        watch: list[int] = []  # the bodies the arm must not touch now (every object but the target)
-        touched = [0]  # recorded samples with a contact between the arm and one of them
+        watch: list[int] = []  # the bodies the arm must not touch now (the table's objects but the target)
+        touched = {"approach": 0, "carry": 0}  # recorded samples with the arm touching one of them, by phase
+        phase = ["approach"]
+        arm_links = {j for n, j in cell.joint_index.items() if n.startswith("right_")}  # not the torso's base
 
         def observe(t_s: float) -> None:
             record(t_s)
-            if _arm_contacts(cell, watch):
-                touched[0] += 1
+            if watch and _arm_contacts(cell, watch, arm_links):
+                touched[phase[0]] += 1
 
         robot = PyBulletArm(cell, "right", observe, every, inp.q_ready_rad)
         holder.append(robot)
@@ -265,17 +307,36 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             return {n: p for n, p in p_B.items() if p[2] > top - 0.02 and not _inside(p[:2], bin_lo, bin_hi)}
 
         def done(row: Attempt, outcome: str, reason: str) -> None:
-            rows.append(replace(row, outcome=outcome, reason=reason, arm_contacts=touched[0] - touched_before))
+            rows.append(replace(row, outcome=outcome, reason=reason, arm_contacts=touched["approach"] - before[0],
+                                carry_contacts=touched["carry"] - before[1]))  # fmt: skip
+
+        spec = inp.arm.spec
+        v_free = settings.plan.speed_fraction * spec.velocity_limits_rad_s
+
+        def go_ready(obstacles: dict) -> str:  # type: ignore[type-arg]
+            """Back to the ready pose around the obstacles (the planner's name), or reset when no path."""
+            path = plan_motion(robot.joint_state().q_rad, inp.q_ready_rad, spec.lower_rad, spec.upper_rad,
+                               collision, obstacles, settings.plan.motion)  # fmt: skip
+            if not path.ok:
+                robot.reset()
+                robot.wait(cfg.settle_s)
+                return f"reset: {path.reason}"
+            traj, _ = quintic(list(path.waypoints_rad), v_free, settings.plan.accel_per_velocity_s * v_free)
+            robot.move_joints(traj)
+            robot.wait(cfg.settle_s)
+            return path.planner
 
         for k in range(budget):
             watch.clear()
-            touched_before = touched[0]
+            phase[0] = "approach"
+            before = (touched["approach"], touched["carry"])
             remaining = on_table()
             if not remaining:
                 stopped = "the table is empty"
                 break
             X_WO = cell.object_poses_W()
-            truth = {n: ((X_BW @ X)[:3, 3], 0.0) for n, X in X_WO.items()}
+            # the true object a detection is named after: the nearest still on the table
+            truth = {n: ((X_BW @ X)[:3, 3], 0.0) for n, X in X_WO.items() if n in remaining}
             if oracle:
                 dets, perceive_ms = oracle_detections(sc, X_WO, set(remaining)), 0.0
             else:
@@ -285,33 +346,40 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
             targets = [i for i in target_order(dets) if not _in_bin(dets[i], bin_lo, bin_hi)
                        and _inside(dets[i].p_BO_m[:2], table_lo, table_hi)
-                       and _failures_near(dets[i].p_BO_m, failed_at) <= cfg.retries]  # fmt: skip
+                       and _failures_near(dets[i].p_BO_m, failed_at + refused_at) <= cfg.retries]  # fmt: skip
             if not targets:
                 stopped = "nothing graspable is left" if dets else "nothing is detected"
                 break
             placed, table = scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)
             placed = {n: b for n, b in placed.items() if n in remaining}  # the bin's box holds the others
+            if not oracle:  # the planner knows what perception saw, on the table's top, out of the bin
+                placed = {f"detection {i}": detection_shape(d, sc.X_WB) for i, d in enumerate(dets)
+                          if not _in_bin(d, bin_lo, bin_hi) and _inside(d.p_BO_m[:2], table_lo, table_hi)}  # fmt: skip
             t0 = time.perf_counter()
             plan, det, name = None, None, ""
             tried = 0
+            refusals: list[str] = []  # each refused detection's reason, by its true object
             for i in targets:
                 det = dets[i]
                 name = nearest(truth, det.p_BO_m)
-                obstacles = {"table": table, "bin": bin_shape} | {n: b for n, b in placed.items() if n != name}
+                own = name if oracle else f"detection {i}"
+                obstacles = {"table": table, "bin": bin_shape} | {n: b for n, b in placed.items() if n != own}
                 plan = plan_grasp(inp.arm, det, robot.joint_state().q_rad, collision, obstacles, settings.plan,
-                                  inp.workspace, inp.cooperative)  # fmt: skip
+                                  inp.workspace, inp.cooperative, placed.get(own))  # fmt: skip
                 tried += plan.candidates_tried
                 if plan.ok:
                     break
-                failed_at.append(np.asarray(det.p_BO_m, float))  # refused here: counted like a miss
+                refused_at.append(np.asarray(det.p_BO_m, float))
+                refusals.append(f"{name}: {plan.reason}")
             assert plan is not None and isinstance(det, Detection)
             row = replace(row, target=name, candidates_tried=tried, plan_ms=(time.perf_counter() - t0) * 1e3,
                           pos_err_mm=1000 * float(np.linalg.norm(det.p_BO_m - truth[name][0])),
                           planner=plan.planner, motion_ms=plan.motion_ms)  # fmt: skip
             if not plan.ok:
-                done(row, "refused", plan.reason)
+                done(row, "refused", " | ".join(refusals))
                 continue
-            watch[:] = [b for n, b in cell.objects.items() if n != name]
+            watch[:] = [b for n, b in cell.objects.items() if n != name and n in remaining]
+            refused_at.clear()
             res = execute_grasp(robot, plan, settings.execute, lambda n=name: cell.object_z_W_m(n),  # type: ignore[misc]
                                 cell.objects[name])  # fmt: skip
             row = replace(row, lift_m=res.lift_m, execute_s=res.execute_s)
@@ -320,38 +388,39 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 # the fingers closed on nothing: nothing is there to retry (a phantom, or it moved away)
                 failed_at.extend([np.asarray(det.p_BO_m, float)] * (cfg.retries + 1 if empty else 1))
                 why = res.reason + ("; closed on nothing: not retried there" if empty else "")
-                done(row, "missed", why)
                 robot.open_gripper()
-                robot.reset()
-                robot.wait(cfg.settle_s)
+                phase[0] = "carry"
+                row = replace(row, return_planner=go_ready(obstacles))
+                done(row, "missed", why)
                 continue
-            spec = inp.arm.spec
+            phase[0] = "carry"
+            # the drop point farthest from what the bin holds: seen (pipeline), or known (the oracle)
+            seen = [d.p_BO_m for d in dets if _in_bin(d, bin_lo, bin_hi, 0.0) and d.size_m[0] < cfg.bin_size_m[0]]
+            known = [p for p in ((X_BW @ X)[:3, 3] for X in X_WO.values()) if _inside(p[:2], bin_lo, bin_hi)]
+            q_drop = q_drops[freest_drop(list(q_drops), known if oracle else seen)]
             carry = plan_motion(robot.joint_state().q_rad, q_drop, spec.lower_rad, spec.upper_rad, collision,
                                 obstacles, settings.plan.motion)  # fmt: skip
             row = replace(row, carry_plan_ms=carry.planning_ms)
             if not carry.ok:
                 failed_at.append(np.asarray(det.p_BO_m, float))
+                robot.open_gripper()  # where it is, above its place (the lift)
+                row = replace(row, return_planner=go_ready(obstacles))
                 done(row, "dropped", f"no path to the bin: {carry.reason}")
-                robot.open_gripper()
-                robot.reset()
-                robot.wait(cfg.settle_s)
                 continue
             v = inp.arm.spec.velocity_limits_rad_s
             v_carry = cfg.carry_speed_fraction * v
             traj, _ = quintic(list(carry.waypoints_rad), v_carry, settings.plan.accel_per_velocity_s * v_carry)
             robot.move_joints(traj)
-            watch.clear()  # the release may drop the object onto another: that is not the arm's contact
             robot.open_gripper()
             robot.wait(cfg.settle_s)
             p = (X_BW @ cell.object_poses_W()[name])[:3, 3]
+            row = replace(row, return_planner=go_ready(obstacles))
             if _inside(p[:2], bin_lo, bin_hi) and p[2] > top - 0.02:  # in the bin (on what it holds, maybe)
                 done(row, "removed", "in the bin")
             else:
                 failed_at.append(np.asarray(det.p_BO_m, float))
                 where = f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in B"
                 done(row, "dropped", f"released, came to rest at {where}, not in the bin")
-            robot.reset()
-            robot.wait(cfg.settle_s)
         else:
             if not on_table():
                 stopped = "the table is empty"
@@ -366,7 +435,8 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
         summary = ClearSummary(
             suite=sc.suite or "", seed=sc.seed, objects=n_objects, removed=removed, attempts=len(rows),
             attempts_per_removed=(len(rows) / removed) if removed else None, stopped=stopped, left=left,
-            left_out=left_out, arm_contacts_with_others=touched[0],
+            left_out=left_out, arm_contacts_with_others=touched["approach"],
+            carry_contacts_with_others=touched["carry"],
             seconds=time.perf_counter() - t_task,
         )  # fmt: skip
         tables.write(tmp / "attempts.parquet", tables.records_table(Attempt, [r.to_row() for r in rows]))
@@ -385,11 +455,12 @@ def _failures_near(p_B: np.ndarray, failed_at: list[np.ndarray], radius_m: float
     return sum(float(np.hypot(*(np.asarray(p_B)[:2] - f[:2]))) < radius_m for f in failed_at)
 
 
-def _arm_contacts(cell, bodies: list[int]) -> int:  # type: ignore[no-untyped-def]
-    """PyBullet contact points between the robot and these bodies, now (after a motion)."""
+def _arm_contacts(cell, bodies: list[int], links: set[int]) -> int:  # type: ignore[no-untyped-def]
+    """PyBullet contact points between these links of the robot (an arm's) and these bodies, now."""
     import pybullet as pb
 
-    return sum(len(pb.getContactPoints(cell.robot, b, physicsClientId=cell.client)) for b in bodies)
+    c = cell.client
+    return sum(sum(p[3] in links for p in pb.getContactPoints(cell.robot, b, physicsClientId=c)) for b in bodies)
 
 
 def clear_run(run: Run, cfg: ClearConfig, echo=print) -> ClearSummary:  # type: ignore[no-untyped-def]
@@ -408,8 +479,9 @@ def summary_markdown(run: Run, summary: ClearSummary) -> str:
     per = "-" if summary.attempts_per_removed is None else f"{summary.attempts_per_removed:.2f}"
     lines = [f"# edgegrasp clear `{run.root}`", "",
              f"**{summary.removed}/{summary.objects}** objects in the bin in {summary.attempts} attempts "
-             f"({per} per object removed); stopped: {summary.stopped}; arm touching other objects in "
-             f"{summary.arm_contacts_with_others} recorded samples", "",
+             f"({per} per object removed); stopped: {summary.stopped}; arm touching other objects on the table in "
+             f"{summary.arm_contacts_with_others} recorded samples of the approaches and lifts, "
+             f"{summary.carry_contacts_with_others} of the carries and returns", "",
              "| attempt | target | planner | outcome | reason | pos err (mm) | plan (ms) |",
              "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for r in rows:
