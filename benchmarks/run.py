@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -1135,34 +1136,39 @@ CLEAR_SUITES = ("easy", "clutter", "shapes", "edge", "large")
 def bench_clear(quick: bool) -> dict[str, object]:
     """Clearing the table (edgegrasp.stages.clear) on seeded scenes of each suite, and the same scenes by
     an oracle that plans from the true poses and shapes (no perception, no calibration error), in the
-    same run: objects in the bin (pipeline, oracle, their ratio), attempts per object removed, how many
-    attempts went to objects outside the arm's workspace or wider than the stroke (each must be a
-    refusal), samples with the arm touching a non-target object, perception + planning milliseconds per
-    attempt (median) and OMPL's share and planning time (median, p95). Scenes per suite: 10
-    (EDGEGRASP_CLEAR_SCENES overrides; quick: 1); one calibrated run per suite (seed 0). Writes
-    benchmarks/results/clear/ (attempts.parquet: every attempt of both, report.json)."""
+    same run: objects in the bin (pipeline, oracle, their ratio; and of the objects the oracle removed,
+    the share the pipeline removed too), attempts per object removed, how many attempts went to objects
+    outside the arm's workspace or wider than the stroke (each must be a refusal), samples with the arm
+    touching an object on the table other than the target (approach and lift; carry and return),
+    returns that needed a reset, perception + planning milliseconds per attempt (median) and OMPL's
+    share and planning time (median, p95). Scenes per suite: 10 (EDGEGRASP_CLEAR_SCENES overrides;
+    quick: 1), on every usable core (EDGEGRASP_CLEAR_WORKERS overrides), every suite of CLEAR_SUITES
+    (EDGEGRASP_CLEAR_SUITES: a comma-separated choice); one calibrated run per suite
+    (seed 0). Writes benchmarks/results/clear/ (attempts.parquet: every attempt of both, report.json)."""
     import shutil
     import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
 
-    import pyarrow.parquet as pq
-
-    from edgegrasp.arm.spec import default_arm
     from edgegrasp.atomic import atomic_write_text
     from edgegrasp.recording import tables
-    from edgegrasp.stages.clear import ClearConfig, clear_table
+    from edgegrasp.sim.views import env_workers, usable_cores
     from edgegrasp.stages.online import OnlineConfig, claim_run, scenario_for
     from edgegrasp.stages.pool import StagePool, run_graph
     from edgegrasp.stages.run import RunSettings
-    from edgegrasp.stages.trial import TrialInputs
 
     n = 1 if quick else int(os.environ.get("EDGEGRASP_CLEAR_SCENES", "10"))
-    cfg = ClearConfig()
-    stroke = default_arm("right").gripper.stroke_m
+    workers = env_workers("EDGEGRASP_CLEAR_WORKERS") or usable_cores()
+    chosen = os.environ.get("EDGEGRASP_CLEAR_SUITES", "").split(",") if os.environ.get("EDGEGRASP_CLEAR_SUITES") else []
+    unknown = sorted(set(chosen) - set(CLEAR_SUITES))
+    if unknown:
+        raise ValueError(f"EDGEGRASP_CLEAR_SUITES: unknown suites {unknown}; known: {', '.join(CLEAR_SUITES)}")
+    suites = tuple(x for x in CLEAR_SUITES if not chosen or x in chosen)
     rows: list[dict] = []
-    report: dict[str, object] = {"scenes_per_suite": n}
+    report: dict[str, object] = {"scenes_per_suite": n, "workers": workers, "suites": list(suites)}
     tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
     try:
-        for suite in CLEAR_SUITES:
+        for suite in suites:
             online = OnlineConfig(trials=0)
             sc = scenario_for(0, online, None, suite)
             with (
@@ -1170,59 +1176,57 @@ def bench_clear(quick: bool) -> dict[str, object]:
                 StagePool() as pool,
             ):
                 run_graph(pool, str(run.root), [])
-            inp = TrialInputs.load(run)
-            margin = run.settings().plan.stroke_margin_m
+        jobs = [(str(tmp / suite), str(tmp / f"{suite}_{who}_{scene}"), who, scene)
+                for suite in suites for who in ("pipeline", "oracle") for scene in range(n)]  # fmt: skip
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
+            done = list(ex.map(_clear_job, jobs))
+        report["clearing_s"] = time.perf_counter() - t0
+        results = {(Path(j[0]).name, j[2], j[3]): r for j, r in zip(jobs, done, strict=True)}
+        for suite in suites:
             per: dict[str, dict[str, float]] = {}
             for who in ("pipeline", "oracle"):
-                objects = removed = attempts = contacts = wrong = 0
-                for scene in range(n):
-                    out = tmp / f"{suite}_{who}_{scene}"
-                    summary = clear_table(run, out, cfg, echo=lambda s: None, scene=scene, oracle=who == "oracle")
-                    objects, removed, attempts = (
-                        objects + summary.objects,
-                        removed + summary.removed,
-                        attempts + summary.attempts,
-                    )
-                    contacts += summary.arm_contacts_with_others
-                    scene_sc = _clear_scene(run, cfg, scene)
-                    for r in pq.read_table(out / "attempts.parquet").to_pylist():
-                        o = next((x for x in scene_sc.objects if x.name == r["target"]), None)
-                        too_wide = o is not None and min(o.size_m[:2]) > stroke - margin
-                        outside = o is not None and not bool(
-                            inp.workspace.in_workspace(np.array([*o.xy_B_m, sc.table.top_z_B_m + o.size_m[2] / 2]))[0]
-                        )
-                        executed = r["outcome"] in ("removed", "dropped", "missed")
-                        wrong += int(executed and (too_wide or outside))
-                        rows.append(
-                            {"suite": suite, "who": who, "scene": scene, **r, "too_wide": too_wide, "outside": outside}
-                        )
-                    shutil.rmtree(out, ignore_errors=True)
-                mine = [r for r in rows if r["suite"] == suite and r["who"] == who]
+                mine_s = [results[(suite, who, k)] for k in range(n)]
+                mine = [r for res in mine_s for r in res["rows"]]
+                rows += [{"suite": suite, "who": who, **r} for r in mine]
+                objects = sum(res["summary"]["objects"] for res in mine_s)
+                removed = sum(res["summary"]["removed"] for res in mine_s)
+                attempts = sum(res["summary"]["attempts"] for res in mine_s)
                 ompl = [r["motion_ms"] for r in mine if r["planner"] == "ompl" and r["motion_ms"] is not None]
-                work = [
-                    (r["perceive_ms"] or 0.0) + (r["plan_ms"] or 0.0) - (r["motion_ms"] or 0.0)
-                    for r in mine
-                    if r["plan_ms"] is not None
-                ]
+                work = [(r["perceive_ms"] or 0.0) + (r["plan_ms"] or 0.0) - (r["motion_ms"] or 0.0)
+                        for r in mine if r["plan_ms"] is not None]  # fmt: skip
                 per[who] = {
                     "objects": objects, "removed": removed,
                     "removed_fraction": removed / objects if objects else math.nan,
                     "attempts": attempts, "attempts_per_removed": attempts / removed if removed else math.nan,
-                    "attempts_on_unreachable_or_too_wide": wrong, "arm_contact_samples": contacts,
+                    "attempts_on_unreachable_or_too_wide": sum(
+                        r["outcome"] != "refused" and (r["too_wide"] or r["outside"]) for r in mine),
+                    "refusals_of_unreachable_or_too_wide": sum(
+                        r["outcome"] == "refused" and (r["too_wide"] or r["outside"]) for r in mine),
+                    "arm_contact_samples": sum(res["summary"]["arm_contacts_with_others"] for res in mine_s),
+                    "carry_contact_samples": sum(res["summary"]["carry_contacts_with_others"] for res in mine_s),
+                    "returns_reset": sum(r["return_planner"].startswith("reset") for r in mine),
                     "perceive_plan_ms_median": float(np.median(work)) if work else math.nan,
                     "ompl_fraction": len(ompl) / len(mine) if mine else math.nan,
                     "ompl_ms_median": float(np.median(ompl)) if ompl else math.nan,
                     "ompl_ms_p95": float(np.percentile(ompl, 95)) if ompl else math.nan,
                 }  # fmt: skip
+            both = [(set(results[(suite, "pipeline", k)]["removed"]), set(results[(suite, "oracle", k)]["removed"]))
+                    for k in range(n)]  # fmt: skip
+            by_oracle = sum(len(o) for _, o in both)
             p, o = per["pipeline"], per["oracle"]
-            per["pipeline_over_oracle"] = {"removed": p["removed"] / o["removed"] if o["removed"] else math.nan}
+            per["pipeline_over_oracle"] = {
+                "removed": p["removed"] / o["removed"] if o["removed"] else math.nan,
+                "of_oracle_removed": sum(len(p_ & o_) for p_, o_ in both) / by_oracle if by_oracle else math.nan,
+            }
             report[suite] = per
-            ratio = per["pipeline_over_oracle"]["removed"]
+            ratio = per["pipeline_over_oracle"]
             print(f"  {suite}: pipeline {p['removed']}/{p['objects']} in {p['attempts']} attempts, oracle "
-                  f"{o['removed']}/{o['objects']} in {o['attempts']}; ratio {ratio:.3f}; "
-                  f"wrong attempts {p['attempts_on_unreachable_or_too_wide']}, contacts {p['arm_contact_samples']}; "
-                  f"perceive+plan {p['perceive_plan_ms_median']:.0f} ms, OMPL {p['ompl_fraction']:.2f} "
-                  f"(p95 {p['ompl_ms_p95']:.0f} ms)")  # fmt: skip
+                  f"{o['removed']}/{o['objects']} in {o['attempts']}; ratio {ratio['removed']:.3f} "
+                  f"(of the oracle's {ratio['of_oracle_removed']:.3f}); wrong attempts "
+                  f"{p['attempts_on_unreachable_or_too_wide']}, contacts {p['arm_contact_samples']} "
+                  f"(carry {p['carry_contact_samples']}); perceive+plan {p['perceive_plan_ms_median']:.0f} ms, "
+                  f"OMPL {p['ompl_fraction']:.2f} (p95 {p['ompl_ms_p95']:.0f} ms)")  # fmt: skip
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     out_dir = _OUT["dir"] / "clear"
@@ -1232,10 +1236,35 @@ def bench_clear(quick: bool) -> dict[str, object]:
     return report
 
 
-def _clear_scene(run, cfg, scene):  # type: ignore[no-untyped-def]
-    from edgegrasp.stages.clear import clear_scenario
+def _clear_job(job: tuple[str, str, str, int]) -> dict:  # type: ignore[type-arg]
+    """One clear_table of the benchmark in a worker: (run folder, out folder, "pipeline" | "oracle",
+    scene) -> {"summary", "removed" (names), "rows" (attempts, each with too_wide and outside)}."""
+    import shutil
 
-    return clear_scenario(run.scenario(), cfg, scene)[0]
+    import pyarrow.parquet as pq
+
+    from edgegrasp.stages.clear import ClearConfig, clear_scenario, clear_table
+    from edgegrasp.stages.run import Run
+    from edgegrasp.stages.trial import TrialInputs
+
+    root, out, who, scene = job
+    run = Run.open(root)
+    cfg = ClearConfig()
+    summary = clear_table(run, out, cfg, echo=lambda s: None, scene=scene, oracle=who == "oracle")
+    sc = clear_scenario(run.scenario(), cfg, scene)[0]
+    inp = TrialInputs.load(run)
+    stroke, margin = inp.arm.spec.gripper.stroke_m, run.settings().plan.stroke_margin_m
+    top = sc.table.top_z_B_m
+    rows = []
+    for r in pq.read_table(Path(out) / "attempts.parquet").to_pylist():
+        o = next((x for x in sc.objects if x.name == r["target"]), None)
+        too_wide = o is not None and min(o.size_m[:2]) > stroke - margin
+        p_B = np.array([*o.xy_B_m, top + o.size_m[2] / 2]) if o is not None else None
+        outside = p_B is not None and not bool(inp.workspace.in_workspace(p_B)[0])
+        rows.append({"scene": scene, **r, "too_wide": too_wide, "outside": outside})
+    removed = sorted({o.name for o in sc.objects} - set(summary.left))
+    shutil.rmtree(out, ignore_errors=True)
+    return {"summary": dataclasses.asdict(summary), "removed": removed, "rows": rows}
 
 
 BENCHMARKS: dict[str, Callable[[bool], dict[str, object]]] = {
