@@ -45,7 +45,7 @@ def test_objects_end_in_the_bin_and_every_attempt_is_a_row(cleared):
     executed = [r for r in rows if r.outcome != "refused"]
     assert executed and all(r.return_planner in ("straight", "ompl") for r in executed), [
         r.return_planner for r in rows
-    ]  # noqa: E501
+    ]
 
 
 def test_the_same_inputs_give_the_same_attempts(cleared):

@@ -898,9 +898,11 @@ def _table_region(table_px: np.ndarray) -> np.ndarray:
     t = cv2.morphologyEx(
         table_px.astype(np.uint8) * 255, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (5, 5))
     )
-    # an opening breaks thin bridges to other things that cross the table's plane (an arm link, a
-    # torso edge), which would otherwise stretch the hull over them
-    t = cv2.morphologyEx(t, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (9, 9)))
+    # an opening removes what only crosses the table's plane (an arm link, the torso's front face: a
+    # band of plane-height pixels up to ~20 px thick along the near edge), which would otherwise stretch
+    # the hull over the floor beyond the edge; 9 x 9 left the torso's band (a 12 px wedge of floor in
+    # the region, where the arm's shadow then made a phantom object)
+    t = cv2.morphologyEx(t, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (21, 21)))
     contours, _ = cv2.findContours(t, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     out = np.zeros_like(t)
     if contours:
