@@ -120,3 +120,28 @@ def test_drops_go_to_the_freest_point_of_the_bin():
     assert points[0] in reach and len(reach) >= 3  # the centre and the corners the arm reaches
     with pytest.raises(ValueError, match="drop_spread_m"):
         ClearConfig(drop_spread_m=(0.08, 0.0))
+
+
+def test_the_oracle_gives_a_urdf_object_its_true_footprint():
+    import math
+
+    from edgegrasp.sim.cell import object_pose_W
+    from edgegrasp.stages.clear import oracle_detections
+    from edgegrasp.stages.online import OnlineConfig, scenario_for
+
+    sc = scenario_for(0, OnlineConfig(trials=0), None, "shapes")
+    o = next(x for x in sc.objects if x.kind == "urdf")
+    X_WO = {x.name: object_pose_W(sc, x) for x in sc.objects}
+    (d,) = oracle_detections(sc, X_WO, {o.name})
+    assert d.irregular and d.outline_B_m is not None and len(d.outline_B_m) >= 3
+    fp = o.geometry().footprint_O_m
+    x, y = d.outline_B_m.T
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    fx, fy = fp.T
+    assert area == pytest.approx(0.5 * abs(float(np.dot(fx, np.roll(fy, -1)) - np.dot(fy, np.roll(fx, -1)))))
+    reach = float(np.max(np.hypot(x - d.p_BO_m[0], y - d.p_BO_m[1])))  # about O, as the footprint is
+    assert reach == pytest.approx(float(np.max(np.hypot(fx, fy))))
+    X_BO = np.linalg.inv(sc.X_WB) @ X_WO[o.name]
+    yaw = math.atan2(X_BO[1, 0], X_BO[0, 0])
+    R = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+    assert np.allclose(d.outline_B_m, fp @ R.T + X_BO[:2, 3])  # turned by the object's yaw, placed at O

@@ -82,6 +82,8 @@ class SegmentConfig:
     max_missing_fraction: float = 0.3  # flagged when depth is missing on more of the region
     max_occluded_border: float = 0.25  # flagged when more of its border lies behind a nearer surface (0: off)
     occluder_step_m: float = 0.02  # ... a surface this much nearer to the camera than the region's edge
+    # the table's image region: plane-height bands thinner than this (px) are not the table (_table_region)
+    table_open_px: int = 21
     full_confidence_px: int = 50  # top-face pixels for full confidence (fewer scale it down)
     min_confidence: float = 0.5  # flagged below
     # where depth is missing (perception/outline.py): found by colour and brightness against the table,
@@ -329,7 +331,7 @@ def table_model(
     inl = np.abs(height) < cfg.plane_inlier_m * 2
     noise = float(1.4826 * np.nanmedian(np.abs(height[::2, ::2][inl[::2, ::2]])))
     table_px = np.abs(height) < max(cfg.plane_inlier_m * 2, 3 * noise)
-    region = _table_region(table_px)
+    region = _table_region(table_px, cfg.table_open_px)
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     sub = (table_px & (region > 0))[::3, ::3]
     tpx = hsv[::3, ::3][sub].astype(np.float32)
@@ -892,7 +894,7 @@ def _table_holes(missing: np.ndarray, region: np.ndarray, band_px: int = 3, reac
     return cv2.bitwise_and(cv2.dilate(holes, k), region)  # type: ignore[no-any-return]
 
 
-def _table_region(table_px: np.ndarray) -> np.ndarray:
+def _table_region(table_px: np.ndarray, open_px: int = 21) -> np.ndarray:
     """The table's image region: the convex hull of the largest blob of table-plane pixels (objects
     standing on it, even at its edge, fall inside; the table top is convex)."""
     t = cv2.morphologyEx(
@@ -900,9 +902,9 @@ def _table_region(table_px: np.ndarray) -> np.ndarray:
     )
     # an opening removes what only crosses the table's plane (an arm link, the torso's front face: a
     # band of plane-height pixels up to ~20 px thick along the near edge), which would otherwise stretch
-    # the hull over the floor beyond the edge; 9 x 9 left the torso's band (a 12 px wedge of floor in
-    # the region, where the arm's shadow then made a phantom object)
-    t = cv2.morphologyEx(t, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (21, 21)))
+    # the hull over the floor beyond the edge; 9 x 9 (recordings before table_open_px) left the torso's
+    # band (a 12 px wedge of floor in the region, where the arm's shadow then made a phantom object)
+    t = cv2.morphologyEx(t, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (open_px, open_px)))
     contours, _ = cv2.findContours(t, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     out = np.zeros_like(t)
     if contours:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +24,7 @@ from edgegrasp.arm.ik import GraspFamilyConfig, GraspIkResult, IkConfig, grasp_p
 from edgegrasp.arm.model import ArmModel
 from edgegrasp.frames import make_X
 from edgegrasp.perception.pose import Detection
+from edgegrasp.planning.antipodal import AntipodalConfig, antipodal_closings, chord
 from edgegrasp.planning.motion import MotionConfig, plan_motion
 from edgegrasp.planning.trajectory import quintic
 from edgegrasp.planning.world import CollisionWorld, Obstacle
@@ -47,6 +48,11 @@ class PlanConfig:
     # a free motion that collides: plan around (OMPL) instead of trying the next candidate
     replan: bool = True
     motion: MotionConfig = field(default_factory=MotionConfig)
+    # an irregular detection (its outline, not a box or cylinder) closes on antipodal chords of its
+    # outline (planning.antipodal), the best antipodal_closings of them tried in turn; off: as a box
+    antipodal: bool = True
+    antipodal_closings: int = 3
+    closing: AntipodalConfig = field(default_factory=AntipodalConfig)
 
 
 @dataclass(frozen=True)
@@ -106,12 +112,14 @@ def plan_grasp(
     workspace=None,  # type: ignore[no-untyped-def]  # WorkspaceModel (TCP point) or None
     cooperative=None,  # type: ignore[no-untyped-def]  # CooperativeModel or None
     target: Obstacle | None = None,
+    neighbours_B_m: Sequence[np.ndarray] = (),
 ) -> GraspPlan:
     """Plan the grasp of one detection (p_BO, yaw, size). Refuses, with the reason, a flagged detection,
     a target outside the saved workspace, an object too wide for the gripper, no IK solution, or every
     candidate colliding. ``obstacles``: everything but the target; ``target`` (optional): the target's
     own shape, which the free motion to the pre-grasp must clear (the last ``approach_m`` and the lift
-    are checked against the others only)."""
+    are checked against the others only); ``neighbours_B_m``: the other objects' outlines (k, 2) in B,
+    for the antipodal closings' clearance."""
     cfg = cfg or PlanConfig()
     t0 = time.perf_counter()
 
@@ -127,32 +135,66 @@ def plan_grasp(
     if cooperative is not None:
         p_T = arm.spec.X_TB[:3, :3] @ p + arm.spec.X_TB[:3, 3]
         coop = bool(cooperative.in_cooperative_workspace(p_T)[0])
-    opt = closing_options(det, arm.spec.gripper.stroke_m, cfg.stroke_margin_m)
-    if isinstance(opt, str):
-        return refuse(opt, in_cooperative_workspace=coop)
-    symmetry, yaw, width = opt
+    stroke = arm.spec.gripper.stroke_m
+    outline = det.outline_B_m if cfg.antipodal and det.irregular else None
+    if outline is not None and len(outline) >= 3:
+        closings = _antipodal(det, outline, stroke, neighbours_B_m, cfg)
+        if isinstance(closings, str):
+            return refuse(closings, in_cooperative_workspace=coop)
+    else:
+        opt = closing_options(det, stroke, cfg.stroke_margin_m)
+        if isinstance(opt, str):
+            return refuse(opt, in_cooperative_workspace=coop)
+        closings = [(p[:2], *opt)]
     table_z = p[2] - det.size_m[2] / 2  # the object stands on the table
-    p = np.array([p[0], p[1], max(p[2], table_z + cfg.tcp_above_table_m)])
+    z = max(p[2], table_z + cfg.tcp_above_table_m)
     # straight-down grasps first (cheap: a few candidates); the tilted family only when none of them
     # gives a complete plan
     passes = [dataclasses.replace(cfg.family, tilt_levels=0), cfg.family] if cfg.family.tilt_levels else [cfg.family]
+    per_closing = max(1, cfg.max_candidates // len(closings))
     tried = 0
     why = "no candidate"
     last_reason = ""
     for fam in passes:
-        ranked: list[GraspIkResult] = []
-        best = solve_grasp_ik(arm, p, yaw, symmetry, fam, None, ranked)  # type: ignore[arg-type]
-        if not best.success:
-            last_reason = best.reason
-            continue
-        plan, why, n = _first_complete(arm, ranked[: cfg.max_candidates], q_start_rad, checker, obstacles, cfg, target)
-        tried += n
-        if plan is not None:
-            return dataclasses.replace(plan, closing_width_m=width, in_cooperative_workspace=coop,
-                                       candidates_tried=tried, plan_ms=(time.perf_counter() - t0) * 1e3)  # fmt: skip
+        for xy, symmetry, yaw, width in closings:
+            ranked: list[GraspIkResult] = []
+            best = solve_grasp_ik(arm, np.array([xy[0], xy[1], z]), yaw, symmetry, fam, None, ranked)  # type: ignore[arg-type]
+            if not best.success:
+                last_reason = best.reason
+                continue
+            plan, why, n = _first_complete(arm, ranked[:per_closing], q_start_rad, checker, obstacles, cfg, target)
+            tried += n
+            if plan is not None:
+                ms = (time.perf_counter() - t0) * 1e3
+                return dataclasses.replace(plan, closing_width_m=width, in_cooperative_workspace=coop,
+                                           candidates_tried=tried, plan_ms=ms)  # fmt: skip
     if tried == 0:
         return refuse(last_reason, in_cooperative_workspace=coop)
     return refuse(f"every grasp candidate failed; last: {why}", in_cooperative_workspace=coop, candidates_tried=tried)
+
+
+def _antipodal(det: Detection, outline: np.ndarray, stroke_m: float, neighbours_B_m: Sequence[np.ndarray],
+               cfg: PlanConfig) -> list[tuple[np.ndarray, str, float, float]] | str:  # fmt: skip
+    """The best antipodal closings of an irregular detection's outline as (centre xy, symmetry, yaw for
+    grasp_yaws, width), or why there is none (narrower than the stroke, or no antipodal chord)."""
+    limit = stroke_m - cfg.stroke_margin_m
+    c = np.asarray(det.p_BO_m, float)[:2]
+    found = antipodal_closings(outline, c, limit, stroke_m, neighbours_B_m, cfg.closing)
+    if not found:
+        dirs = [
+            np.array([math.cos(a), math.sin(a)])
+            for a in np.arange(cfg.closing.directions) * math.pi / cfg.closing.directions
+        ]
+        hits = [h for n in dirs if (h := chord(outline, c, n)) is not None]
+        narrowest = min((float(np.linalg.norm(h[1] - h[0])) for h in hits), default=math.inf)
+        if narrowest > limit:
+            return (f"too wide for the gripper: its outline's narrowest chord is {narrowest * 1000:.0f} mm "
+                    f"> {limit * 1000:.0f} mm")  # fmt: skip
+        return (f"no antipodal closing on its outline (friction {cfg.closing.friction:g}) narrower than "
+                f"{limit * 1000:.0f} mm")  # fmt: skip
+    # the fingers close along the closing direction: grasp_yaws' yaw is that direction - 90 deg
+    best = found[: cfg.antipodal_closings]
+    return [(g.centre_B_m, "parallel", g.closing_yaw_rad - math.pi / 2, g.width_m) for g in best]
 
 
 def _first_complete(

@@ -221,7 +221,8 @@ def freest_drop(points: list[tuple[float, float]], held_xy_B_m: list[np.ndarray]
 
 def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]) -> list:  # type: ignore[type-arg]
     """What a perfect perception would report of the named objects: each one's true centre p_BO, yaw
-    of its longer side and size (a URDF object: the box of its extents), nothing flagged. The
+    of its longer side and size (a URDF object: the box of its extents, and its true footprint as an
+    irregular detection's outline), nothing flagged. The
     benchmark's oracle plans from these, to separate perception and calibration from planning."""
     from edgegrasp.perception.pose import Detection
     from edgegrasp.stages.run import truth_B
@@ -235,8 +236,14 @@ def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]
         lx, ly, lz = o.size_m
         if ly > lx:
             lx, ly, yaw = ly, lx, yaw + math.pi / 2
+        outline, irregular = None, False
+        if o.kind == "urdf":  # its true footprint, as perception's irregular route reports one
+            c, s_ = math.cos(truth[o.name][1]), math.sin(truth[o.name][1])
+            outline = o.geometry().footprint_O_m @ np.array([[c, s_], [-s_, c]]) + p[:2]
+            irregular = True
         out.append(Detection((0.0, 0.0), 0, p, math.remainder(yaw, math.pi), 0.0, (lx, ly, lz),
-                             o.kind == "cylinder", 1.0, (), np.zeros((0, 2))))  # fmt: skip
+                             o.kind == "cylinder", 1.0, (), np.zeros((0, 2)), outline_B_m=outline,
+                             irregular=irregular))  # fmt: skip
     return out
 
 
@@ -364,8 +371,9 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 name = nearest(truth, det.p_BO_m)
                 own = name if oracle else f"detection {i}"
                 obstacles = {"table": table, "bin": bin_shape} | {n: b for n, b in placed.items() if n != own}
+                others = [d.outline_B_m for j, d in enumerate(dets) if j != i and d.outline_B_m is not None]
                 plan = plan_grasp(inp.arm, det, robot.joint_state().q_rad, collision, obstacles, settings.plan,
-                                  inp.workspace, inp.cooperative, placed.get(own))  # fmt: skip
+                                  inp.workspace, inp.cooperative, placed.get(own), others)  # fmt: skip
                 tried += plan.candidates_tried
                 if plan.ok:
                     break

@@ -84,7 +84,8 @@ class RunSettings:
 def _with_legacy(recorded: dict[str, Any]) -> dict[str, Any]:
     """Recorded settings with the perceive and plan parameters added since they were recorded set to
     what the run was made with (LEGACY_PERCEIVE: a run that recorded min_rectangularity alone knew no
-    irregular objects; LEGACY_PLAN: nor planning around obstacles), so a replay reproduces it."""
+    irregular objects; LEGACY_PLAN: nor planning around obstacles, nor antipodal closings), so a replay
+    reproduces it."""
     out = dict(recorded)
     for stage, legacy in (("perceive", LEGACY_PERCEIVE), ("plan", LEGACY_PLAN)):
         params = recorded.get(stage)
@@ -106,11 +107,13 @@ LEGACY_PERCEIVE: dict[str, Any] = {
     "reference_mm_per_px": lambda p: 0.0,
     "flood_colour_edge": lambda p: 0,
     "max_occluded_border": lambda p: 0.0,
+    "table_open_px": lambda p: 9,
 }
 
 # plan parameters newer than some recordings, likewise
 LEGACY_PLAN: dict[str, Any] = {
     "replan": lambda p: False,
+    "antipodal": lambda p: False,
 }
 
 # What format-1 recordings were made with (edgegrasp 0.1 before settings were recorded), in format 2's
@@ -130,7 +133,7 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
                  "min_confidence": 0.5, "min_rectangularity_top": 0.55, "irregular_below": 0.0,
                  "top_min_height_m": 0.016, "sloped_tol_m": 0.0, "whole_blob_max_rest": 0.0,
                  "merge_facets": False, "facet_hue": 10, "reference_mm_per_px": 0.0, "flood_colour_edge": 0,
-                 "max_occluded_border": 0.0, "occluder_step_m": 0.02},
+                 "max_occluded_border": 0.0, "occluder_step_m": 0.02, "table_open_px": 9},
     "plan": {"approach_m": 0.08, "lift_m": 0.1, "stroke_margin_m": 0.01, "speed_fraction": 0.5,
              "approach_speed_fraction": 0.15, "accel_per_velocity_s": 2.0, "collision_margin_m": 0.003,
              "max_candidates": 12, "tcp_above_table_m": 0.022,
@@ -141,7 +144,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
                                "success_tol": 1e-05, "max_iterations": 60, "max_attempts": 4, "timeout_ms": 2.0,
                                "damping": 0.001, "min_damping": 1e-12, "max_step_rad": 1.0, "stall_ratio": 0.999,
                                "stall_window": 8, "seed": 0}},
-             "replan": False, "motion": {"timeout_s": 0.5, "attempts": 2, "range_rad": 0.0, "seed": 0}},
+             "replan": False, "motion": {"timeout_s": 0.5, "attempts": 2, "range_rad": 0.0, "seed": 0},
+             "antipodal": False},
     "execute": {"grip_force_N": 20.0, "settle_s": 0.3, "hold_s": 1.0, "success_lift_m": 0.08},
     "online": {"trials": 3, "objects_per_trial": 3, "workspace_samples": 500000, "record_hz": 30.0,
                "trial_capture_compression": "none"},
