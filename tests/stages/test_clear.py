@@ -145,3 +145,35 @@ def test_the_oracle_gives_a_urdf_object_its_true_footprint():
     yaw = math.atan2(X_BO[1, 0], X_BO[0, 0])
     R = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
     assert np.allclose(d.outline_B_m, fp @ R.T + X_BO[:2, 3])  # turned by the object's yaw, placed at O
+
+
+def test_a_recorded_clear_run_replans_to_the_same_choices_and_paths(cleared):
+    from edgegrasp.recording.mcap_io import read_topics
+    from edgegrasp.stages.clear import replan_clear
+
+    run, folder, _, _ = cleared
+    rows = [Attempt.from_row(r) for r in pq.read_table(folder / "a" / "attempts.parquet").to_pylist()]
+    plans = [m for _, _, m in read_topics(folder / "a" / "execution.mcap", ["/plan/approach"])[0]]
+    executed = [r for r in rows if r.outcome != "refused"]
+    assert [p["attempt"] for p in plans] == [r.attempt for r in executed]  # each executed plan, recorded
+    for p in plans:  # the free motion's waypoints start the timed path and end at its pre-grasp
+        assert np.allclose(p["waypoints_rad"][0], p["q_rad"][0]) and len(p["waypoints_rad"]) >= 2
+    again = replan_clear(folder / "a", run)
+    assert len(again.attempts) == len(rows) and again.identical, again.attempts
+    with pytest.raises(ValueError, match="no attempt recordings"):
+        replan_clear(folder, run)
+
+
+def test_replay_of_a_run_that_cleared_the_table_replans_its_attempts(cleared, tmp_path):
+    import shutil
+
+    from edgegrasp.stages.replay import replay
+
+    run, folder, _, _ = cleared
+    src = tmp_path / "src"
+    shutil.copytree(run.root, src)
+    shutil.copytree(folder / "a", src / "clear")
+    same = replay(src, tmp_path / "same", figures=False)
+    assert same.diff["clear"]["identical"] and same.diff["clear"]["attempts"] >= 1
+    changed = replay(src, tmp_path / "changed", {"plan": {"approach_m": 0.06}}, figures=False)
+    assert not changed.diff["clear"]["identical"] and changed.diff["clear"]["changed"]

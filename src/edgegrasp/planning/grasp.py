@@ -72,6 +72,9 @@ class GraspPlan:
     plan_ms: float = 0.0
     planner: str = ""  # the free motion's: "straight" or "ompl" ("" without a plan)
     motion_ms: float = 0.0  # of plan_ms: planning the free motion around obstacles (OMPL)
+    # the free motion's waypoints (k, 6) rad, start to pre-grasp: the straight segment's two ends, or
+    # OMPL's shortened path
+    free_waypoints_rad: np.ndarray | None = None
 
 
 READY_TCP_B_M = (0.10, -0.15, -0.15)  # the working home: TCP above the table's near edge, pointing down
@@ -230,6 +233,7 @@ def _first_complete(
         up, _ = quintic([g.q_rad, lift.q_rad], slow_v, cfg.accel_per_velocity_s * slow_v)
         approach = _joined(free, last)
         planner = "straight"
+        waypoints = np.stack([q_start_rad, pre.q_rad])
         if checker is not None:
             hit = checker.first_collision(approach.q_rad, obstacles)
             if hit is None and target is not None:  # the free motion must clear the target as well
@@ -244,6 +248,7 @@ def _first_complete(
                     continue
                 free, _ = quintic(list(motion.waypoints_rad), cfg.speed_fraction * v, cfg.accel_per_velocity_s * v)
                 approach, planner, hit = _joined(free, last), motion.planner, None
+                waypoints = motion.waypoints_rad
             if hit is not None:
                 why = f"candidate {k}: approach collides with {hit[1]} at t = {approach.t_s[hit[0]]:.2f} s"
                 continue
@@ -251,7 +256,8 @@ def _first_complete(
             if hit is not None:
                 why = f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s"
                 continue
-        plan = GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, planner=planner, motion_ms=motion_ms)
+        plan = GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, planner=planner, motion_ms=motion_ms,
+                         free_waypoints_rad=waypoints)  # fmt: skip
         return plan, why, k
     return None, why, len(ranked)
 

@@ -203,10 +203,10 @@ JOINT_STATE_SCHEMA = {
 
 
 def write_trial_capture(path: Path, sc: Scenario, frame: Frame, X_WO: dict[str, np.ndarray], cell: Cell,
-                        js: JointState, compression: str) -> None:  # fmt: skip
+                        js: JointState, compression: str, extra: dict[str, dict] | None = None) -> None:  # fmt: skip
     """A trial's capture.mcap: the camera frame, the robot's joint state js (and every torso joint) and
     the ground truth (the objects' poses X_WO (4, 4) at the frame), in the capture stage's form (the
-    replay reads it)."""
+    replay reads it); extra: further JSON messages by topic (the clear task's attempt context)."""
     objects = [{"name": o.name, "kind": o.kind, "size_m": list(o.size_m), "X_WO": X_WO[o.name].tolist()}
                for o in sc.objects]  # fmt: skip
     state = {"q_rad": js.q_rad.tolist(), "qd_rad_s": js.qd_rad_s.tolist(), "gripper_opening_m": js.gripper_opening_m,
@@ -219,3 +219,5 @@ def write_trial_capture(path: Path, sc: Scenario, frame: Frame, X_WO: dict[str, 
         rec.image_rgb("/camera/image", frame.rgb, "camera", 0)
         rec.image_depth("/camera/depth", frame.depth_m, "camera", 0)
         rec.record("/capture/frame", {"index": 0, "kind": "scene", "X_WK": None, "objects": objects}, 0, FRAME_SCHEMA)
+        for topic, msg in (extra or {}).items():
+            rec.record(topic, msg, 0)

@@ -20,8 +20,12 @@ found, and the row says so).
 
 Writes into the clear folder: ``attempts.parquet`` (one row per attempt: ``Attempt``), ``summary.json``
 (``ClearSummary``: removed, left, attempts, why it stopped), ``execution.mcap`` (joint states, TCP and
-every object's pose through the whole task) and each attempt's ``attempt_NNN.png`` (the frame with the
-detections drawn). The held object's own clearance during the carry is not checked (the arm's is).
+every object's pose through the whole task; each executed attempt's planned approach on /plan/approach:
+the free motion's waypoints and the timed path), each attempt's ``attempt_NNN.png`` (the frame with the
+detections drawn) and ``attempt_NNN.mcap`` (its frame, joints, true poses and context: what
+``replan_clear`` and ``edgegrasp replay`` re-plan from; the choice and path come out the same, bit for
+bit, on the same inputs: ``plan_attempt`` is the one decision both call). The held object's own
+clearance during the carry is not checked (the arm's is).
 """
 
 from __future__ import annotations
@@ -247,6 +251,89 @@ def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]
     return out
 
 
+@dataclass(frozen=True)
+class Site:
+    """The clear task's fixed geometry: the table's top and the bin's footprint (x, y bounds in B, m),
+    the bin's and the table's collision boxes in W."""
+
+    table_lo: np.ndarray
+    table_hi: np.ndarray
+    bin_lo: np.ndarray
+    bin_hi: np.ndarray
+    bin_shape: ShapeAt
+    table_shape: ShapeAt
+
+    @staticmethod
+    def of(sc: Scenario, cfg: ClearConfig) -> Site:
+        from edgegrasp.planning.world import scene_obstacles
+
+        t = sc.table
+        bin_xy, bin_half = np.array(cfg.bin_xy_B_m), np.array(cfg.bin_size_m[:2]) / 2
+        X_W_bin = sc.X_WB @ make_X(np.eye(3), np.array([*cfg.bin_xy_B_m, t.top_z_B_m + cfg.bin_size_m[2] / 2]))
+        table_shape = scene_obstacles((), {}, t, sc.X_WB)[1]
+        centre, half = np.array(t.centre_xy_B_m), np.array(t.size_xy_m) / 2
+        return Site(centre - half, centre + half, bin_xy - bin_half, bin_xy + bin_half,
+                    ShapeAt.at("box", cfg.bin_size_m, X_W_bin), table_shape)  # fmt: skip
+
+    def usable(self, det) -> bool:  # type: ignore[no-untyped-def]
+        """On the table's top and not over the bin (or what it holds)."""
+        return not _in_bin(det, self.bin_lo, self.bin_hi) and _inside(det.p_BO_m[:2], self.table_lo, self.table_hi)
+
+
+@dataclass(frozen=True)
+class AttemptPlan:
+    """What one attempt decided from its detections: the candidate detections in order (indices), the
+    chosen one (None: every one refused), the true object it is named after, its plan (the last
+    refusal when none), candidates tried, each refusal ("object: reason") and where (p_BO), the
+    obstacles of the chosen (or last) plan."""
+
+    targets: list[int]
+    chosen: int | None
+    name: str
+    plan: object  # GraspPlan
+    tried: int
+    refusals: list[str]
+    refused_at: list[np.ndarray]
+    obstacles: dict  # type: ignore[type-arg]
+
+
+def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, site: Site, dets: list,  # type: ignore[no-untyped-def,type-arg]
+                 X_WO: dict[str, np.ndarray], remaining: set[str], oracle: bool, history: list[np.ndarray],
+                 q_start_rad: np.ndarray, collision) -> AttemptPlan:  # fmt: skip
+    """Choose and plan one attempt (module doc): the usable detections not failed retries + 1 times at
+    their place (history: where attempts failed or were refused), best first (trial.target_order),
+    planned in turn until one plans, against the table, the bin and every other detection (the oracle:
+    the true shapes of the objects still on the table, X_WO). The same inputs give the same answer:
+    the live task and its replay both call this."""
+    from edgegrasp.planning.grasp import plan_grasp
+    from edgegrasp.planning.world import detection_shape, scene_obstacles
+    from edgegrasp.stages.trial import nearest, target_order
+
+    X_BW = np.linalg.inv(sc.X_WB)
+    truth = {n: ((X_BW @ X)[:3, 3], 0.0) for n, X in X_WO.items() if n in remaining}
+    targets = [i for i in target_order(dets) if site.usable(dets[i])
+               and _failures_near(dets[i].p_BO_m, history) <= cfg.retries]  # fmt: skip
+    if oracle:
+        placed = {n: b for n, b in scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)[0].items() if n in remaining}
+    else:  # the planner knows what perception saw, on the table's top, out of the bin
+        placed = {f"detection {i}": detection_shape(d, sc.X_WB) for i, d in enumerate(dets) if site.usable(d)}
+    out = AttemptPlan(targets, None, "", None, 0, [], [], {})
+    for i in targets:
+        det = dets[i]
+        name = nearest(truth, det.p_BO_m) if truth else ""
+        own = name if oracle else f"detection {i}"
+        obstacles = {"table": site.table_shape, "bin": site.bin_shape} | {n: b for n, b in placed.items() if n != own}
+        others = [d.outline_B_m for j, d in enumerate(dets) if j != i and d.outline_B_m is not None]
+        plan = plan_grasp(inp.arm, det, q_start_rad, collision, obstacles, settings.plan, inp.workspace,
+                          inp.cooperative, placed.get(own), others)  # fmt: skip
+        out = replace(out, name=name, plan=plan, tried=out.tried + plan.candidates_tried, obstacles=obstacles)
+        if plan.ok:
+            return replace(out, chosen=i)
+        out.refused_at.append(np.asarray(det.p_BO_m, float))
+        out.refusals.append(f"{name}: {plan.reason}")
+    return out
+
+
 def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: int = 0,  # type: ignore[no-untyped-def]
                 oracle: bool = False) -> ClearSummary:  # fmt: skip
     """Clear the run's scene (module doc; a suite's scene ``scene``) into folder ``out``; the run must hold
@@ -254,14 +341,13 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     true poses and shapes (oracle_detections) instead of perceiving. ValueError for a bin the arm
     cannot reach."""
     from edgegrasp.execution import execute_grasp
-    from edgegrasp.perception.pose import Detection
-    from edgegrasp.planning.grasp import plan_grasp
-    from edgegrasp.planning.world import detection_shape, scene_obstacles
+    from edgegrasp.planning.grasp import GraspPlan
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.sim.arm import PyBulletArm
+    from edgegrasp.sim.capture import write_trial_capture
     from edgegrasp.sim.cell import Cell, add_noise
     from edgegrasp.sim.collision import arm_collision_world
-    from edgegrasp.stages.trial import TrialInputs, _observer, nearest, perceive, target_order, write_overlay
+    from edgegrasp.stages.trial import TrialInputs, _observer, perceive, write_overlay
 
     t_task = time.perf_counter()
     settings: RunSettings = run.settings()
@@ -272,10 +358,8 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     n_objects = len(sc.objects)
     budget = cfg.max_attempts or 2 * n_objects + 2
     # what stands off the table's top (the cell knows its table, as the planner does) is no target
-    table_lo = np.array(sc.table.centre_xy_B_m) - np.array(sc.table.size_xy_m) / 2
-    table_hi = np.array(sc.table.centre_xy_B_m) + np.array(sc.table.size_xy_m) / 2
-    bin_lo = np.array(cfg.bin_xy_B_m) - np.array(cfg.bin_size_m[:2]) / 2
-    bin_hi = np.array(cfg.bin_xy_B_m) + np.array(cfg.bin_size_m[:2]) / 2
+    site = Site.of(sc, cfg)
+    bin_lo, bin_hi = site.bin_lo, site.bin_hi
     rows: list[Attempt] = []
     failed_at: list[np.ndarray] = []  # where executed attempts failed (p_BO of their detections)
     # where plans were refused since the arm last moved an object (a neighbour in the way may be gone then)
@@ -304,8 +388,6 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
         robot.wait(settings.execute.settle_s)
         collision = arm_collision_world(cell, "right", settings.plan.collision_margin_m)
         X_BW = np.linalg.inv(sc.X_WB)
-        X_W_bin = sc.X_WB @ make_X(np.eye(3), np.array([*cfg.bin_xy_B_m, top + cfg.bin_size_m[2] / 2]))
-        bin_shape = ShapeAt.at("box", cfg.bin_size_m, X_W_bin)  # its outer box: the planner keeps out of it
 
         def on_table() -> dict[str, np.ndarray]:
             """Objects still on the table (not in the bin, not fallen off): {name: p_BO}."""
@@ -342,50 +424,39 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 stopped = "the table is empty"
                 break
             X_WO = cell.object_poses_W()
-            # the true object a detection is named after: the nearest still on the table
-            truth = {n: ((X_BW @ X)[:3, 3], 0.0) for n, X in X_WO.items() if n in remaining}
+            q_start = robot.joint_state().q_rad
             if oracle:
                 dets, perceive_ms = oracle_detections(sc, X_WO, set(remaining)), 0.0
             else:
                 frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 10_000 + k))
                 dets, perceive_ms = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
                 write_overlay(tmp, frame.rgb, dets, f"attempt_{k:03d}.png")
+            history = failed_at + refused_at
+            t0 = time.perf_counter()
+            choice = plan_attempt(inp, settings, cfg, sc, site, dets, X_WO, set(remaining), oracle, history, q_start,
+                                  collision)  # fmt: skip
+            plan_ms = (time.perf_counter() - t0) * 1e3
             row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
-            targets = [i for i in target_order(dets) if not _in_bin(dets[i], bin_lo, bin_hi)
-                       and _inside(dets[i].p_BO_m[:2], table_lo, table_hi)
-                       and _failures_near(dets[i].p_BO_m, failed_at + refused_at) <= cfg.retries]  # fmt: skip
-            if not targets:
+            if not choice.targets:
                 stopped = "nothing graspable is left" if dets else "nothing is detected"
                 break
-            placed, table = scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)
-            placed = {n: b for n, b in placed.items() if n in remaining}  # the bin's box holds the others
-            if not oracle:  # the planner knows what perception saw, on the table's top, out of the bin
-                placed = {f"detection {i}": detection_shape(d, sc.X_WB) for i, d in enumerate(dets)
-                          if not _in_bin(d, bin_lo, bin_hi) and _inside(d.p_BO_m[:2], table_lo, table_hi)}  # fmt: skip
-            t0 = time.perf_counter()
-            plan, det, name = None, None, ""
-            tried = 0
-            refusals: list[str] = []  # each refused detection's reason, by its true object
-            for i in targets:
-                det = dets[i]
-                name = nearest(truth, det.p_BO_m)
-                own = name if oracle else f"detection {i}"
-                obstacles = {"table": table, "bin": bin_shape} | {n: b for n, b in placed.items() if n != own}
-                others = [d.outline_B_m for j, d in enumerate(dets) if j != i and d.outline_B_m is not None]
-                plan = plan_grasp(inp.arm, det, robot.joint_state().q_rad, collision, obstacles, settings.plan,
-                                  inp.workspace, inp.cooperative, placed.get(own), others)  # fmt: skip
-                tried += plan.candidates_tried
-                if plan.ok:
-                    break
-                refused_at.append(np.asarray(det.p_BO_m, float))
-                refusals.append(f"{name}: {plan.reason}")
-            assert plan is not None and isinstance(det, Detection)
-            row = replace(row, target=name, candidates_tried=tried, plan_ms=(time.perf_counter() - t0) * 1e3,
-                          pos_err_mm=1000 * float(np.linalg.norm(det.p_BO_m - truth[name][0])),
+            if not oracle:  # what the replay re-plans from (the oracle's inputs are X_WO alone)
+                meta = {"attempt": k, "remaining": sorted(remaining), "history_B_m": [h.tolist() for h in history],
+                        "clear": asdict(cfg), "chosen": choice.chosen, "target": choice.name}  # fmt: skip
+                write_trial_capture(tmp / f"attempt_{k:03d}.mcap", sc, frame, X_WO, cell, robot.joint_state(),
+                                    settings.online.trial_capture_compression, {"/clear/attempt": meta})  # fmt: skip
+            refused_at.extend(choice.refused_at)
+            plan, name, obstacles = choice.plan, choice.name, choice.obstacles
+            det = dets[choice.chosen if choice.chosen is not None else choice.targets[-1]]
+            assert isinstance(plan, GraspPlan)
+            p_true = (X_BW @ X_WO[name])[:3, 3] if name else det.p_BO_m
+            row = replace(row, target=name, candidates_tried=choice.tried, plan_ms=plan_ms,
+                          pos_err_mm=1000 * float(np.linalg.norm(det.p_BO_m - p_true)),
                           planner=plan.planner, motion_ms=plan.motion_ms)  # fmt: skip
             if not plan.ok:
-                done(row, "refused", " | ".join(refusals))
+                done(row, "refused", " | ".join(choice.refusals))
                 continue
+            _record_plan(rec, k, plan, robot.t_s)
             watch[:] = [b for n, b in cell.objects.items() if n != name and n in remaining]
             refused_at.clear()
             res = execute_grasp(robot, plan, settings.execute, lambda n=name: cell.object_z_W_m(n),  # type: ignore[misc]
@@ -453,6 +524,23 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     return summary
 
 
+PLAN_SCHEMA = {
+    "title": "edgegrasp.PlannedPath",
+    "type": "object",
+    "description": "an attempt's planned approach: the free motion's waypoints (rad) and the timed path",
+}
+
+
+def _record_plan(rec, attempt: int, plan, t_s: float) -> None:  # type: ignore[no-untyped-def]
+    """The attempt's planned approach into the execution recording at the sim time it starts (t_s): the
+    free motion's waypoints (OMPL's, shortened; or the straight segment's ends) and the timed joint
+    path, which a replay re-plans and compares, and a plot shows beside the executed joints."""
+    traj = plan.approach
+    msg = {"attempt": attempt, "planner": plan.planner, "waypoints_rad": plan.free_waypoints_rad.tolist(),
+           "t_s": traj.t_s.tolist(), "q_rad": traj.q_rad.tolist()}  # fmt: skip
+    rec.record("/plan/approach", msg, round(t_s * 1e9), PLAN_SCHEMA)
+
+
 def _in_bin(det, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.01) -> bool:  # type: ignore[no-untyped-def]
     """Whether a detection lies over the bin's footprint (grown by margin_m): the bin, or what it holds."""
     return _inside(np.asarray(det.p_BO_m[:2], float), lo - margin_m, hi + margin_m)
@@ -499,3 +587,72 @@ def summary_markdown(run: Run, summary: ClearSummary) -> str:
     for name, why in {**summary.left, **summary.left_out}.items():
         lines.append(f"\n- {name}: {why}")
     return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class ClearReplan:
+    """A recorded clear run re-planned (replan_clear): per attempt, the recorded and the re-planned
+    choice and whether the planned approach is the same, bit for bit (max |dq| rad when not)."""
+
+    attempts: list[dict]  # type: ignore[type-arg]
+
+    @property
+    def identical(self) -> bool:
+        return all(a["same_choice"] and a["same_plan"] for a in self.attempts)
+
+
+def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
+    """Perceive and plan every recorded attempt of a clear folder again (its attempt_NNN.mcap: the frame,
+    the joints, the true poses, the attempt's context) with ``run``'s calibration and settings, and
+    compare each choice and planned approach with the recorded ones (execution.mcap's /plan/approach).
+    The collision world is the robot alone at its recorded joints, the obstacles primitives as the live
+    task placed them. ValueError for a folder without attempt recordings."""
+    from edgegrasp.recording.mcap_io import read_topics
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+    from edgegrasp.stages.replay import read_trial_capture
+    from edgegrasp.stages.trial import TrialInputs, perceive
+
+    folder = Path(src_folder)
+    files = sorted(folder.glob("attempt_*.mcap"))
+    if not files:
+        raise ValueError(f"{folder} holds no attempt recordings (attempt_NNN.mcap) of a clear run")
+    plans = read_topics(folder / "execution.mcap", ["/plan/approach"])[0]
+    recorded = {m["attempt"]: m for _, _, m in plans if isinstance(m, dict)}
+    settings, inp = run.settings(), TrialInputs.load(run)
+    out: list[dict] = []  # type: ignore[type-arg]
+    cell = None
+    try:
+        for path in files:
+            cap = read_trial_capture(path)
+            (meta,) = [m for _, _, m in read_topics(path, ["/clear/attempt"])[0]] or [None]
+            if cap is None or not isinstance(meta, dict) or cap.joint_state is None:
+                raise ValueError(f"{path} is not a clear attempt's recording (frame, joints and /clear/attempt)")
+            fields = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["clear"].items()}
+            sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
+            if cell is None:
+                cell = Cell(replace(sc, objects=()))
+                collision = arm_collision_world(cell, "right", settings.plan.collision_margin_m)
+            cell.set_torso_joints(cap.joint_state["torso_joints"])
+            X_WO = {o["name"]: np.array(o["X_WO"]) for o in cap.frame["objects"]}
+            dets, _ = perceive(inp, cap.rgb, cap.depth_m, settings.perceive)
+            choice = plan_attempt(inp, settings, cfg, sc, Site.of(sc, cfg), dets, X_WO, set(meta["remaining"]), False,
+                                  [np.array(h) for h in meta["history_B_m"]], np.array(cap.joint_state["q_rad"]),
+                                  collision)  # fmt: skip
+            k = int(meta["attempt"])
+            was = recorded.get(k)
+            plan = choice.plan
+            q_new = plan.approach.q_rad if choice.chosen is not None else None  # type: ignore[attr-defined]
+            q_old = np.array(was["q_rad"]) if was is not None else None
+            both = q_new is not None and q_old is not None and q_new.shape == q_old.shape
+            same = (q_new is None and q_old is None) or (both and np.array_equal(q_new, q_old))  # type: ignore[arg-type]
+            dq = float(np.max(np.abs(q_new - q_old))) if both else None  # type: ignore[operator]
+            out.append({"attempt": k, "recorded_target": meta["target"], "target": choice.name,
+                        "recorded_chosen": meta["chosen"], "chosen": choice.chosen,
+                        "same_choice": meta["chosen"] == choice.chosen and meta["target"] == choice.name,
+                        "planner": getattr(plan, "planner", ""), "same_plan": bool(same),
+                        "max_dq_rad": dq})  # fmt: skip
+    finally:
+        if cell is not None:
+            cell.close()
+    return ClearReplan(out)

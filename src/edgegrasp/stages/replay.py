@@ -1,8 +1,9 @@
 """Replay a recorded run: its recordings (capture.mcap, handeye_capture.mcap, each trial's capture.mcap)
 go through the downstream stages again (calibrate, table, hand-eye, perceive, plan; ``execute``:
 re-simulated from the recorded scene) into a new run directory, with settings changed by
-``stage.param=value``. A per-stage diff report says which numbers changed and by how much; with
-unchanged settings the outputs are the same, bit for bit.
+``stage.param=value``; a run that cleared the table has each recorded attempt re-planned and compared
+(edgegrasp.stages.clear.replan_clear: clear_replan.json). A per-stage diff report says which numbers
+changed and by how much; with unchanged settings the outputs are the same, bit for bit.
 
 The replay starts from the settings the source recorded (meta/info.json; a format-1 recording: the
 settings format 1 was made with) and changes only what ``--set`` names, so "unchanged settings" means
@@ -235,6 +236,16 @@ def _replay_into(
     timings["trials"] = time.perf_counter() - t0
     if rows:
         write_summary(run, rows)
+    diff = diff_runs(src, run)
+    if any(src.path("clear").glob("attempt_*.mcap")):  # a clear run: its attempts re-planned, compared
+        from edgegrasp.stages.clear import replan_clear
+
+        t0 = time.perf_counter()
+        clear = replan_clear(src.path("clear"), run)
+        timings["clear"] = time.perf_counter() - t0
+        atomic_write_text(run.path("clear_replan.json"), json.dumps(clear.attempts, indent=2) + "\n")
+        changed = [a["attempt"] for a in clear.attempts if not (a["same_choice"] and a["same_plan"])]
+        diff["clear"] = {"identical": clear.identical, "attempts": len(clear.attempts), "changed": changed}
     return ReplayReport(
         source=str(src.root),
         out=final_out,
@@ -244,7 +255,7 @@ def _replay_into(
         damaged={str(p.relative_to(src.root)): f"{n} messages recovered" for p, n in damaged.items()},
         trials=len(rows),
         seconds=timings | {"total": time.perf_counter() - t_start},
-        diff=diff_runs(src, run),
+        diff=diff,
     )
 
 
