@@ -152,3 +152,25 @@ def test_a_detection_becomes_its_primitive_in_the_world():
     can = detection_shape(Detection((0.0, 0.0), 1, np.zeros(3), 0.0, 0.0, (0.05, 0.048, 0.08), True, 0.9, (),
                                     np.zeros((0, 2))), X_WB)  # fmt: skip
     assert can.kind == "cylinder" and can.size_m == (0.05, 0.05, 0.08)
+
+
+def test_a_held_object_is_checked_with_the_tcp_and_removed_afterwards(world):
+    """A 4 cm box held 6 cm below the TCP: a block where the box is (not the arm) is a collision of the
+    held object only while it is held, unless that obstacle is ignored; the temporary body goes away."""
+    import pybullet as pb
+
+    arm, sc, cell, checker = world
+    q = _ik(arm, (0.25, -0.10, -0.15), ready_configuration(arm))
+    X_BG = arm.fk(q)
+    X_GO = make_X(np.eye(3), np.array([0.0, 0.0, 0.06]))  # along the approach, beyond the fingertips
+    X_WO = sc.X_WB @ X_BG @ X_GO
+    block = {"block": ShapeAt.at("box", (0.02, 0.02, 0.02), X_WO)}
+    bodies = pb.getNumBodies(physicsClientId=cell.client)
+    assert checker.first_collision(q[None], block) is None  # the arm alone is clear of it
+    with checker.holding("box", (0.04, 0.04, 0.04), X_GO):
+        assert checker.first_collision(q[None], block) == (0, "block (the held object)")
+        assert pb.getNumBodies(physicsClientId=cell.client) == bodies + 1
+    with checker.holding("box", (0.04, 0.04, 0.04), X_GO, frozenset({"block"})):
+        assert checker.first_collision(q[None], block) is None
+    assert pb.getNumBodies(physicsClientId=cell.client) == bodies
+    assert checker.first_collision(q[None], block) is None

@@ -3,7 +3,8 @@ included, against bodies of the world or primitives placed in it."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,27 @@ class PyBulletCollisionWorld:
         # per geometry, and the unions of the last few obstacle sets
         self._shapes: dict[tuple[str, tuple[float, ...]], int] = {}
         self._unions: dict[tuple[ShapeAt, ...], int] = {}
+        self.tcp_link: int | None = None  # the link a held object is fixed to (holding)
+        self._held: tuple[int, np.ndarray, frozenset[str]] | None = None  # (body, X_GO, obstacles it may touch)
+
+    @contextmanager
+    def holding(self, kind: str, size_m: tuple[float, float, float], X_GO: np.ndarray,
+                ignore: frozenset[str] = frozenset()) -> Iterator[None]:  # fmt: skip
+        """Within the block, a held object (a box or cylinder of size_m at X_GO (4, 4) in the TCP frame
+        G) moves with the TCP and is checked against every obstacle but those named in ``ignore`` (where
+        it is put down). A temporary body with no mass, removed afterwards: no simulation step may run
+        in between (planning is)."""
+        if self.tcp_link is None:
+            raise ValueError("this collision world has no TCP link to hold an object with")
+        shape = self._query(ShapeAt(kind, size_m, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))["collisionShapeB"]  # type: ignore[arg-type]
+        body = pb.createMultiBody(0.0, shape, -1, [0.0, 0.0, -50.0], physicsClientId=self.client)
+        pb.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=self.client)  # no contacts in a step
+        self._held = (body, np.asarray(X_GO, float), ignore)
+        try:
+            yield
+        finally:
+            self._held = None
+            pb.removeBody(body, physicsClientId=self.client)
 
     step_rad: float = 0.03  # check the path wherever some joint has moved this much since the last check
 
@@ -79,6 +101,21 @@ class PyBulletCollisionWorld:
             pts = pb.getClosestPoints(robot, distance=margin, physicsClientId=c, **query)
             return any(pt[3] in links for pt in pts)  # pt[3]: the robot's link index
 
+        held = self._held
+        held_each = [(n, q) for n, q in each if held is not None and n not in held[2]]
+
+        def held_near(query: dict[str, Any]) -> bool:
+            assert held is not None
+            return bool(pb.getClosestPoints(held[0], distance=margin, physicsClientId=c, **query))
+
+        def place_held() -> None:
+            from edgegrasp.frames import X_from_pybullet, X_to_pybullet
+
+            assert held is not None and self.tcp_link is not None
+            ls = pb.getLinkState(robot, self.tcp_link, computeForwardKinematics=True, physicsClientId=c)
+            pos, quat = X_to_pybullet(X_from_pybullet(ls[4], ls[5]) @ held[1])
+            pb.resetBasePositionAndOrientation(held[0], pos, quat, physicsClientId=c)
+
         saved = pb.getJointStates(robot, self.joints, physicsClientId=c)
         try:
             for i in check_indices(q_path, self.step_rad):
@@ -88,6 +125,11 @@ class PyBulletCollisionWorld:
                     name = next((n for n, q in each if near(q)), None)
                     if name is not None:
                         return i, name
+                if held_each:
+                    place_held()
+                    name = next((n for n, q in held_each if held_near(q)), None)
+                    if name is not None:
+                        return i, f"{name} (the held object)"
             return None
         finally:  # the arm's joints as they were (cheaper than saving the whole world's state)
             pb.resetJointStatesMultiDof(robot, self.joints, [[st[0]] for st in saved],
@@ -100,4 +142,7 @@ def arm_collision_world(cell, side: str, margin_m: float) -> PyBulletCollisionWo
 
     joints = [cell.joint_index[f"{side}_{n}"] for n in default_arm(side).joint_names]
     links = [j for n, j in cell.joint_index.items() if n.startswith(f"{side}_")]
-    return PyBulletCollisionWorld(cell.client, cell.robot, joints, links, margin_m)
+    world = PyBulletCollisionWorld(cell.client, cell.robot, joints, links, margin_m)
+    names = {pb.getJointInfo(cell.robot, j, physicsClientId=cell.client)[12].decode(): j for j in links}
+    world.tcp_link = names.get(f"{side}_tcp")
+    return world

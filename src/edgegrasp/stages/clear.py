@@ -24,8 +24,9 @@ every object's pose through the whole task; each executed attempt's planned appr
 the free motion's waypoints and the timed path), each attempt's ``attempt_NNN.png`` (the frame with the
 detections drawn) and ``attempt_NNN.mcap`` (its frame, joints, true poses and context: what
 ``replan_clear`` and ``edgegrasp replay`` re-plan from; the choice and path come out the same, bit for
-bit, on the same inputs: ``plan_attempt`` is the one decision both call). The held object's own
-clearance during the carry is not checked (the arm's is).
+bit, on the same inputs: ``plan_attempt`` is the one decision both call). The carry to the bin is
+planned with the held object (its perceived shape, fixed to the TCP as planned) clearing the table and
+the other objects as well as the arm.
 """
 
 from __future__ import annotations
@@ -295,6 +296,7 @@ class AttemptPlan:
     refusals: list[str]
     refused_at: list[np.ndarray]
     obstacles: dict  # type: ignore[type-arg]
+    target_shape: ShapeAt | None = None  # the chosen target's own primitive (perceived; the oracle's: true)
 
 
 def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, site: Site, dets: list,  # type: ignore[no-untyped-def,type-arg]
@@ -326,7 +328,8 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
         others = [d.outline_B_m for j, d in enumerate(dets) if j != i and d.outline_B_m is not None]
         plan = plan_grasp(inp.arm, det, q_start_rad, collision, obstacles, settings.plan, inp.workspace,
                           inp.cooperative, placed.get(own), others)  # fmt: skip
-        out = replace(out, name=name, plan=plan, tried=out.tried + plan.candidates_tried, obstacles=obstacles)
+        out = replace(out, name=name, plan=plan, tried=out.tried + plan.candidates_tried, obstacles=obstacles,
+                      target_shape=placed.get(own))  # fmt: skip
         if plan.ok:
             return replace(out, chosen=i)
         out.refused_at.append(np.asarray(det.p_BO_m, float))
@@ -341,7 +344,9 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     true poses and shapes (oracle_detections) instead of perceiving. ValueError for a bin the arm
     cannot reach."""
     from edgegrasp.execution import execute_grasp
+    from edgegrasp.frames import X_from_pybullet
     from edgegrasp.planning.grasp import GraspPlan
+    from edgegrasp.planning.world import detection_shape
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.sim.arm import PyBulletArm
     from edgegrasp.sim.capture import write_trial_capture
@@ -477,8 +482,14 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             seen = [d.p_BO_m for d in dets if _in_bin(d, bin_lo, bin_hi, 0.0) and d.size_m[0] < cfg.bin_size_m[0]]
             known = [p for p in ((X_BW @ X)[:3, 3] for X in X_WO.values()) if _inside(p[:2], bin_lo, bin_hi)]
             q_drop = q_drops[freest_drop(list(q_drops), known if oracle else seen)]
-            carry = plan_motion(robot.joint_state().q_rad, q_drop, spec.lower_rad, spec.upper_rad, collision,
-                                obstacles, settings.plan.motion)  # fmt: skip
+            # the held object goes with the TCP as planned (its perceived shape; the oracle's: the true
+            # one) and must clear the table and the other objects; it is put down into the bin
+            held = choice.target_shape if oracle and choice.target_shape is not None else detection_shape(det, sc.X_WB)
+            assert plan.grasp is not None and plan.grasp.X_BG is not None
+            X_GO = np.linalg.inv(sc.X_WB @ plan.grasp.X_BG) @ X_from_pybullet(held.position_W_m, held.quat_W_xyzw)
+            with collision.holding(held.kind, held.size_m, X_GO, frozenset({"bin"})):
+                carry = plan_motion(robot.joint_state().q_rad, q_drop, spec.lower_rad, spec.upper_rad, collision,
+                                    obstacles, settings.plan.motion)  # fmt: skip
             row = replace(row, carry_plan_ms=carry.planning_ms)
             if not carry.ok:
                 failed_at.append(np.asarray(det.p_BO_m, float))
