@@ -174,3 +174,32 @@ def test_a_held_object_is_checked_with_the_tcp_and_removed_afterwards(world):
         assert checker.first_collision(q[None], block) is None
     assert pb.getNumBodies(physicsClientId=cell.client) == bodies
     assert checker.first_collision(q[None], block) is None
+
+
+def test_the_torso_and_the_other_arm_are_obstacles_the_ready_pose_clears(world):
+    from edgegrasp.sim.collision import body_obstacles
+
+    arm, _, cell, checker = world
+    body = body_obstacles(cell, "right")
+    assert set(body) == {"torso", "the other arm"}
+    assert body["torso"].size_m[2] > 0.3 and body["the other arm"].position_W_m[1] > 0.1  # left of the torso
+    assert checker.first_collision(ready_configuration(arm)[None], body) is None
+    # random configurations: where the checker finds the torso, PyBullet finds an arm link at the
+    # torso's own body (within 1 cm), and some of them do
+    import pybullet as pb
+
+    rng = np.random.default_rng(0)
+    lo, hi = arm.spec.lower_rad, arm.spec.upper_rad
+    qs = lo + rng.random((300, 6)) * (hi - lo)
+    hits = [q for q in qs if checker.first_collision(q[None], {"torso": body["torso"]}) is not None]
+    assert hits
+    c = cell.client
+    saved = pb.getJointStates(cell.robot, checker.joints, physicsClientId=c)
+    try:
+        for q in hits[:10]:
+            pb.resetJointStatesMultiDof(cell.robot, checker.joints, [[a] for a in q], physicsClientId=c)
+            near = [pb.getClosestPoints(cell.robot, cell.robot, 0.01, linkIndexA=link, linkIndexB=-1, physicsClientId=c)
+                    for link in checker.links]  # fmt: skip
+            assert any(near), q
+    finally:
+        pb.resetJointStatesMultiDof(cell.robot, checker.joints, [[st[0]] for st in saved], physicsClientId=c)

@@ -146,3 +146,22 @@ def arm_collision_world(cell, side: str, margin_m: float) -> PyBulletCollisionWo
     names = {pb.getJointInfo(cell.robot, j, physicsClientId=cell.client)[12].decode(): j for j in links}
     world.tcp_link = names.get(f"{side}_tcp")
     return world
+
+
+def body_obstacles(cell, side: str) -> dict[str, ShapeAt]:  # type: ignore[no-untyped-def]
+    """The torso itself and the other arm (as it stands now: held at home while one arm works) as the
+    planner's boxes in W: their axis-aligned bounding boxes from PyBullet, so the working arm (and
+    what it holds) keeps clear of its own body."""
+    from edgegrasp.frames import make_X
+
+    c = cell.client
+
+    def box(lo, hi) -> ShapeAt:  # type: ignore[no-untyped-def]
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        return ShapeAt.at("box", tuple(hi - lo), make_X(np.eye(3), (lo + hi) / 2))
+
+    other = "left" if side == "right" else "right"
+    links = [j for n, j in cell.joint_index.items() if n.startswith(f"{other}_")]
+    aabbs = np.array([pb.getAABB(cell.robot, j, physicsClientId=c) for j in links])
+    return {"torso": box(*pb.getAABB(cell.robot, -1, physicsClientId=c)),
+            "the other arm": box(aabbs[:, 0].min(axis=0), aabbs[:, 1].max(axis=0))}  # fmt: skip

@@ -301,11 +301,13 @@ class AttemptPlan:
 
 def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, site: Site, dets: list,  # type: ignore[no-untyped-def,type-arg]
                  X_WO: dict[str, np.ndarray], remaining: set[str], oracle: bool, history: list[np.ndarray],
-                 q_start_rad: np.ndarray, collision) -> AttemptPlan:  # fmt: skip
+                 q_start_rad: np.ndarray, collision,
+                 body: dict[str, ShapeAt] | None = None) -> AttemptPlan:  # fmt: skip
     """Choose and plan one attempt (module doc): the usable detections not failed retries + 1 times at
     their place (history: where attempts failed or were refused), best first (trial.target_order),
-    planned in turn until one plans, against the table, the bin and every other detection (the oracle:
-    the true shapes of the objects still on the table, X_WO). The same inputs give the same answer:
+    planned in turn until one plans, against the table, the bin, the robot's own body (``body``: the
+    torso and the other arm, sim.collision.body_obstacles) and every other detection (the oracle: the
+    true shapes of the objects still on the table, X_WO). The same inputs give the same answer:
     the live task and its replay both call this."""
     from edgegrasp.planning.grasp import plan_grasp
     from edgegrasp.planning.world import detection_shape, scene_obstacles
@@ -324,7 +326,8 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
         det = dets[i]
         name = nearest(truth, det.p_BO_m) if truth else ""
         own = name if oracle else f"detection {i}"
-        obstacles = {"table": site.table_shape, "bin": site.bin_shape} | {n: b for n, b in placed.items() if n != own}
+        obstacles = {"table": site.table_shape, "bin": site.bin_shape, **(body or {})}
+        obstacles |= {n: b for n, b in placed.items() if n != own}
         others = [d.outline_B_m for j, d in enumerate(dets) if j != i and d.outline_B_m is not None]
         plan = plan_grasp(inp.arm, det, q_start_rad, collision, obstacles, settings.plan, inp.workspace,
                           inp.cooperative, placed.get(own), others)  # fmt: skip
@@ -351,7 +354,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     from edgegrasp.sim.arm import PyBulletArm
     from edgegrasp.sim.capture import write_trial_capture
     from edgegrasp.sim.cell import Cell, add_noise
-    from edgegrasp.sim.collision import arm_collision_world
+    from edgegrasp.sim.collision import arm_collision_world, body_obstacles
     from edgegrasp.stages.trial import TrialInputs, _observer, perceive, write_overlay
 
     t_task = time.perf_counter()
@@ -392,6 +395,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
         robot.reset()
         robot.wait(settings.execute.settle_s)
         collision = arm_collision_world(cell, "right", settings.plan.collision_margin_m)
+        body = body_obstacles(cell, "right")  # the left arm at home, where it stays
         X_BW = np.linalg.inv(sc.X_WB)
 
         def on_table() -> dict[str, np.ndarray]:
@@ -439,7 +443,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             history = failed_at + refused_at
             t0 = time.perf_counter()
             choice = plan_attempt(inp, settings, cfg, sc, site, dets, X_WO, set(remaining), oracle, history, q_start,
-                                  collision)  # fmt: skip
+                                  collision, body)  # fmt: skip
             plan_ms = (time.perf_counter() - t0) * 1e3
             row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
             if not choice.targets:
@@ -620,7 +624,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
     task placed them. ValueError for a folder without attempt recordings."""
     from edgegrasp.recording.mcap_io import read_topics
     from edgegrasp.sim.cell import Cell
-    from edgegrasp.sim.collision import arm_collision_world
+    from edgegrasp.sim.collision import arm_collision_world, body_obstacles
     from edgegrasp.stages.replay import read_trial_capture
     from edgegrasp.stages.trial import TrialInputs, perceive
 
@@ -645,11 +649,12 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
                 cell = Cell(replace(sc, objects=()))
                 collision = arm_collision_world(cell, "right", settings.plan.collision_margin_m)
             cell.set_torso_joints(cap.joint_state["torso_joints"])
+            body = body_obstacles(cell, "right")
             X_WO = {o["name"]: np.array(o["X_WO"]) for o in cap.frame["objects"]}
             dets, _ = perceive(inp, cap.rgb, cap.depth_m, settings.perceive)
             choice = plan_attempt(inp, settings, cfg, sc, Site.of(sc, cfg), dets, X_WO, set(meta["remaining"]), False,
                                   [np.array(h) for h in meta["history_B_m"]], np.array(cap.joint_state["q_rad"]),
-                                  collision)  # fmt: skip
+                                  collision, body)  # fmt: skip
             k = int(meta["attempt"])
             was = recorded.get(k)
             plan = choice.plan
