@@ -719,7 +719,7 @@ def clear(
     ] = 0,
     bin_xy: Annotated[
         str | None,
-        typer.Option("--bin", help="The bin's centre 'x,y' m in the right arm's base B (default 0.51,-0.07)."),
+        typer.Option("--bin", help="The bin's centre 'x,y' m in the right arm's base B (default 0.52,-0.08)."),
     ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="If --out holds a run of another scenario, move it aside (never deleted).")
