@@ -43,6 +43,9 @@ def test_objects_end_in_the_bin_and_every_attempt_is_a_row(cleared):
     assert summary.carry_contacts_with_others == sum(r.carry_contacts for r in rows)
     # every executed attempt ends with a planned return to the ready pose, not a reset of the joints
     executed = [r for r in rows if r.outcome != "refused"]
+    for r in executed:  # each executed attempt's joint curves (the paper's Figure 6)
+        assert (folder / "a" / f"attempt_{r.attempt:03d}_joints.png").is_file()
+        assert pq.read_table(folder / "a" / f"attempt_{r.attempt:03d}_joints.parquet").num_rows > 10
     assert executed and all(r.return_planner in ("straight", "ompl") for r in executed), [
         r.return_planner for r in rows
     ]

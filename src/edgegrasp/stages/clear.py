@@ -22,7 +22,8 @@ Writes into the clear folder: ``attempts.parquet`` (one row per attempt: ``Attem
 (``ClearSummary``: removed, left, attempts, why it stopped), ``execution.mcap`` (joint states, TCP and
 every object's pose through the whole task; each executed attempt's planned approach on /plan/approach:
 the free motion's waypoints and the timed path), each attempt's ``attempt_NNN.png`` (the frame with the
-detections drawn) and ``attempt_NNN.mcap`` (its frame, joints, true poses and context: what
+detections drawn), each executed attempt's joint curves (``attempt_NNN_joints.png`` and ``.parquet``,
+the paper's Figure 6) and ``attempt_NNN.mcap`` (its frame, joints, true poses and context: what
 ``replan_clear`` and ``edgegrasp replay`` re-plan from; the choice and path come out the same, bit for
 bit, on the same inputs: ``plan_attempt`` is the one decision both call). The carry to the bin is
 planned with the held object (its perceived shape, fixed to the TCP as planned) clearing the table and
@@ -355,7 +356,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     from edgegrasp.sim.capture import write_trial_capture
     from edgegrasp.sim.cell import Cell, add_noise
     from edgegrasp.sim.collision import arm_collision_world, body_obstacles
-    from edgegrasp.stages.trial import TrialInputs, _observer, perceive, write_overlay
+    from edgegrasp.stages.trial import TrialInputs, _observer, perceive, write_joint_curves, write_overlay
 
     t_task = time.perf_counter()
     settings: RunSettings = run.settings()
@@ -466,6 +467,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 done(row, "refused", " | ".join(choice.refusals))
                 continue
             _record_plan(rec, k, plan, robot.t_s)
+            write_joint_curves(tmp, plan, f"attempt_{k:03d}_joints")
             watch[:] = [b for n, b in cell.objects.items() if n != name and n in remaining]
             refused_at.clear()
             res = execute_grasp(robot, plan, settings.execute, lambda n=name: cell.object_z_W_m(n),  # type: ignore[misc]

@@ -279,8 +279,9 @@ def write_overlay(out: Path, rgb: np.ndarray, dets: list[Detection], name: str =
     atomic_write_bytes(out / name, cv2.imencode(".png", overlay(rgb, dets))[1].tobytes())
 
 
-def write_joint_curves(out: Path, plan: GraspPlan) -> None:
-    """The six joint-angle curves of the planned motion (the paper's Figure 6): Parquet and PNG."""
+def write_joint_curves(out: Path, plan: GraspPlan, stem: str = "joint_curves") -> None:
+    """The six joint-angle curves of the planned motion (the paper's Figure 6): out/stem.parquet and
+    out/stem.png."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -290,7 +291,7 @@ def write_joint_curves(out: Path, plan: GraspPlan) -> None:
     t = np.concatenate([plan.approach.t_s, plan.approach.t_s[-1] + plan.lift.t_s[1:]])
     q = np.vstack([plan.approach.q_rad, plan.lift.q_rad[1:]])
     cols = {"t_s": t} | {f"q{i + 1}_rad": q[:, i] for i in range(6)}
-    tables.write(out / "joint_curves.parquet", tables.table(cols, {k: ("s" if k == "t_s" else "rad") for k in cols}))
+    tables.write(out / f"{stem}.parquet", tables.table(cols, {k: ("s" if k == "t_s" else "rad") for k in cols}))
     fig, ax = plt.subplots(figsize=(8, 4))
     for i in range(6):
         ax.plot(t, np.degrees(q[:, i]), label=f"joint {i + 1}")
@@ -301,7 +302,7 @@ def write_joint_curves(out: Path, plan: GraspPlan) -> None:
     ax.legend(ncol=3, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    atomic_write_png(out / "joint_curves.png", fig)
+    atomic_write_png(out / f"{stem}.png", fig)
 
 
 def write_summary(run: Run, results: list[TrialResult]) -> Path:
