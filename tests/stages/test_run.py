@@ -45,10 +45,12 @@ def test_format_1_settings_are_todays_defaults_written_down():
     now = RunSettings()
     legacy = {k: f(FORMAT_1_SETTINGS["perceive"]) for k, f in LEGACY_PERCEIVE.items()}
     then = dataclasses.replace(now.perceive, **legacy, **changed_since)
-    plan_then = dataclasses.replace(now.plan, **{k: f(FORMAT_1_SETTINGS["plan"]) for k, f in LEGACY_PLAN.items()})
+    plan_changed_since = {"max_candidates": 12}  # 24 from the clear task (more candidates before a refusal)
+    plan_legacy = {k: f(FORMAT_1_SETTINGS["plan"]) for k, f in LEGACY_PLAN.items()}
+    plan_then = dataclasses.replace(now.plan, **plan_legacy, **plan_changed_since)
     assert old == dataclasses.replace(now, perceive=then, plan=plan_then)
     assert all(getattr(old.perceive, k) != getattr(now.perceive, k) for k in [*legacy, *changed_since])
-    assert all(getattr(old.plan, k) != getattr(now.plan, k) for k in LEGACY_PLAN)
+    assert all(getattr(old.plan, k) != getattr(now.plan, k) for k in [*LEGACY_PLAN, *plan_changed_since])
 
 
 def test_a_format_1_recording_replays_with_the_settings_it_was_made_with(tmp_path):

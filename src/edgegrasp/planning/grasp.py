@@ -41,7 +41,7 @@ class PlanConfig:
     approach_speed_fraction: float = 0.15  # for the last approach and the lift
     accel_per_velocity_s: float = 2.0  # a_max = this x v_max (rad/s^2)
     collision_margin_m: float = 0.003
-    max_candidates: int = 12  # ranked grasps tried before giving up
+    max_candidates: int = 24  # ranked grasps tried before giving up
     tcp_above_table_m: float = 0.022  # the TCP at least this high (fingertips 5 mm below it, tilt)
     # 6 yaws over [0, pi) for a cylinder (x2 finger orders): the family's 12 cost ~3x the planning time
     family: GraspFamilyConfig = field(default_factory=lambda: GraspFamilyConfig(cylinder_yaw_samples=6))
