@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pybullet as pb
 
+from edgegrasp.frames import X_from_pybullet, X_to_pybullet, make_X
 from edgegrasp.planning.world import Obstacle, ShapeAt, check_indices
 
 
@@ -109,8 +110,6 @@ class PyBulletCollisionWorld:
             return bool(pb.getClosestPoints(held[0], distance=margin, physicsClientId=c, **query))
 
         def place_held() -> None:
-            from edgegrasp.frames import X_from_pybullet, X_to_pybullet
-
             assert held is not None and self.tcp_link is not None
             ls = pb.getLinkState(robot, self.tcp_link, computeForwardKinematics=True, physicsClientId=c)
             pos, quat = X_to_pybullet(X_from_pybullet(ls[4], ls[5]) @ held[1])
@@ -152,8 +151,6 @@ def body_obstacles(cell, side: str) -> dict[str, ShapeAt]:  # type: ignore[no-un
     """The torso itself and the other arm (as it stands now: held at home while one arm works) as the
     planner's boxes in W: their axis-aligned bounding boxes from PyBullet, so the working arm (and
     what it holds) keeps clear of its own body."""
-    from edgegrasp.frames import make_X
-
     c = cell.client
 
     def box(lo, hi) -> ShapeAt:  # type: ignore[no-untyped-def]

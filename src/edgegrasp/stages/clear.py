@@ -277,6 +277,10 @@ class Site:
         return Site(centre - half, centre + half, bin_xy - bin_half, bin_xy + bin_half,
                     ShapeAt.at("box", cfg.bin_size_m, X_W_bin), table_shape)  # fmt: skip
 
+    def holds(self, p_B: np.ndarray, top_z_B_m: float) -> bool:
+        """Whether a point p_B (3,) lies in the bin (over its footprint, not fallen below the table top)."""
+        return _inside(p_B[:2], self.bin_lo, self.bin_hi) and p_B[2] > top_z_B_m - 0.02
+
     def usable(self, det) -> bool:  # type: ignore[no-untyped-def]
         """On the table's top and not over the bin (or what it holds)."""
         return not _in_bin(det, self.bin_lo, self.bin_hi) and _inside(det.p_BO_m[:2], self.table_lo, self.table_hi)
@@ -511,7 +515,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             robot.wait(cfg.settle_s)
             p = (X_BW @ cell.object_poses_W()[name])[:3, 3]
             row = replace(row, return_planner=go_ready(obstacles))
-            if _inside(p[:2], bin_lo, bin_hi) and p[2] > top - 0.02:  # in the bin (on what it holds, maybe)
+            if site.holds(p, top):  # in the bin (on what it holds, maybe)
                 done(row, "removed", "in the bin")
             else:
                 failed_at.append(np.asarray(det.p_BO_m, float))
@@ -527,7 +531,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
         left |= fell
         # what the bin holds at the end (an object that rolled out again is not counted)
         poses_B = {n: (X_BW @ X)[:3, 3] for n, X in cell.object_poses_W().items()}
-        removed = int(sum(_inside(p[:2], bin_lo, bin_hi) and p[2] > top - 0.02 for p in poses_B.values()))
+        removed = int(sum(site.holds(p, top) for p in poses_B.values()))
         summary = ClearSummary(
             suite=sc.suite or "", seed=sc.seed, objects=n_objects, removed=removed, attempts=len(rows),
             attempts_per_removed=(len(rows) / removed) if removed else None, stopped=stopped, left=left,
