@@ -8,6 +8,7 @@ PyBullet; on a real cell, a re-perception or a scale). Nothing here knows a simu
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -53,7 +54,7 @@ def execute_grasp(
         raise ValueError(f"cannot execute a plan that is not complete: {plan.reason}")
     t0 = time.perf_counter()
     z0 = object_z_m()
-    robot.open_gripper()
+    robot.open_gripper(None if math.isnan(plan.open_width_m) else plan.open_width_m)  # the plan's pre-shape
     robot.move_joints(plan.approach)
     opening = robot.close_gripper(cfg.grip_force_N)
     robot.move_joints(plan.lift)

@@ -157,3 +157,77 @@ def test_primitive_obstacles_are_found_where_the_bodies_are(arm):
         assert checker.first_collision(path, {"far": far}) is None
         after = [pb.getJointState(cell.robot, j, physicsClientId=cell.client)[0] for j in joints]
         assert after == before
+
+
+def test_a_missed_grasp_is_not_planned_again(arm):
+    """The closed loop's retry: a grasp given as missed (avoid_X_BG) is skipped for the next candidate,
+    a different grasp each time, until none is left: a refusal. A 50 x 40 mm box closes across its
+    width and across its length; tilting about the same closing line is the same grasp."""
+    from edgegrasp.planning.grasp import PlanConfig, same_grasp
+
+    q0 = ready_configuration(arm)
+    det = _det((0.25, -0.10, -0.305))
+    first = plan_grasp(arm, det, q0, None, {})
+    assert first.ok and first.grasp is not None and first.grasp.X_BG is not None
+    assert same_grasp(first.grasp.X_BG, first.grasp.X_BG)
+    second = plan_grasp(arm, det, q0, None, {}, avoid_X_BG=[first.grasp.X_BG])
+    assert second.ok and second.grasp is not None
+    assert not same_grasp(second.grasp.X_BG, first.grasp.X_BG)
+    missed = [first.grasp.X_BG]
+    for _ in range(60):
+        plan = plan_grasp(arm, det, q0, None, {}, PlanConfig(max_candidates=4), avoid_X_BG=missed)
+        if not plan.ok:
+            break
+        assert not any(same_grasp(plan.grasp.X_BG, X) for X in missed)  # type: ignore[union-attr]
+        missed.append(plan.grasp.X_BG)  # type: ignore[union-attr]
+    assert not plan.ok and plan.reason and len(missed) == 2, (plan.reason, len(missed))
+
+
+def test_grasps_reach_low_objects_and_open_only_as_wide_as_they_need(arm):
+    """A 15 mm tall box: the straight-down TCP 12 mm above the table (fingertips 7 mm: 8 mm of the pads
+    on its sides; at the old 22 mm they closed above it); the gripper opens to the closing width plus
+    the pre-shape's clearance a side, at most the stroke; 0 clearance opens fully."""
+    from edgegrasp.planning.grasp import PlanConfig
+
+    q0 = ready_configuration(arm)
+    table_z = -0.33
+    det = _det((0.25, -0.10, table_z + 0.0075), size=(0.05, 0.03, 0.015))
+    plan = plan_grasp(arm, det, q0, None, {})
+    assert plan.ok and plan.grasp is not None and plan.grasp.X_BG is not None
+    assert plan.grasp.X_BG[2, 3] == pytest.approx(table_z + 0.012, abs=1e-6)
+    assert plan.open_width_m == pytest.approx(0.03 + 2 * PlanConfig().preshape_clearance_m)
+    full = plan_grasp(arm, det, q0, None, {}, PlanConfig(preshape_clearance_m=0.0))
+    assert full.open_width_m == arm.spec.gripper.stroke_m
+    wide = plan_grasp(arm, _det((0.25, -0.10, -0.305), size=(0.07, 0.07, 0.05)), q0, None, {})
+    assert wide.ok and wide.open_width_m == arm.spec.gripper.stroke_m
+
+
+def test_the_collision_world_checks_with_the_fingers_at_the_pre_shape(arm):
+    """fingers_open puts both fingers at half the width for the block's checks and restores them: an
+    obstacle between a fully open finger's place and a pre-shaped one collides only fully open."""
+    import pybullet as pb
+
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.world import ShapeAt
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    sc = default_scenario(0, 0)
+    q = ready_configuration(arm)
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        c = cell.client
+        for j in world.finger_joints:  # fully open, as the arm stands after open_gripper()
+            pb.resetJointState(cell.robot, j, arm.spec.gripper.stroke_m / 2, 0.0, physicsClientId=c)
+        pb.resetJointStatesMultiDof(cell.robot, world.joints, [[a] for a in q.tolist()], physicsClientId=c)
+        X_WG = sc.X_WB @ arm.fk(q)
+        # a thin block 45 mm out along y_G (the fully open pad's inner face is at 42.5 mm; pre-shaped
+        # to 40 mm, at 20 mm): in the open finger's way, clear of the pre-shaped one
+        block = ShapeAt.at("box", (0.01, 0.004, 0.01), X_WG @ make_X(np.eye(3), np.array([0.0, 0.045, 0.0])))
+        path = q[None, :]
+        assert world.first_collision(path, {"block": block}) is not None
+        with world.fingers_open(0.04):
+            assert world.first_collision(path, {"block": block}) is None
+        states = [pb.getJointState(cell.robot, j, physicsClientId=c)[0] for j in world.finger_joints]
+        assert states == pytest.approx([arm.spec.gripper.stroke_m / 2] * 2)

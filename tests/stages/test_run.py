@@ -45,7 +45,9 @@ def test_format_1_settings_are_todays_defaults_written_down():
     now = RunSettings()
     legacy = {k: f(FORMAT_1_SETTINGS["perceive"]) for k, f in LEGACY_PERCEIVE.items()}
     then = dataclasses.replace(now.perceive, **legacy, **changed_since)
-    plan_changed_since = {"max_candidates": 12}  # 24 from the clear task (more candidates before a refusal)
+    # 24 candidates from the clear task (more before a refusal); a straight-down grasp's TCP 12 mm above
+    # the table (was 22: the fingers reached over objects lower than 17 mm)
+    plan_changed_since = {"max_candidates": 12, "tcp_above_table_m": 0.022}
     plan_legacy = {k: f(FORMAT_1_SETTINGS["plan"]) for k, f in LEGACY_PLAN.items()}
     plan_then = dataclasses.replace(now.plan, **plan_legacy, **plan_changed_since)
     assert old == dataclasses.replace(now, perceive=then, plan=plan_then)

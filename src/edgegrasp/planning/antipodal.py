@@ -118,10 +118,12 @@ def antipodal_closings(
     stroke_m: float,
     neighbours_B_m: Sequence[np.ndarray] = (),
     cfg: AntipodalConfig | None = None,
+    preshape_clearance_m: float = 0.0,
 ) -> list[Closing]:
     """The antipodal closings of an outline (k, 2) about its centroid (2,), narrower than width_limit_m
-    (the stroke minus a margin), best first (module doc); the open fingers stand stroke_m / 2 from the
-    centre. Empty when none is antipodal within the width."""
+    (the stroke minus a margin), best first (module doc); the open fingers stand half the opening from
+    the centre: the width + 2 x preshape_clearance_m (0: stroke_m). Empty when none is antipodal within
+    the width."""
     cfg = cfg or AntipodalConfig()
     poly = _simplified(np.asarray(outline_B_m, float), cfg.simplify_m)
     c0 = np.asarray(centroid_B_m, float)[:2]
@@ -146,7 +148,8 @@ def antipodal_closings(
                 continue
             centre = (p0 + p1) / 2
             offset = float(np.linalg.norm(centre - c0))
-            reach = stroke_m / 2 + cfg.finger_depth_m / 2  # the open fingers' middles from the centre
+            opening = min(stroke_m, width + 2 * preshape_clearance_m) if preshape_clearance_m > 0 else stroke_m
+            reach = opening / 2 + cfg.finger_depth_m / 2  # the open fingers' middles from the centre
             fingers = (centre - reach * n, centre + reach * n)
             clearance = cfg.clearance_cap_m
             for other in neighbours_B_m:

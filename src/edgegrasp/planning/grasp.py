@@ -6,8 +6,11 @@ straight.
 
 Frames: B the arm's base, G the TCP (fingers close along y_G, approach along +z_G), O the object (x_O
 along its longer side). The TCP goes to the object's centre p_BO (fingertips 5 mm below it), raised
-to ``tcp_above_table_m`` above the table for low objects; the
-pre-grasp backs off ``approach_m`` along -z_G; the lift raises the grasp pose ``lift_m`` along +z_B.
+for low objects to ``tcp_above_table_m`` above the table (straight down; ``tilted_tcp_above_table_m``
+for the tilted family, whose fingers reach lower); the gripper opens to the closing width plus
+``preshape_clearance_m`` a side before the approach; the pre-grasp backs off ``approach_m`` along
+-z_G; the lift raises the grasp pose ``lift_m`` along +z_B. A grasp that missed (``avoid_X_BG``) is
+not planned again.
 """
 
 from __future__ import annotations
@@ -42,7 +45,11 @@ class PlanConfig:
     accel_per_velocity_s: float = 2.0  # a_max = this x v_max (rad/s^2)
     collision_margin_m: float = 0.003
     max_candidates: int = 24  # ranked grasps tried before giving up
-    tcp_above_table_m: float = 0.022  # the TCP at least this high (fingertips 5 mm below it, tilt)
+    # the TCP at least this high above the table (the fingertips are 5 mm below it): a straight-down
+    # grasp's fingertips 7 mm above the table (a 15 mm object is held over 8 mm of its side); a tilted
+    # one's outer finger corner drops ~19 mm below its TCP at 30 deg (the 20 mm finger, 40 mm apart)
+    tcp_above_table_m: float = 0.012
+    tilted_tcp_above_table_m: float = 0.022
     # 6 yaws over [0, pi) for a cylinder (x2 finger orders): the family's 12 cost ~3x the planning time
     family: GraspFamilyConfig = field(default_factory=lambda: GraspFamilyConfig(cylinder_yaw_samples=6))
     # a free motion that collides: plan around (OMPL) instead of trying the next candidate
@@ -53,6 +60,15 @@ class PlanConfig:
     antipodal: bool = True
     antipodal_closings: int = 3
     closing: AntipodalConfig = field(default_factory=AntipodalConfig)
+    # the gripper opens only to the closing width + 2 x this before the approach (a pre-shape: the open
+    # fingers reach less far into the neighbours and, tilted, less far down); 0: fully open
+    preshape_clearance_m: float = 0.015
+
+    def open_width_m(self, width_m: float, stroke_m: float) -> float:
+        """The pre-shape's opening (m between the pads) for a closing width_m."""
+        if self.preshape_clearance_m <= 0:
+            return stroke_m
+        return min(stroke_m, width_m + 2 * self.preshape_clearance_m)
 
 
 @dataclass(frozen=True)
@@ -75,6 +91,7 @@ class GraspPlan:
     # the free motion's waypoints (k, 6) rad, start to pre-grasp: the straight segment's two ends, or
     # OMPL's shortened path
     free_waypoints_rad: np.ndarray | None = None
+    open_width_m: float = math.nan  # the gripper's opening for the approach (m between the pads; nan: fully)
 
 
 READY_TCP_B_M = (0.10, -0.15, -0.15)  # the working home: TCP above the table's near edge, pointing down
@@ -116,13 +133,15 @@ def plan_grasp(
     cooperative=None,  # type: ignore[no-untyped-def]  # CooperativeModel or None
     target: Obstacle | None = None,
     neighbours_B_m: Sequence[np.ndarray] = (),
+    avoid_X_BG: Sequence[np.ndarray] = (),
 ) -> GraspPlan:
     """Plan the grasp of one detection (p_BO, yaw, size). Refuses, with the reason, a flagged detection,
     a target outside the saved workspace, an object too wide for the gripper, no IK solution, or every
     candidate colliding. ``obstacles``: everything but the target; ``target`` (optional): the target's
     own shape, which the free motion to the pre-grasp must clear (the last ``approach_m`` and the lift
     are checked against the others only); ``neighbours_B_m``: the other objects' outlines (k, 2) in B,
-    for the antipodal closings' clearance."""
+    for the antipodal closings' clearance; ``avoid_X_BG``: grasps (4, 4) that were executed and missed
+    (the closed loop's retry takes the next candidate, not the same grasp again: same_grasp)."""
     cfg = cfg or PlanConfig()
     t0 = time.perf_counter()
 
@@ -150,30 +169,50 @@ def plan_grasp(
             return refuse(opt, in_cooperative_workspace=coop)
         closings = [(p[:2], *opt)]
     table_z = p[2] - det.size_m[2] / 2  # the object stands on the table
-    z = max(p[2], table_z + cfg.tcp_above_table_m)
     # straight-down grasps first (cheap: a few candidates); the tilted family only when none of them
-    # gives a complete plan
-    passes = [dataclasses.replace(cfg.family, tilt_levels=0), cfg.family] if cfg.family.tilt_levels else [cfg.family]
+    # gives a complete plan, its TCP higher (its fingers reach lower)
+    z_down = max(p[2], table_z + cfg.tcp_above_table_m)
+    z_tilted = max(p[2], table_z + cfg.tilted_tcp_above_table_m)
+    passes = [(dataclasses.replace(cfg.family, tilt_levels=0), z_down), (cfg.family, z_tilted)]
+    if not cfg.family.tilt_levels:
+        passes = [(cfg.family, z_down)]
     per_closing = max(1, cfg.max_candidates // len(closings))
     tried = 0
     why = "no candidate"
     last_reason = ""
-    for fam in passes:
+    for fam, z in passes:
         for xy, symmetry, yaw, width in closings:
             ranked: list[GraspIkResult] = []
             best = solve_grasp_ik(arm, np.array([xy[0], xy[1], z]), yaw, symmetry, fam, None, ranked)  # type: ignore[arg-type]
             if not best.success:
                 last_reason = best.reason
                 continue
-            plan, why, n = _first_complete(arm, ranked[:per_closing], q_start_rad, checker, obstacles, cfg, target)
+            fresh = [g for g in ranked if not any(same_grasp(g.X_BG, X) for X in avoid_X_BG)]  # type: ignore[arg-type]
+            if not fresh:
+                last_reason = f"every grasp of this closing missed before ({len(ranked)} candidates)"
+                continue
+            open_w = cfg.open_width_m(width, stroke)
+            if checker is None:
+                plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, None, obstacles, cfg, target)
+            else:
+                with checker.fingers_open(open_w):
+                    plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, checker, obstacles, cfg,
+                                                   target)  # fmt: skip
             tried += n
             if plan is not None:
                 ms = (time.perf_counter() - t0) * 1e3
                 return dataclasses.replace(plan, closing_width_m=width, in_cooperative_workspace=coop,
-                                           candidates_tried=tried, plan_ms=ms)  # fmt: skip
+                                           candidates_tried=tried, plan_ms=ms, open_width_m=open_w)  # fmt: skip
     if tried == 0:
         return refuse(last_reason, in_cooperative_workspace=coop)
     return refuse(f"every grasp candidate failed; last: {why}", in_cooperative_workspace=coop, candidates_tried=tried)
+
+
+def same_grasp(X_a: np.ndarray, X_b: np.ndarray, within_m: float = 0.01, within_deg: float = 20.0) -> bool:
+    """Whether two grasps (X_BG, 4 x 4) close on the same place: TCPs within ``within_m`` and closing
+    axes (y_G, either sign: the fingers are alike) within ``within_deg``."""
+    near = float(np.linalg.norm(X_a[:3, 3] - X_b[:3, 3])) <= within_m
+    return near and abs(float(X_a[:3, 1] @ X_b[:3, 1])) >= math.cos(math.radians(within_deg))
 
 
 def _antipodal(det: Detection, outline: np.ndarray, stroke_m: float, neighbours_B_m: Sequence[np.ndarray],
@@ -182,7 +221,7 @@ def _antipodal(det: Detection, outline: np.ndarray, stroke_m: float, neighbours_
     grasp_yaws, width), or why there is none (narrower than the stroke, or no antipodal chord)."""
     limit = stroke_m - cfg.stroke_margin_m
     c = np.asarray(det.p_BO_m, float)[:2]
-    found = antipodal_closings(outline, c, limit, stroke_m, neighbours_B_m, cfg.closing)
+    found = antipodal_closings(outline, c, limit, stroke_m, neighbours_B_m, cfg.closing, cfg.preshape_clearance_m)
     if not found:
         dirs = [
             np.array([math.cos(a), math.sin(a)])

@@ -9,6 +9,7 @@ simulator.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -89,6 +90,10 @@ class CollisionWorld(Protocol):
     def first_collision(self, q_path: np.ndarray, obstacles: Mapping[str, Obstacle]) -> tuple[int, str] | None:
         """(sample index, obstacle name) of the first sample of q_path (n, 6) rad closer than the world's
         margin to an obstacle (the first in the mapping's order there), or None when the path is clear."""
+        ...
+
+    def fingers_open(self, width_m: float) -> AbstractContextManager[None]:
+        """Within the block, paths are checked with the gripper open width_m (m between the pads)."""
         ...
 
 

@@ -75,9 +75,12 @@ class PyBulletArm:
             self.step()
         self._q_target = trajectory.q_rad[-1].copy()
 
-    def open_gripper(self) -> None:
+    def open_gripper(self, width_m: float | None = None) -> None:
+        """Open to width_m between the pads (m, within the stroke; None: fully), then wait 0.5 s."""
         self._require_enabled()
-        self._set_fingers(self.spec.gripper.stroke_m / 2, self.spec.gripper.finger_force_N)
+        stroke = self.spec.gripper.stroke_m
+        width = stroke if width_m is None else min(max(float(width_m), 0.0), stroke)
+        self._set_fingers(width / 2, self.spec.gripper.finger_force_N)
         self.wait(0.5)
 
     def close_gripper(self, force_N: float) -> float:

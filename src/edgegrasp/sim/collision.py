@@ -31,6 +31,7 @@ class PyBulletCollisionWorld:
         self._shapes: dict[tuple[str, tuple[float, ...]], int] = {}
         self._unions: dict[tuple[ShapeAt, ...], int] = {}
         self.tcp_link: int | None = None  # the link a held object is fixed to (holding)
+        self.finger_joints: list[int] = []  # the gripper's two prismatic joints (fingers_open)
         self._held: tuple[int, np.ndarray, frozenset[str]] | None = None  # (body, X_GO, obstacles it may touch)
 
     @contextmanager
@@ -51,6 +52,20 @@ class PyBulletCollisionWorld:
         finally:
             self._held = None
             pb.removeBody(body, physicsClientId=self.client)
+
+    @contextmanager
+    def fingers_open(self, width_m: float) -> Iterator[None]:
+        """Within the block, the fingers stand width_m / 2 each from the TCP (the pre-shape the arm will
+        open to before it moves); restored afterwards."""
+        c = self.client
+        saved = pb.getJointStates(self.robot, self.finger_joints, physicsClientId=c) if self.finger_joints else []
+        for j in self.finger_joints:
+            pb.resetJointState(self.robot, j, width_m / 2, 0.0, physicsClientId=c)
+        try:
+            yield
+        finally:
+            for j, st in zip(self.finger_joints, saved, strict=True):
+                pb.resetJointState(self.robot, j, st[0], st[1], physicsClientId=c)
 
     step_rad: float = 0.03  # check the path wherever some joint has moved this much since the last check
 
@@ -144,6 +159,7 @@ def arm_collision_world(cell, side: str, margin_m: float) -> PyBulletCollisionWo
     world = PyBulletCollisionWorld(cell.client, cell.robot, joints, links, margin_m)
     names = {pb.getJointInfo(cell.robot, j, physicsClientId=cell.client)[12].decode(): j for j in links}
     world.tcp_link = names.get(f"{side}_tcp")
+    world.finger_joints = [cell.joint_index[f"{side}_finger_{f}_joint"] for f in ("left", "right")]
     return world
 
 

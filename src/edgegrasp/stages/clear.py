@@ -9,12 +9,13 @@ a new frame, so what earlier attempts moved is seen as it is. Perception runs th
 bin and what it holds, and detections off the table's top (its rectangle, which the cell knows as the
 planner does: the 2D route's blobs on the floor beyond its edge) are not targets either. The target is
 the best unflagged detection (trial.target_order) that has not failed ``retries + 1`` times at that place
-(2 cm); its grasp is planned with every other detection (as perception saw it:
-planning.world.detection_shape; the oracle's: the true shapes), the table and the bin as obstacles, and
-the target itself along the free motion to the pre-grasp (OMPL around them where the straight free
-motion collides), executed, judged (lift and finger contacts:
+(2 cm), nor been refused there since the arm last moved an object; its grasp is planned with every
+other detection (as perception saw it: planning.world.detection_shape; the oracle's: the true
+shapes), the table and the bin as obstacles, and the target itself along the free motion to the
+pre-grasp (OMPL around them where the straight free motion collides), executed, judged (lift and finger contacts:
 execution.execute_grasp), then carried to the drop pose above the bin (OMPL) and released. An attempt
-that misses leaves its object where it lies. After each attempt the arm returns to its ready pose along a
+that misses leaves its object where it lies; its grasp is not planned again (a retry takes the next
+candidate: planning.grasp.same_grasp). After each attempt the arm returns to its ready pose along a
 planned path (straight, else OMPL around the table's objects; the joints are reset only when no path is
 found, and the row says so).
 
@@ -35,6 +36,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -307,12 +309,14 @@ class AttemptPlan:
 def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, site: Site, dets: list,  # type: ignore[no-untyped-def,type-arg]
                  X_WO: dict[str, np.ndarray], remaining: set[str], oracle: bool, history: list[np.ndarray],
                  q_start_rad: np.ndarray, collision,
-                 body: dict[str, ShapeAt] | None = None) -> AttemptPlan:  # fmt: skip
+                 body: dict[str, ShapeAt] | None = None,
+                 avoid_X_BG: Sequence[np.ndarray] = ()) -> AttemptPlan:  # fmt: skip
     """Choose and plan one attempt (module doc): the usable detections not failed retries + 1 times at
     their place (history: where attempts failed or were refused), best first (trial.target_order),
     planned in turn until one plans, against the table, the bin, the robot's own body (``body``: the
     torso and the other arm, sim.collision.body_obstacles) and every other detection (the oracle: the
-    true shapes of the objects still on the table, X_WO). The same inputs give the same answer:
+    true shapes of the objects still on the table, X_WO), never repeating a grasp that missed
+    (``avoid_X_BG``: the next candidate instead). The same inputs give the same answer:
     the live task and its replay both call this."""
     from edgegrasp.planning.grasp import plan_grasp
     from edgegrasp.planning.world import detection_shape, scene_obstacles
@@ -335,7 +339,7 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
         obstacles |= {n: b for n, b in placed.items() if n != own}
         others = [d.outline_B_m for j, d in enumerate(dets) if j != i and d.outline_B_m is not None]
         plan = plan_grasp(inp.arm, det, q_start_rad, collision, obstacles, settings.plan, inp.workspace,
-                          inp.cooperative, placed.get(own), others)  # fmt: skip
+                          inp.cooperative, placed.get(own), others, avoid_X_BG)  # fmt: skip
         out = replace(out, name=name, plan=plan, tried=out.tried + plan.candidates_tried, obstacles=obstacles,
                       target_shape=placed.get(own))  # fmt: skip
         if plan.ok:
@@ -377,6 +381,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     failed_at: list[np.ndarray] = []  # where executed attempts failed (p_BO of their detections)
     # where plans were refused since the arm last moved an object (a neighbour in the way may be gone then)
     refused_at: list[np.ndarray] = []
+    missed: list[np.ndarray] = []  # the grasps (X_BG) that closed on an object and did not lift it
     stopped = f"attempt budget ({budget}) used"
     with output_dir(Path(out)) as tmp, Cell(sc) as cell, Recorder(tmp / "execution.mcap") as rec:
         cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
@@ -445,10 +450,11 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 10_000 + k))
                 dets, perceive_ms = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
                 write_overlay(tmp, frame.rgb, dets, f"attempt_{k:03d}.png")
-            history = failed_at + refused_at
+            # a place refused since the arm last moved an object is not planned again (the same answer)
+            history = failed_at + refused_at * (cfg.retries + 1)
             t0 = time.perf_counter()
             choice = plan_attempt(inp, settings, cfg, sc, site, dets, X_WO, set(remaining), oracle, history, q_start,
-                                  collision, body)  # fmt: skip
+                                  collision, body, missed)  # fmt: skip
             plan_ms = (time.perf_counter() - t0) * 1e3
             row = Attempt(attempt=k, detections=len(dets), perceive_ms=perceive_ms)
             if not choice.targets:
@@ -456,7 +462,8 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 break
             if not oracle:  # what the replay re-plans from (the oracle's inputs are X_WO alone)
                 meta = {"attempt": k, "remaining": sorted(remaining), "history_B_m": [h.tolist() for h in history],
-                        "clear": asdict(cfg), "chosen": choice.chosen, "target": choice.name}  # fmt: skip
+                        "clear": asdict(cfg), "chosen": choice.chosen, "target": choice.name,
+                        "avoid_X_BG": [X.tolist() for X in missed]}  # fmt: skip
                 write_trial_capture(tmp / f"attempt_{k:03d}.mcap", sc, frame, X_WO, cell, robot.joint_state(),
                                     settings.online.trial_capture_compression, {"/clear/attempt": meta})  # fmt: skip
             refused_at.extend(choice.refused_at)
@@ -481,6 +488,8 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 empty = res.opening_m < EMPTY_CLOSE_M and not any(res.contacts)
                 # the fingers closed on nothing: nothing is there to retry (a phantom, or it moved away)
                 failed_at.extend([np.asarray(det.p_BO_m, float)] * (cfg.retries + 1 if empty else 1))
+                assert plan.grasp is not None and plan.grasp.X_BG is not None
+                missed.append(plan.grasp.X_BG)
                 why = res.reason + ("; closed on nothing: not retried there" if empty else "")
                 robot.open_gripper()
                 phase[0] = "carry"
@@ -524,7 +533,12 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
         else:
             if not on_table():
                 stopped = "the table is empty"
-        last = {r.target: f"last attempt {r.attempt}: {r.outcome}, {r.reason}" for r in rows if r.target}
+        last: dict[str, str] = {}
+        for r in rows:  # a refusal row names every detection it refused ("object: reason | ...")
+            said = [p.partition(": ") for p in r.reason.split(" | ")] if r.outcome == "refused" else []
+            for who, _, why in said or [(r.target, "", r.reason)]:
+                if who:
+                    last[who] = f"last attempt {r.attempt}: {r.outcome}, {why}"
         left = {n: last.get(n, "never a target (not detected, or within 1 cm of the bin)") for n in on_table()}
         fell = {n: f"fell off the table ({last.get(n, 'not a target')})" for n, X in cell.object_poses_W().items()
                 if (X_BW @ X)[2, 3] < top - 0.02}  # fmt: skip
@@ -660,7 +674,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             dets, _ = perceive(inp, cap.rgb, cap.depth_m, settings.perceive)
             choice = plan_attempt(inp, settings, cfg, sc, Site.of(sc, cfg), dets, X_WO, set(meta["remaining"]), False,
                                   [np.array(h) for h in meta["history_B_m"]], np.array(cap.joint_state["q_rad"]),
-                                  collision, body)  # fmt: skip
+                                  collision, body, [np.array(X) for X in meta.get("avoid_X_BG", [])])  # fmt: skip
             k = int(meta["attempt"])
             was = recorded.get(k)
             plan = choice.plan
