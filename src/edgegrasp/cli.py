@@ -653,8 +653,9 @@ def replay(
         raise InputError(f"cannot replay {run} into {out}: {exc.strerror or exc}") from None
     changed = {s: rep.diff[s] for s in rep.changed_stages}
     _print({"out": rep.out, "settings": rep.settings, "partial": rep.partial, "damaged": rep.damaged,
-            "trials": rep.trials, "identical_stages": sorted(set(rep.diff) - set(changed)), "changed": changed,
-            "seconds": rep.seconds})  # fmt: skip
+            "trials": rep.trials, "identical_stages": sorted(set(rep.diff) - set(changed)),
+            "within_rounding_stages": sorted(s for s in changed if changed[s].get("within_rounding")),
+            "changed": changed, "seconds": rep.seconds})  # fmt: skip
 
 
 @app.command()

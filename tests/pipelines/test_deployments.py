@@ -122,7 +122,7 @@ def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
         from edgegrasp.stages.replay import ReplayReport
 
         report = ReplayReport.read(replay_out / "replay.json")
-        assert report.identical and report.source == str(REPO / "recordings" / "samples" / "sim_320x240")
+        assert report.within_rounding and report.source == str(REPO / "recordings" / "samples" / "sim_320x240")
         batch_out = tmp_path / "batch"
         run = subprocess.run(
             [PREFECT, "deployment", "run", "batch/default", "--param", f"out={batch_out}",
@@ -131,7 +131,8 @@ def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
         )  # fmt: skip
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         rows = pq.read_table(batch_out / "batch_summary.parquet").to_pylist()
-        assert [r["recording"] for r in rows] == ["sim_320x240"] and rows[0]["ok"] and rows[0]["identical_to_source"]
+        assert [r["recording"] for r in rows] == ["sim_320x240"]
+        assert rows[0]["ok"] and rows[0]["within_rounding_of_source"]
     finally:
         _stop(serving)
         serve_log.close()

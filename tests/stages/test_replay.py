@@ -10,6 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from edgegrasp.stages.replay import parse_sets, replay
+from tests.rounding import differences, same_json
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "recordings" / "samples" / "sim_320x240"
@@ -24,18 +25,25 @@ def test_sample_is_small_and_intact():
 
 
 def test_replay_with_unchanged_settings_reproduces_the_outputs(tmp_path):
+    """The committed sample (made on another machine) comes back within rounding; a replay of that
+    replay, both made here, comes back bit for bit."""
     rep = replay(SAMPLE, tmp_path / "r")
     assert set(rep.diff) == {"calibrate", "handeye", "perceive", "plan"}
-    assert all(d["identical"] for d in rep.diff.values()), rep.diff
-    for rel in ("calibration/intrinsics.json", "handeye/handeye.json", "table/table.json"):
-        assert (tmp_path / "r" / rel).read_bytes() == (SAMPLE / rel).read_bytes(), rel
+    assert rep.within_rounding, rep.diff
+    files = ("calibration/intrinsics.json", "handeye/handeye.json", "table/table.json")
+    for rel in files:
+        assert same_json(tmp_path / "r" / rel, SAMPLE / rel) == [], rel
     assert (tmp_path / "r" / "replay.json").is_file()
     assert (tmp_path / "r" / "perception" / "detections.parquet").is_file()
+    again = replay(tmp_path / "r", tmp_path / "r2", figures=False)
+    assert again.identical, again.diff
+    for rel in files:
+        assert (tmp_path / "r2" / rel).read_bytes() == (tmp_path / "r" / rel).read_bytes(), rel
 
 
 def test_replay_without_figures_plans_the_same_and_writes_no_pictures(tmp_path):
     rep = replay(SAMPLE, tmp_path / "r", figures=False)
-    assert all(d["identical"] for d in rep.diff.values()), rep.diff
+    assert rep.within_rounding, rep.diff
     trial = tmp_path / "r" / "trials" / "trial_000"
     assert not list(trial.glob("*.png"))
     row = json.loads((trial / "result.json").read_text())
@@ -68,7 +76,7 @@ def test_a_trial_capture_without_the_robot_state_replays_from_the_ready_pose(tmp
     replay(old, tmp_path / "r", figures=False)
     a = json.loads((SAMPLE / "trials" / "trial_000" / "result.json").read_text())
     b = json.loads((tmp_path / "r" / "trials" / "trial_000" / "result.json").read_text())
-    assert b["planned"] and b["target"] == a["target"] and b["q_grasp_rad"] == a["q_grasp_rad"]
+    assert b["planned"] and b["target"] == a["target"] and differences(b["q_grasp_rad"], a["q_grasp_rad"]) == []
 
 
 def test_changed_settings_are_reported_per_stage(tmp_path):
@@ -129,7 +137,8 @@ def test_perceive_settings_reach_the_trials_table_model(tmp_path):
     replay(SAMPLE, tmp_path / "r", parse_sets(["perceive.colour_k_sigma=2.0"]), figures=False)
     src, got = (json.loads((d / "table" / "table.json").read_text()) for d in (SAMPLE, tmp_path / "r"))
     assert SegmentConfig().colour_k_sigma != 2.0
-    assert got["plane_C"] == src["plane_C"] and got["hsv_ranges"] != src["hsv_ranges"]  # the colour range narrowed
+    assert differences(got["plane_C"], src["plane_C"]) == []
+    assert got["hsv_ranges"] != src["hsv_ranges"]  # the colour range narrowed
 
 
 def test_bad_settings_and_recordings_are_one_line_errors(tmp_path):
@@ -179,7 +188,7 @@ def test_damaged_recordings_replay_their_recoverable_messages_as_a_partial_run(t
     n = sum(c for _, c in summary_counts(SAMPLE / "capture.mcap").values())
     assert rep.damaged["capture.mcap"] == f"{n} messages recovered"
     assert summary_counts(tmp_path / "r" / "capture.mcap") == summary_counts(SAMPLE / "capture.mcap")
-    assert rep.diff["calibrate"]["identical"] and rep.diff["handeye"]["identical"]
+    assert rep.diff["calibrate"]["within_rounding"] and rep.diff["handeye"]["within_rounding"]
     assert rep.diff["plan"]["trial_0"]["replayed"]["note"] == "no frame in the trial's capture"
     assert not rep.diff["plan"]["identical"]
     row = pq.read_table(tmp_path / "r" / "summary.parquet").to_pylist()[0]
@@ -272,11 +281,11 @@ def test_replay_with_execute_resimulates_the_grasp_as_recorded(tmp_path):
     """--execute: the trial is planned and executed again in a cell built from its recorded scene;
     the plan and the outcome are the recording's."""
     rep = replay(SAMPLE, tmp_path / "r", execute=True, figures=False)
-    assert rep.execute and rep.diff["plan"]["identical"], rep.diff["plan"]
+    assert rep.execute and rep.diff["plan"]["within_rounding"], rep.diff["plan"]
     a = json.loads((SAMPLE / "trials" / "trial_000" / "result.json").read_text())
     b = json.loads((tmp_path / "r" / "trials" / "trial_000" / "result.json").read_text())
     assert b["success"] is True and b["success"] == a["success"] and b["source_success"] == a["success"]
-    assert b["q_grasp_rad"] == a["q_grasp_rad"] and b["lift_m"] == a["lift_m"]
+    assert differences(b["q_grasp_rad"], a["q_grasp_rad"]) == [] and b["lift_m"] == pytest.approx(a["lift_m"], abs=1e-4)
     assert (tmp_path / "r" / "trials" / "trial_000" / "execution.mcap").is_file()
 
 

@@ -28,6 +28,8 @@ class BatchRow:
     handeye_rms_px: float | None = field(default=None, metadata={"unit": "px"})
     pos_err_median_mm: float | None = field(default=None, metadata={"unit": "mm"})
     identical_to_source: bool = False
+    # the same but for floating-point rounding (a recording made on another machine: replay.ROUNDING_REL)
+    within_rounding_of_source: bool = False
     seconds: float = field(default=0.0, metadata={"unit": "s"})
 
     def to_row(self) -> dict:
@@ -70,7 +72,7 @@ def replay_one(src: str, out: str, sets: dict[str, dict[str, Any]], execute: boo
                       calibration_rms_px=float(run.intrinsics().rms_px),
                       handeye_rms_px=float(run.handeye().reprojection_rms_px),
                       pos_err_median_mm=float(np.median(errs)) if errs else None,
-                      identical_to_source=rep.identical)  # fmt: skip
+                      identical_to_source=rep.identical, within_rounding_of_source=rep.within_rounding)  # fmt: skip
     except (ValueError, OSError, KeyError) as exc:
         row = replace(row, reason=str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except Exception as exc:  # a bug on one recording must not stop the batch: listed with its reason

@@ -52,6 +52,12 @@ class ReplayReport:
         return all(d.get("identical", False) for d in self.diff.values())
 
     @property
+    def within_rounding(self) -> bool:
+        """Every compared stage came out the same but for floating-point rounding (ROUNDING_REL): a
+        recording replayed on another machine; identical implies it."""
+        return all(d.get("within_rounding", d.get("identical", False)) for d in self.diff.values())
+
+    @property
     def changed_stages(self) -> list[str]:
         return [s for s, d in self.diff.items() if not d.get("identical", False)]
 
@@ -425,6 +431,13 @@ def _resimulate_trials(src: Run, run: Run, damaged: dict[Path, int], settings: R
     return results
 
 
+# a change of at most this, relative to the values (at least 1), is floating-point rounding: the same
+# code on another machine (its CPU's vector units: AVX2 against AVX-512 kernels in numpy and OpenCV)
+# gives results that differ in the last few bits (up to 1e-10 m and 3e-10 mm on the sample between two
+# machines of the CI's kind); a discrete decision (target, candidate) that flipped is not rounding
+ROUNDING_REL = 1e-9
+
+
 def _num(a: Any) -> np.ndarray:
     return np.asarray(a, dtype=float)
 
@@ -445,6 +458,9 @@ def _cmp(out: dict, name: str, a: Any, b: Any) -> None:
         entry["max_abs_change"] = float(np.max(np.abs(x[both] - y[both]))) if both.any() else None
         if np.any(np.isfinite(x) != np.isfinite(y)):
             entry["note"] = "a value appeared or disappeared (NaN on one side)"
+        elif both.any():  # another CPU's SIMD kernels (numpy, OpenCV) round differently in the last bits
+            scale = max(1.0, float(np.max(np.abs(x[both]))), float(np.max(np.abs(y[both]))))
+            entry["rounding"] = bool(entry["max_abs_change"] <= ROUNDING_REL * scale)
     out[name] = entry
 
 
@@ -497,4 +513,5 @@ def diff_runs(a: Run, b: Run) -> dict:
             w for v in d.values() if isinstance(v, dict) for w in v.values() if isinstance(w, dict) and "changed" in w
         ]
         d["identical"] = not any(v["changed"] for v in flat)
+        d["within_rounding"] = all(not v["changed"] or v.get("rounding", False) for v in flat)
     return rep
