@@ -67,4 +67,6 @@ def execute_grasp(
     if not success:
         why = f"object lifted {lift * 100:.1f} cm (needs >= {cfg.success_lift_m * 100:.0f}); "
         why += f"finger contacts {contacts}; opening {opening * 1000:.0f} mm"
+        if not math.isnan(plan.closing_width_m):
+            why += f" (the object {plan.closing_width_m * 1000:.0f} mm across, as planned)"
     return ExecutionResult(bool(success), float(lift), contacts, float(opening), seconds, why)

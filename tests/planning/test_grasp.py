@@ -180,7 +180,7 @@ def test_a_missed_grasp_is_not_planned_again(arm):
             break
         assert not any(same_grasp(plan.grasp.X_BG, X) for X in missed)  # type: ignore[union-attr]
         missed.append(plan.grasp.X_BG)  # type: ignore[union-attr]
-    assert not plan.ok and plan.reason and len(missed) == 2, (plan.reason, len(missed))
+    assert not plan.ok and plan.reason and len(missed) >= 2, (plan.reason, len(missed))
 
 
 def test_grasps_reach_low_objects_and_open_only_as_wide_as_they_need(arm):
@@ -231,3 +231,19 @@ def test_the_collision_world_checks_with_the_fingers_at_the_pre_shape(arm):
             assert world.first_collision(path, {"block": block}) is None
         states = [pb.getJointState(cell.robot, j, physicsClientId=c)[0] for j in world.finger_joints]
         assert states == pytest.approx([arm.spec.gripper.stroke_m / 2] * 2)
+
+
+def test_near_the_reach_s_edge_the_lift_comes_towards_the_base(arm):
+    """At (0.33, 0.15) m the straight-up lift has no IK (the reach's edge); the fallback lifts as high
+    and 5 cm towards the base's z axis. Without the fallbacks (format-1 runs) it is refused."""
+    from edgegrasp.planning.grasp import PlanConfig
+
+    q0 = ready_configuration(arm)
+    det = _det((0.33, 0.15, -0.31), size=(0.04, 0.03, 0.04))
+    off = plan_grasp(arm, det, q0, None, {}, PlanConfig(short_approach_m=0.0, lift_inward_m=0.0))
+    assert not off.ok and "no IK for the" in off.reason
+    plan = plan_grasp(arm, det, q0, None, {})
+    assert plan.ok and plan.grasp is not None and plan.q_lift_rad is not None
+    p_grasp, p_lift = plan.grasp.X_BG[:3, 3], arm.fk(plan.q_lift_rad)[:3, 3]  # type: ignore[index]
+    assert p_lift[2] - p_grasp[2] == pytest.approx(PlanConfig().lift_m, abs=1e-4)
+    assert np.linalg.norm(p_lift[:2]) < np.linalg.norm(p_grasp[:2]) - 0.04

@@ -46,6 +46,8 @@ def test_objects_end_in_the_bin_and_every_attempt_is_a_row(cleared):
     for r in executed:  # each executed attempt's joint curves (the paper's Figure 6)
         assert (folder / "a" / f"attempt_{r.attempt:03d}_joints.png").is_file()
         assert pq.read_table(folder / "a" / f"attempt_{r.attempt:03d}_joints.parquet").num_rows > 10
+    # the grasp check's two widths: as planned, and the fingers' opening once they stopped on it
+    assert all(0 < r.closing_width_mm < 85 and 0 <= r.opening_mm <= 85 for r in executed)  # type: ignore[operator]
     assert executed and all(r.return_planner in ("straight", "ompl") for r in executed), [
         r.return_planner for r in rows
     ]
@@ -180,3 +182,34 @@ def test_replay_of_a_run_that_cleared_the_table_replans_its_attempts(cleared, tm
     assert same.diff["clear"]["identical"] and same.diff["clear"]["attempts"] >= 1
     changed = replay(src, tmp_path / "changed", {"plan": {"approach_m": 0.06}}, figures=False)
     assert not changed.diff["clear"]["identical"] and changed.diff["clear"]["changed"]
+
+
+def test_the_bin_s_parts_stand_where_the_cell_s_bin_stands():
+    """Site.bin_parts (the floor and walls a held object must clear) span the cell's bin body, and the
+    bin's inside is free: a held object may go down into it, not through a wall."""
+    import pybullet as pb
+
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.world import ShapeAt
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.stages.clear import Site
+
+    sc, cfg = default_scenario(0, 0), ClearConfig()
+    site = Site.of(sc, cfg)
+    assert len(site.bin_parts) == 5
+    corners = []
+    for part in site.bin_parts.values():
+        half = np.array(part.size_m) / 2
+        corners += [np.array(part.position_W_m) + s * half for s in (-1, 1)]  # axis-aligned: B's axes are W's
+    with Cell(sc) as cell:
+        body = cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
+        lo, hi = (np.array(v) for v in pb.getAABB(body, physicsClientId=cell.client))
+        assert np.allclose(np.min(corners, axis=0), lo, atol=2e-3)
+        assert np.allclose(np.max(corners, axis=0), hi, atol=2e-3)
+        inside = ShapeAt.at("box", (0.04, 0.04, 0.04), sc.X_WB @ make_X(np.eye(3), np.array(
+            [*cfg.bin_xy_B_m, sc.table.top_z_B_m + 0.03])))  # fmt: skip
+        probe = pb.createMultiBody(0.0, pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.02] * 3,
+                                   physicsClientId=cell.client), -1, list(inside.position_W_m),
+                                   physicsClientId=cell.client)  # fmt: skip
+        assert not pb.getClosestPoints(probe, body, 0.003, physicsClientId=cell.client)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from edgegrasp.arm.ik import GraspFamilyConfig, GraspIkResult, IkConfig, grasp_pose, solve_grasp_ik, solve_ik
+from edgegrasp.arm.ik import GraspFamilyConfig, GraspIkResult, IkConfig, IkResult, grasp_pose, solve_grasp_ik, solve_ik
 from edgegrasp.arm.model import ArmModel
 from edgegrasp.frames import make_X
 from edgegrasp.perception.pose import Detection
@@ -63,6 +63,10 @@ class PlanConfig:
     # the gripper opens only to the closing width + 2 x this before the approach (a pre-shape: the open
     # fingers reach less far into the neighbours and, tilted, less far down); 0: fully open
     preshape_clearance_m: float = 0.015
+    # where the pre-grasp or the lift has no IK (near the reach's edge): a shorter approach, a lift
+    # that also comes this far towards the base (0: none)
+    short_approach_m: float = 0.05
+    lift_inward_m: float = 0.05
 
     def open_width_m(self, width_m: float, stroke_m: float) -> float:
         """The pre-shape's opening (m between the pads) for a closing width_m."""
@@ -259,10 +263,7 @@ def _first_complete(
     motion_ms = 0.0
     for k, g in enumerate(ranked, start=1):
         assert g.q_rad is not None and g.X_BG is not None
-        X_pre = g.X_BG @ make_X(np.eye(3), np.array([0.0, 0.0, -cfg.approach_m]))
-        X_lift = make_X(np.eye(3), np.array([0.0, 0.0, cfg.lift_m])) @ g.X_BG
-        pre = solve_ik(arm, X_pre, g.q_rad, ik, rng)
-        lift = solve_ik(arm, X_lift, g.q_rad, ik, rng)
+        pre, lift = _retreats(arm, g, cfg, ik, rng)
         if not (pre.success and lift.success):
             why = f"candidate {k}: no IK for the {'pre-grasp' if not pre.success else 'lift'} pose"
             continue
@@ -299,6 +300,31 @@ def _first_complete(
                          free_waypoints_rad=waypoints)  # fmt: skip
         return plan, why, k
     return None, why, len(ranked)
+
+
+def _retreats(arm: ArmModel, g: GraspIkResult, cfg: PlanConfig, ik: IkConfig,
+              rng: np.random.Generator) -> tuple[IkResult, IkResult]:  # fmt: skip
+    """IK of the grasp's pre-grasp and lift poses: the pre-grasp ``approach_m`` back along -z_G, else
+    ``short_approach_m``; the lift ``lift_m`` up along +z_B, else as high and ``lift_inward_m`` towards
+    the base's z axis (near the reach's edge straight up leaves the workspace). The first of each that
+    solves, or the last tried (unsolved)."""
+    assert g.X_BG is not None
+    X = g.X_BG
+    backs = [cfg.approach_m] + ([cfg.short_approach_m] if 0 < cfg.short_approach_m < cfg.approach_m else [])
+    xy = X[:2, 3]
+    inward = -xy / max(float(np.linalg.norm(xy)), 1e-9)
+    ups = [np.array([0.0, 0.0, cfg.lift_m])]
+    if cfg.lift_inward_m > 0:
+        ups.append(np.array([*(cfg.lift_inward_m * inward), cfg.lift_m]))
+    for back in backs:
+        pre = solve_ik(arm, X @ make_X(np.eye(3), np.array([0.0, 0.0, -back])), g.q_rad, ik, rng)
+        if pre.success:
+            break
+    for up in ups:
+        lift = solve_ik(arm, make_X(np.eye(3), up) @ X, g.q_rad, ik, rng)
+        if lift.success:
+            break
+    return pre, lift
 
 
 def _joined(a: JointTrajectory, b: JointTrajectory) -> JointTrajectory:

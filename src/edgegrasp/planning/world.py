@@ -68,6 +68,20 @@ def scene_obstacles(
     return placed, ShapeAt.at("box", table.box_size_m, X_WB @ make_X(np.eye(3), np.array(table.box_centre_B_m)))
 
 
+TRAY_WALL_M = 0.005
+Vec3 = tuple[float, float, float]
+
+
+def tray_parts(size_m: Vec3, wall_m: float = TRAY_WALL_M) -> list[tuple[Vec3, Vec3]]:
+    """An open tray of outer size (lx, ly, height) m as boxes: (centre, full size) of its floor and four
+    walls (wall_m thick), in a frame at the middle of its bottom face, axes along its sides."""
+    lx, ly, h = size_m
+    parts = [((0.0, 0.0, wall_m / 2), (lx, ly, wall_m))]
+    parts += [((sx * (lx - wall_m) / 2, 0.0, h / 2), (wall_m, ly, h)) for sx in (-1, 1)]
+    parts += [((0.0, sy * (ly - wall_m) / 2, h / 2), (lx, wall_m, h)) for sy in (-1, 1)]
+    return parts
+
+
 def detection_shape(det: Detection, X_WB: np.ndarray, pad_m: float = 0.0) -> ShapeAt:
     """A detection as the planner's primitive in W: a round one as an upright cylinder of its larger
     horizontal size, any other (boxes; irregular shapes by their principal-axis extents, which hold

@@ -31,6 +31,7 @@ from edgegrasp.arm.urdf import torso_urdf, write_urdf
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.frames import X_from_pybullet, X_to_pybullet, inv_X, make_X, rot_z
 from edgegrasp.meshes import resolve_urdf
+from edgegrasp.planning.world import TRAY_WALL_M, tray_parts
 from edgegrasp.scenario import ObjectSpec, Scenario
 from edgegrasp.sim.camera import (
     LensModel,
@@ -389,16 +390,11 @@ class Cell:
         return X_from_pybullet(info[3], info[4])
 
     def add_bin(self, centre_B_m: tuple[float, float], size_m: tuple[float, float, float],
-                rgba: tuple[float, ...] = (0.30, 0.32, 0.36, 1.0), wall_m: float = 0.005) -> int:  # fmt: skip
+                rgba: tuple[float, ...] = (0.30, 0.32, 0.36, 1.0), wall_m: float = TRAY_WALL_M) -> int:  # fmt: skip
         """A static open tray standing on the table, centred at (x, y) of B, outer size (lx, ly, height)
-        m along B's axes: a floor and four walls (wall_m thick). Its body id."""
-        lx, ly, h = size_m
+        m along B's axes: a floor and four walls (wall_m thick: planning.world.tray_parts). Its body id."""
         top = self.scenario.table.top_z_B_m
-        parts = [((0.0, 0.0, wall_m / 2), (lx / 2, ly / 2, wall_m / 2))]  # (centre in the tray, half extents)
-        for sx in (-1, 1):
-            parts.append(((sx * (lx - wall_m) / 2, 0.0, h / 2), (wall_m / 2, ly / 2, h / 2)))
-        for sy in (-1, 1):
-            parts.append(((0.0, sy * (ly - wall_m) / 2, h / 2), (lx / 2, wall_m / 2, h / 2)))
+        parts = [(c, tuple(v / 2 for v in full)) for c, full in tray_parts(size_m, wall_m)]  # half extents
         c = self.client
         kw = dict(halfExtents=[list(e) for _, e in parts], collisionFramePositions=[list(p) for p, _ in parts])
         col = pb.createCollisionShapeArray(shapeTypes=[pb.GEOM_BOX] * len(parts), physicsClientId=c, **kw)

@@ -126,6 +126,10 @@ class Attempt:
     # the return to the ready pose: "straight" or "ompl" (planned around the table's objects), or
     # "reset: why" when no path was found (the simulation's shortcut: the joints are set)
     return_planner: str = ""
+    # the grasp check: the planned closing width (the object across the fingers, as perceived) and
+    # the fingers' opening once they stopped (narrower: they closed past it, on a corner or nothing)
+    closing_width_mm: float | None = _f("mm")
+    opening_mm: float | None = _f("mm")
 
     def to_row(self) -> dict:
         return to_row(self)
@@ -266,18 +270,24 @@ class Site:
     bin_hi: np.ndarray
     bin_shape: ShapeAt
     table_shape: ShapeAt
+    # the bin's floor and walls as they stand (planning.world.tray_parts): what a held object must clear
+    # on its way in (bin_shape, the solid box, keeps the arm above it)
+    bin_parts: dict[str, ShapeAt] = field(default_factory=dict)
 
     @staticmethod
     def of(sc: Scenario, cfg: ClearConfig) -> Site:
-        from edgegrasp.planning.world import scene_obstacles
+        from edgegrasp.planning.world import scene_obstacles, tray_parts
 
         t = sc.table
         bin_xy, bin_half = np.array(cfg.bin_xy_B_m), np.array(cfg.bin_size_m[:2]) / 2
         X_W_bin = sc.X_WB @ make_X(np.eye(3), np.array([*cfg.bin_xy_B_m, t.top_z_B_m + cfg.bin_size_m[2] / 2]))
         table_shape = scene_obstacles((), {}, t, sc.X_WB)[1]
         centre, half = np.array(t.centre_xy_B_m), np.array(t.size_xy_m) / 2
+        X_W_tray = sc.X_WB @ make_X(np.eye(3), np.array([*cfg.bin_xy_B_m, t.top_z_B_m]))
+        parts = {f"bin part {k}": ShapeAt.at("box", size, X_W_tray @ make_X(np.eye(3), np.array(c)))
+                 for k, (c, size) in enumerate(tray_parts(cfg.bin_size_m))}  # fmt: skip
         return Site(centre - half, centre + half, bin_xy - bin_half, bin_xy + bin_half,
-                    ShapeAt.at("box", cfg.bin_size_m, X_W_bin), table_shape)  # fmt: skip
+                    ShapeAt.at("box", cfg.bin_size_m, X_W_bin), table_shape, parts)  # fmt: skip
 
     def holds(self, p_B: np.ndarray, top_z_B_m: float) -> bool:
         """Whether a point p_B (3,) lies in the bin (over its footprint, not fallen below the table top)."""
@@ -483,7 +493,8 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             refused_at.clear()
             res = execute_grasp(robot, plan, settings.execute, lambda n=name: cell.object_z_W_m(n),  # type: ignore[misc]
                                 cell.objects[name])  # fmt: skip
-            row = replace(row, lift_m=res.lift_m, execute_s=res.execute_s)
+            row = replace(row, lift_m=res.lift_m, execute_s=res.execute_s, opening_mm=1000 * res.opening_m,
+                          closing_width_mm=1000 * plan.closing_width_m)  # fmt: skip
             if not res.success:
                 empty = res.opening_m < EMPTY_CLOSE_M and not any(res.contacts)
                 # the fingers closed on nothing: nothing is there to retry (a phantom, or it moved away)
@@ -506,9 +517,10 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             held = choice.target_shape if oracle and choice.target_shape is not None else detection_shape(det, sc.X_WB)
             assert plan.grasp is not None and plan.grasp.X_BG is not None
             X_GO = np.linalg.inv(sc.X_WB @ plan.grasp.X_BG) @ X_from_pybullet(held.position_W_m, held.quat_W_xyzw)
+            # it clears the bin's walls on its way in (the arm stays above the bin's box)
             with collision.holding(held.kind, held.size_m, X_GO, frozenset({"bin"})):
                 carry = plan_motion(robot.joint_state().q_rad, q_drop, spec.lower_rad, spec.upper_rad, collision,
-                                    obstacles, settings.plan.motion)  # fmt: skip
+                                    {**obstacles, **site.bin_parts}, settings.plan.motion)  # fmt: skip
             row = replace(row, carry_plan_ms=carry.planning_ms)
             if not carry.ok:
                 failed_at.append(np.asarray(det.p_BO_m, float))

@@ -432,7 +432,7 @@ def _resimulate_trials(src: Run, run: Run, damaged: dict[Path, int], settings: R
 
 
 # a change of at most this, relative to the values (at least 1), is floating-point rounding: the same
-# code on another machine (its CPU's vector units: AVX2 against AVX-512 kernels in numpy and OpenCV)
+# code on another machine (its CPU's vector units: which SIMD kernels numpy and OpenCV dispatch to)
 # gives results that differ in the last few bits (up to 1e-10 m and 3e-10 mm on the sample between two
 # machines of the CI's kind); a discrete decision (target, candidate) that flipped is not rounding
 ROUNDING_REL = 1e-9
