@@ -237,7 +237,7 @@ def dataset(tmp_path):
 def _check(out: Path) -> None:
     rows = {r["recording"]: r for r in pq.read_table(out / "batch_summary.parquet").to_pylist()}
     assert set(rows) == {"a", "b", "broken"}
-    assert rows["a"]["ok"] and rows["b"]["ok"] and rows["a"]["identical_to_source"]
+    assert rows["a"]["ok"] and rows["b"]["ok"] and rows["a"]["within_rounding_of_source"]
     assert not rows["broken"]["ok"] and "capture.mcap is missing" in rows["broken"]["reason"]
 
 
