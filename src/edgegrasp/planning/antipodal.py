@@ -23,7 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AntipodalConfig", "Closing", "antipodal_closings", "chord"]
+__all__ = ["AntipodalConfig", "Closing", "antipodal_closings", "chord", "preshape_opening_m"]
+
+
+def preshape_opening_m(width_m: float, stroke_m: float, clearance_m: float) -> float:
+    """The gripper's opening (m between the pads) before it closes on width_m: clearance_m a side, at
+    most the stroke; 0 clearance: fully open."""
+    return min(stroke_m, width_m + 2 * clearance_m) if clearance_m > 0 else stroke_m
 
 
 @dataclass(frozen=True)
@@ -148,8 +154,8 @@ def antipodal_closings(
                 continue
             centre = (p0 + p1) / 2
             offset = float(np.linalg.norm(centre - c0))
-            opening = min(stroke_m, width + 2 * preshape_clearance_m) if preshape_clearance_m > 0 else stroke_m
-            reach = opening / 2 + cfg.finger_depth_m / 2  # the open fingers' middles from the centre
+            # the open fingers' middles from the centre
+            reach = preshape_opening_m(width, stroke_m, preshape_clearance_m) / 2 + cfg.finger_depth_m / 2
             fingers = (centre - reach * n, centre + reach * n)
             clearance = cfg.clearance_cap_m
             for other in neighbours_B_m:

@@ -15,6 +15,7 @@ not planned again.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -27,7 +28,7 @@ from edgegrasp.arm.ik import GraspFamilyConfig, GraspIkResult, IkConfig, IkResul
 from edgegrasp.arm.model import ArmModel
 from edgegrasp.frames import make_X
 from edgegrasp.perception.pose import Detection
-from edgegrasp.planning.antipodal import AntipodalConfig, antipodal_closings, chord
+from edgegrasp.planning.antipodal import AntipodalConfig, antipodal_closings, chord, preshape_opening_m
 from edgegrasp.planning.motion import MotionConfig, plan_motion
 from edgegrasp.planning.trajectory import quintic
 from edgegrasp.planning.world import CollisionWorld, Obstacle
@@ -70,9 +71,7 @@ class PlanConfig:
 
     def open_width_m(self, width_m: float, stroke_m: float) -> float:
         """The pre-shape's opening (m between the pads) for a closing width_m."""
-        if self.preshape_clearance_m <= 0:
-            return stroke_m
-        return min(stroke_m, width_m + 2 * self.preshape_clearance_m)
+        return preshape_opening_m(width_m, stroke_m, self.preshape_clearance_m)
 
 
 @dataclass(frozen=True)
@@ -196,12 +195,8 @@ def plan_grasp(
                 last_reason = f"every grasp of this closing missed before ({len(ranked)} candidates)"
                 continue
             open_w = cfg.open_width_m(width, stroke)
-            if checker is None:
-                plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, None, obstacles, cfg, target)
-            else:
-                with checker.fingers_open(open_w):
-                    plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, checker, obstacles, cfg,
-                                                   target)  # fmt: skip
+            with checker.fingers_open(open_w) if checker is not None else contextlib.nullcontext():
+                plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, checker, obstacles, cfg, target)
             tried += n
             if plan is not None:
                 ms = (time.perf_counter() - t0) * 1e3
