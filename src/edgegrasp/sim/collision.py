@@ -83,6 +83,11 @@ class PyBulletCollisionWorld:
         return {"bodyB": -1, "collisionShapeB": self._shapes[key], "collisionShapePositionB": o.position_W_m,
                 "collisionShapeOrientationB": o.quat_W_xyzw}  # fmt: skip
 
+    def _reaches_body(self, query: dict[str, Any]) -> bool:
+        """Whether a primitive (its query) is within the margin of a robot link this arm does not move."""
+        pts = pb.getClosestPoints(self.robot, distance=self.margin, physicsClientId=self.client, **query)
+        return any(pt[3] not in self.links for pt in pts)
+
     def _union(self, shapes: tuple[ShapeAt, ...]) -> dict[str, Any]:
         """getClosestPoints arguments for the union of these primitives (one compound shape in W)."""
         if shapes not in self._unions:
@@ -105,17 +110,42 @@ class PyBulletCollisionWorld:
         obstacle, in the mapping's order, that is too close there)."""
         c, robot, margin, links = self.client, self.robot, self.margin, self.links
         each = [(name, self._query(o)) for name, o in obstacles.items()]
-        shapes = tuple(o for o in obstacles.values() if isinstance(o, ShapeAt))
-        # what is queried at every sample: the bodies one by one, the primitives together
-        screen = [
-            q for (_, q), o in zip(each, obstacles.values(), strict=True) if isinstance(o, int) or len(shapes) < 2
-        ]
+        # a primitive reaching the robot's links this arm does not move (the torso, the other arm: their
+        # own boxes) is checked per moving link behind an AABB screen: in a whole-robot query the narrow
+        # phase would compute those links' contacts at every sample (~80 us of a ~100 us sample)
+        on_body = [(o, q) for (_, q), o in zip(each, obstacles.values(), strict=True)
+                   if isinstance(o, ShapeAt) and self._reaches_body(q)]  # fmt: skip
+        shapes = tuple(o for o in obstacles.values() if isinstance(o, ShapeAt) and all(o is not b for b, _ in on_body))
+        # what is queried at every sample: the bodies one by one, the other primitives together
+        screen = [q for (_, q), o in zip(each, obstacles.values(), strict=True) if isinstance(o, int)]
         if len(shapes) > 1:
             screen.append(self._union(shapes))
+        elif shapes:
+            screen.append(self._query(shapes[0]))
+        boxes = [(*(v.tolist() for v in _aabb_W(o, margin)), q) for o, q in on_body]
+        moving = sorted(links)
 
         def near(query: dict[str, Any]) -> bool:
             pts = pb.getClosestPoints(robot, distance=margin, physicsClientId=c, **query)
             return any(pt[3] in links for pt in pts)  # pt[3]: the robot's link index
+
+        def near_body() -> bool:
+            if not boxes:
+                return False
+            aabbs = [pb.getAABB(robot, j, physicsClientId=c) for j in moving]
+            for lo, hi, query in boxes:
+                for j, (a, b) in zip(moving, aabbs, strict=True):
+                    if (
+                        a[0] < hi[0]
+                        and a[1] < hi[1]
+                        and a[2] < hi[2]
+                        and b[0] > lo[0]
+                        and b[1] > lo[1]
+                        and b[2] > lo[2]
+                    ):
+                        if pb.getClosestPoints(robot, linkIndexA=j, distance=margin, physicsClientId=c, **query):
+                            return True
+            return False
 
         held = self._held
         held_each = [(n, q) for n, q in each if held is not None and n not in held[2]]
@@ -135,7 +165,7 @@ class PyBulletCollisionWorld:
             for i in check_indices(q_path, self.step_rad):
                 pb.resetJointStatesMultiDof(robot, self.joints, [[a] for a in q_path[i].tolist()], physicsClientId=c)
                 # getClosestPoints runs its own narrow phase on the links' current placements
-                if any(near(q) for q in screen):
+                if any(near(q) for q in screen) or near_body():
                     name = next((n for n, q in each if near(q)), None)
                     if name is not None:
                         return i, name
@@ -148,6 +178,15 @@ class PyBulletCollisionWorld:
         finally:  # the arm's joints as they were (cheaper than saving the whole world's state)
             pb.resetJointStatesMultiDof(robot, self.joints, [[st[0]] for st in saved],
                                         targetVelocities=[[st[1]] for st in saved], physicsClientId=c)  # fmt: skip
+
+
+def _aabb_W(o: ShapeAt, grow_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (3,) m: an axis-aligned box in W holding the primitive, grown by grow_m on every side."""
+    R = np.array(pb.getMatrixFromQuaternion(o.quat_W_xyzw)).reshape(3, 3)
+    sx, sy, sz = o.size_m
+    half = np.array([sx, sy, sz]) / 2 if o.kind == "box" else np.array([sx, sx, sz]) / 2
+    reach = np.abs(R) @ half + grow_m
+    return np.asarray(o.position_W_m) - reach, np.asarray(o.position_W_m) + reach
 
 
 def arm_collision_world(cell, side: str, margin_m: float) -> PyBulletCollisionWorld:  # type: ignore[no-untyped-def]
