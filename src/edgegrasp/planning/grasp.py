@@ -68,6 +68,9 @@ class PlanConfig:
     # that also comes this far towards the base (0: none)
     short_approach_m: float = 0.05
     lift_inward_m: float = 0.05
+    # the fingers closed to the closing width at the grasp must clear the neighbours too (their sweep
+    # from the pre-shape: a neighbour touching the target where a pad lands is pushed)
+    closed_fingers_check: bool = True
 
     def open_width_m(self, width_m: float, stroke_m: float) -> float:
         """The pre-shape's opening (m between the pads) for a closing width_m."""
@@ -196,7 +199,8 @@ def plan_grasp(
                 continue
             open_w = cfg.open_width_m(width, stroke)
             with checker.fingers_open(open_w) if checker is not None else contextlib.nullcontext():
-                plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, checker, obstacles, cfg, target)
+                plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, checker, obstacles, cfg, target,
+                                               width if cfg.closed_fingers_check else None)  # fmt: skip
             tried += n
             if plan is not None:
                 ms = (time.perf_counter() - t0) * 1e3
@@ -246,10 +250,13 @@ def _first_complete(
     obstacles: Mapping[str, Obstacle],
     cfg: PlanConfig,
     target: Obstacle | None = None,
+    closed_width_m: float | None = None,
 ) -> tuple[GraspPlan | None, str, int]:
     """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
     (plan or None, why the last one failed, candidates tried). The free motion is checked against the
-    target too (``target``), the last approach and the lift against the others only."""
+    target too (``target``), the last approach and the lift against the others only; with
+    ``closed_width_m``, the fingers closed to it at the grasp too (their sweep from the pre-shape ends
+    there: a neighbour touching the target where a finger lands is in the way)."""
     free_obstacles = {**obstacles, "the target": target} if target is not None else obstacles
     v = arm.spec.velocity_limits_rad_s
     ik = IkConfig(timeout_ms=5.0, max_attempts=4)
@@ -270,9 +277,11 @@ def _first_complete(
         planner = "straight"
         waypoints = np.stack([q_start_rad, pre.q_rad])
         if checker is not None:
-            hit = checker.first_collision(approach.q_rad, obstacles)
-            if hit is None and target is not None:  # the free motion must clear the target as well
-                hit = checker.first_collision(free.q_rad, {"the target": target})
+            # the free motion must clear the target as well (one pass: the obstacles' union with it)
+            hit = checker.first_collision(free.q_rad, free_obstacles)
+            if hit is None:
+                hit = checker.first_collision(last.q_rad, obstacles)
+                hit = None if hit is None else (len(free.t_s) - 1 + hit[0], hit[1])
             in_free = hit is not None and hit[0] < len(free.t_s) - 1
             if in_free and cfg.replan and checker.first_collision(last.q_rad, obstacles) is None:
                 motion = plan_motion(q_start_rad, pre.q_rad, arm.spec.lower_rad, arm.spec.upper_rad, checker,
@@ -291,6 +300,12 @@ def _first_complete(
             if hit is not None:
                 why = f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s"
                 continue
+            if closed_width_m is not None:
+                with checker.fingers_open(closed_width_m):
+                    hit = checker.first_collision(g.q_rad[None], obstacles)
+                if hit is not None:
+                    why = f"candidate {k}: the closing fingers touch {hit[1]}"
+                    continue
         plan = GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, planner=planner, motion_ms=motion_ms,
                          free_waypoints_rad=waypoints)  # fmt: skip
         return plan, why, k
