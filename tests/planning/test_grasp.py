@@ -247,3 +247,114 @@ def test_near_the_reach_s_edge_the_lift_comes_towards_the_base(arm):
     p_grasp, p_lift = plan.grasp.X_BG[:3, 3], arm.fk(plan.q_lift_rad)[:3, 3]  # type: ignore[index]
     assert p_lift[2] - p_grasp[2] == pytest.approx(PlanConfig().lift_m, abs=1e-4)
     assert np.linalg.norm(p_lift[:2]) < np.linalg.norm(p_grasp[:2]) - 0.04
+
+
+def test_the_torso_and_the_other_arm_are_checked_as_a_whole_robot_query_would(arm):
+    """The body's boxes (torso, other arm) reach the robot's own links, so they are checked per moving
+    link behind an AABB screen: on random paths from the ready pose the first collision is the one a
+    query of the whole robot (filtered to the arm's links) finds at the same samples."""
+    import pybullet as pb
+
+    from edgegrasp.planning.world import check_indices
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world, body_obstacles
+
+    sc = default_scenario(0, 0)
+    q0 = ready_configuration(arm)
+    rng = np.random.default_rng(3)
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        from edgegrasp.frames import make_X
+        from edgegrasp.planning.world import ShapeAt
+
+        body = body_obstacles(cell, "right")
+        # a slab at the table top's height from the table into the torso: it reaches the robot's own
+        # body, and the arm meets it going down
+        lo_t, hi_t = (np.array(v) for v in pb.getAABB(cell.robot, -1, physicsClientId=cell.client))
+        lo_s, hi_s = (np.array(v) for v in pb.getAABB(cell.table, -1, physicsClientId=cell.client))
+        lo, hi = np.minimum(lo_t, lo_s), np.maximum(hi_t, hi_s)
+        lo[2], hi[2] = hi_s[2] - 0.02, hi_s[2]
+        assert lo_t[2] < lo[2] and hi_t[2] > hi[2]  # the torso crosses the slab's height
+        body["slab"] = ShapeAt.at("box", tuple(hi - lo), make_X(np.eye(3), (lo + hi) / 2))
+        assert all(world._reaches_body(world._query(o)) for o in body.values())
+        c, found = cell.client, []
+        for _ in range(16):
+            q1 = rng.uniform(arm.spec.lower_rad, arm.spec.upper_rad)
+            path = np.linspace(q0, q1, 120)
+            want = None
+            for i in check_indices(path, world.step_rad):
+                q = [[a] for a in path[i].tolist()]
+                pb.resetJointStatesMultiDof(cell.robot, world.joints, q, physicsClientId=c)
+                for name, o in body.items():
+                    pts = pb.getClosestPoints(cell.robot, distance=0.003, physicsClientId=c, **world._query(o))
+                    if any(pt[3] in world.links for pt in pts):
+                        want = (i, name)
+                        break
+                if want:
+                    break
+            assert world.first_collision(path, body) == want
+            found.append(want)
+        assert any(f is not None and f[0] > 0 for f in found) and any(f is None for f in found)
+
+
+def _plate(X_WO, offset_y_m, thick_m, long_m=0.03):  # type: ignore[no-untyped-def]
+    """A plate beside a target's face: thick_m along y_O, centred offset_y_m from O, 40 mm tall."""
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.world import ShapeAt
+
+    return ShapeAt.at("box", (long_m, thick_m, 0.04), X_WO @ make_X(np.eye(3), np.array([0.0, offset_y_m, -0.005])))
+
+
+def test_closing_fingers_must_clear_a_neighbour_touching_the_target(arm):
+    """A 6 mm plate flush against a box's long face (where a pad lands closing across the width),
+    clear of the pre-shaped fingers: with the closed-finger check the box closes across its length
+    instead; without it, across its width onto the plate."""
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.grasp import PlanConfig
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    sc = default_scenario(0, 0)
+    q0 = ready_configuration(arm)
+    top = sc.table.top_z_B_m
+    det = _det((0.25, -0.10, top + 0.025), size=(0.05, 0.03, 0.05), yaw=0.0)
+    X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
+    plate = _plate(X_WO, 0.015 + 0.003, 0.006)
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        checked = plan_grasp(arm, det, q0, world, {"table": cell.table, "plate": plate})
+        blind = plan_grasp(arm, det, q0, world, {"table": cell.table, "plate": plate},
+                           PlanConfig(closed_fingers_check=False))  # fmt: skip
+    assert checked.ok and blind.ok
+    assert blind.closing_width_m == pytest.approx(0.03) and checked.closing_width_m == pytest.approx(0.05)
+    y_G = checked.grasp.X_BG[:3, 1]  # type: ignore[union-attr,index]
+    assert abs(y_G[0]) > 0.9  # closing along x_O (= x_B here): away from the plate
+
+
+def test_a_tighter_pre_shape_passes_a_neighbour_the_full_one_meets(arm):
+    """An 80 mm box closes only across its 30 mm width; a plate 20-26 mm beside a long face meets the
+    finger pre-shaped 15 mm from the face, not one 6 mm from it: the fallback plans with the tight
+    opening (0: refused)."""
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.grasp import PlanConfig
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    sc = default_scenario(0, 0)
+    q0 = ready_configuration(arm)
+    top = sc.table.top_z_B_m
+    det = _det((0.25, -0.10, top + 0.025), size=(0.08, 0.03, 0.05), yaw=0.0)
+    X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
+    plate = _plate(X_WO, 0.015 + 0.023, 0.006, long_m=0.06)
+    obstacles = {"table": 0, "plate": plate}
+    with Cell(sc) as cell:
+        obstacles["table"] = cell.table
+        world = arm_collision_world(cell, "right", 0.003)
+        tight = plan_grasp(arm, det, q0, world, obstacles)
+        none = plan_grasp(arm, det, q0, world, obstacles, PlanConfig(tight_preshape_clearance_m=0.0))
+    assert tight.ok, tight.reason
+    assert tight.open_width_m == pytest.approx(0.03 + 2 * PlanConfig().tight_preshape_clearance_m)
+    assert not none.ok and "plate" in none.reason

@@ -8,9 +8,10 @@ Frames: B the arm's base, G the TCP (fingers close along y_G, approach along +z_
 along its longer side). The TCP goes to the object's centre p_BO (fingertips 5 mm below it), raised
 for low objects to ``tcp_above_table_m`` above the table (straight down; ``tilted_tcp_above_table_m``
 for the tilted family, whose fingers reach lower); the gripper opens to the closing width plus
-``preshape_clearance_m`` a side before the approach; the pre-grasp backs off ``approach_m`` along
--z_G; the lift raises the grasp pose ``lift_m`` along +z_B. A grasp that missed (``avoid_X_BG``) is
-not planned again.
+``preshape_clearance_m`` a side before the approach (``tight_preshape_clearance_m`` where that meets
+a neighbour), and the fingers closed to the width must clear the neighbours too (a box closing across
+its length: its length); the pre-grasp backs off ``approach_m`` along -z_G; the lift raises the grasp
+pose ``lift_m`` along +z_B. A grasp that missed (``avoid_X_BG``) is not planned again.
 """
 
 from __future__ import annotations
@@ -71,6 +72,10 @@ class PlanConfig:
     # the fingers closed to the closing width at the grasp must clear the neighbours too (their sweep
     # from the pre-shape: a neighbour touching the target where a pad lands is pushed)
     closed_fingers_check: bool = True
+    # where every candidate's pre-shape meets a neighbour (or the table), the same candidates again with
+    # the fingers this much a side from the object (0: none); smaller than the perception's errors at
+    # their worst (10 mm in clutter), so only a fallback
+    tight_preshape_clearance_m: float = 0.006
 
     def open_width_m(self, width_m: float, stroke_m: float) -> float:
         """The pre-shape's opening (m between the pads) for a closing width_m."""
@@ -197,15 +202,21 @@ def plan_grasp(
             if not fresh:
                 last_reason = f"every grasp of this closing missed before ({len(ranked)} candidates)"
                 continue
-            open_w = cfg.open_width_m(width, stroke)
-            with checker.fingers_open(open_w) if checker is not None else contextlib.nullcontext():
+            # each candidate closes across the box's side its y_G lies along ("box": width or length)
+            widths = [_closing_width(g.X_BG, det, symmetry, width) for g in fresh[:per_closing]]  # type: ignore[arg-type]
+            # the pre-shape; where its fingers (or the arm) meet a neighbour or the table, a tighter one
+            clearances = [cfg.preshape_clearance_m]
+            if checker is not None and 0 < cfg.tight_preshape_clearance_m < cfg.preshape_clearance_m:
+                clearances.append(cfg.tight_preshape_clearance_m)
+            for clearance in clearances:
                 plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, checker, obstacles, cfg, target,
-                                               width if cfg.closed_fingers_check else None)  # fmt: skip
-            tried += n
-            if plan is not None:
-                ms = (time.perf_counter() - t0) * 1e3
-                return dataclasses.replace(plan, closing_width_m=width, in_cooperative_workspace=coop,
-                                           candidates_tried=tried, plan_ms=ms, open_width_m=open_w)  # fmt: skip
+                                               widths, clearance)  # fmt: skip
+                tried += n
+                if plan is not None:
+                    ms = (time.perf_counter() - t0) * 1e3
+                    return dataclasses.replace(plan, in_cooperative_workspace=coop, candidates_tried=tried, plan_ms=ms)
+                if "collides with" not in why and "fingers touch" not in why:
+                    break  # no IK, not a neighbour: a tighter opening changes nothing
     if tried == 0:
         return refuse(last_reason, in_cooperative_workspace=coop)
     return refuse(f"every grasp candidate failed; last: {why}", in_cooperative_workspace=coop, candidates_tried=tried)
@@ -250,13 +261,18 @@ def _first_complete(
     obstacles: Mapping[str, Obstacle],
     cfg: PlanConfig,
     target: Obstacle | None = None,
-    closed_width_m: float | None = None,
+    widths_m: Sequence[float] = (),
+    clearance_m: float | None = None,
 ) -> tuple[GraspPlan | None, str, int]:
     """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
     (plan or None, why the last one failed, candidates tried). The free motion is checked against the
-    target too (``target``), the last approach and the lift against the others only; with
-    ``closed_width_m``, the fingers closed to it at the grasp too (their sweep from the pre-shape ends
-    there: a neighbour touching the target where a finger lands is in the way)."""
+    target too (``target``), the last approach and the lift against the others only, with the fingers
+    at the pre-shape (each candidate's closing width ``widths_m`` + ``clearance_m`` a side; default:
+    as they stand); with ``cfg.closed_fingers_check`` the fingers closed to that width at the grasp
+    too (their sweep from the pre-shape ends there: a neighbour touching the target where a finger
+    lands is in the way)."""
+    stroke = arm.spec.gripper.stroke_m
+    clearance = cfg.preshape_clearance_m if clearance_m is None else clearance_m
     free_obstacles = {**obstacles, "the target": target} if target is not None else obstacles
     v = arm.spec.velocity_limits_rad_s
     ik = IkConfig(timeout_ms=5.0, max_attempts=4)
@@ -276,40 +292,70 @@ def _first_complete(
         approach = _joined(free, last)
         planner = "straight"
         waypoints = np.stack([q_start_rad, pre.q_rad])
+        width = widths_m[k - 1] if widths_m else math.nan
+        open_w = preshape_opening_m(width, stroke, clearance) if widths_m else math.nan
         if checker is not None:
-            # the free motion must clear the target as well (one pass: the obstacles' union with it)
-            hit = checker.first_collision(free.q_rad, free_obstacles)
-            if hit is None:
-                hit = checker.first_collision(last.q_rad, obstacles)
-                hit = None if hit is None else (len(free.t_s) - 1 + hit[0], hit[1])
-            in_free = hit is not None and hit[0] < len(free.t_s) - 1
-            if in_free and cfg.replan and checker.first_collision(last.q_rad, obstacles) is None:
-                motion = plan_motion(q_start_rad, pre.q_rad, arm.spec.lower_rad, arm.spec.upper_rad, checker,
-                                     free_obstacles, cfg.motion)  # fmt: skip
-                motion_ms += motion.planning_ms
-                if not motion.ok:
-                    why = f"candidate {k}: approach collides with {hit[1]}; around it: {motion.reason}"  # type: ignore[index]
-                    continue
-                free, _ = quintic(list(motion.waypoints_rad), cfg.speed_fraction * v, cfg.accel_per_velocity_s * v)
-                approach, planner, hit = _joined(free, last), motion.planner, None
-                waypoints = motion.waypoints_rad
-            if hit is not None:
-                why = f"candidate {k}: approach collides with {hit[1]} at t = {approach.t_s[hit[0]]:.2f} s"
+            with checker.fingers_open(open_w) if widths_m else contextlib.nullcontext():
+                found = _check(arm, checker, q_start_rad, pre.q_rad, free, last, up, obstacles, free_obstacles, cfg,
+                               k)  # fmt: skip
+            failed, ms, replanned = found
+            motion_ms += ms
+            if failed is not None:
+                why = failed
                 continue
-            hit = checker.first_collision(up.q_rad, obstacles)
-            if hit is not None:
-                why = f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s"
-                continue
-            if closed_width_m is not None:
-                with checker.fingers_open(closed_width_m):
+            if replanned is not None:
+                free, _ = quintic(list(replanned.waypoints_rad), cfg.speed_fraction * v, cfg.accel_per_velocity_s * v)
+                approach, planner, waypoints = _joined(free, last), replanned.planner, replanned.waypoints_rad
+            if widths_m and cfg.closed_fingers_check:
+                with checker.fingers_open(width):
                     hit = checker.first_collision(g.q_rad[None], obstacles)
                 if hit is not None:
                     why = f"candidate {k}: the closing fingers touch {hit[1]}"
                     continue
-        plan = GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, planner=planner, motion_ms=motion_ms,
-                         free_waypoints_rad=waypoints)  # fmt: skip
+        plan = GraspPlan(True, "planned", g, pre.q_rad, lift.q_rad, approach, up, closing_width_m=width,
+                         planner=planner, motion_ms=motion_ms, free_waypoints_rad=waypoints,
+                         open_width_m=open_w)  # fmt: skip
         return plan, why, k
     return None, why, len(ranked)
+
+
+def _check(arm: ArmModel, checker: CollisionWorld, q_start_rad: np.ndarray, q_pre_rad: np.ndarray,
+           free: JointTrajectory, last: JointTrajectory, up: JointTrajectory, obstacles: Mapping[str, Obstacle],
+           free_obstacles: Mapping[str, Obstacle], cfg: PlanConfig, k: int):  # type: ignore[no-untyped-def]  # fmt: skip
+    """One candidate's collision checks: the free motion against obstacles and target (around them with
+    OMPL when only it collides and ``cfg.replan``), the last approach and the lift against the others.
+    (why the candidate fails or None, OMPL milliseconds, the re-planned motion or None)."""
+    # the free motion must clear the target as well (one pass: the obstacles' union with it)
+    hit = checker.first_collision(free.q_rad, free_obstacles)
+    if hit is None:
+        hit = checker.first_collision(last.q_rad, obstacles)
+        hit = None if hit is None else (len(free.t_s) - 1 + hit[0], hit[1])
+    in_free = hit is not None and hit[0] < len(free.t_s) - 1
+    ms, motion = 0.0, None
+    if in_free and cfg.replan and checker.first_collision(last.q_rad, obstacles) is None:
+        motion = plan_motion(q_start_rad, q_pre_rad, arm.spec.lower_rad, arm.spec.upper_rad, checker, free_obstacles,
+                             cfg.motion)  # fmt: skip
+        ms = motion.planning_ms
+        if not motion.ok:
+            return f"candidate {k}: approach collides with {hit[1]}; around it: {motion.reason}", ms, None  # type: ignore[index]
+        hit = None
+    if hit is not None:
+        t_s = np.concatenate([free.t_s, free.t_s[-1] + last.t_s[1:]])
+        return f"candidate {k}: approach collides with {hit[1]} at t = {t_s[hit[0]]:.2f} s", ms, None
+    hit = checker.first_collision(up.q_rad, obstacles)
+    if hit is not None:
+        return f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s", ms, None
+    return None, ms, motion
+
+
+def _closing_width(X_BG: np.ndarray, det: Detection, symmetry: str, width_m: float) -> float:
+    """The width a grasp closes across (m): a box ("box": both sides fit) across the side its closing
+    axis y_G lies along (its length when y_G is nearer x_O); others: width_m."""
+    if symmetry != "box":
+        return width_m
+    y = np.asarray(X_BG, float)[:2, 1]
+    x_O = np.array([math.cos(det.yaw_rad), math.sin(det.yaw_rad)])
+    return float(det.size_m[0]) if abs(float(y @ x_O)) > abs(float(y @ np.array([-x_O[1], x_O[0]]))) else width_m
 
 
 def _retreats(arm: ArmModel, g: GraspIkResult, cfg: PlanConfig, ik: IkConfig,
