@@ -111,7 +111,7 @@ def test_the_oracle_reports_each_named_object_where_it_is():
 
 
 def test_drops_go_to_the_freest_point_of_the_bin():
-    from edgegrasp.stages.clear import drop_configurations, freest_drop
+    from edgegrasp.stages.clear import drop_configurations, drops_by_freedom, freest_drop
 
     cfg = ClearConfig()
     points = cfg.drop_points_B_m()
@@ -121,6 +121,10 @@ def test_drops_go_to_the_freest_point_of_the_bin():
     assert pick != points[0] and pick in points[1:]  # something at the centre: a corner
     corner = np.array([*points[1], -0.3])
     assert np.hypot(*(np.array(freest_drop(points, [corner])) - corner[:2])) > 0.1  # the opposite corner
+    # every point, freest first (the carry tries them in turn around what the bin holds)
+    order = drops_by_freedom(points, [corner])
+    assert sorted(order) == sorted(points) and order[0] == freest_drop(points, [corner]) and order[-1] == points[1]
+    assert drops_by_freedom(points, []) == points
     reach = drop_configurations(cfg, -0.33)
     assert points[0] in reach and len(reach) >= 3  # the centre and the corners the arm reaches
     with pytest.raises(ValueError, match="drop_spread_m"):

@@ -13,7 +13,8 @@ the best unflagged detection (trial.target_order) that has not failed ``retries 
 other detection (as perception saw it: planning.world.detection_shape; the oracle's: the true
 shapes), the table and the bin as obstacles, and the target itself along the free motion to the
 pre-grasp (OMPL around them where the straight free motion collides), executed, judged (lift and finger contacts:
-execution.execute_grasp), then carried to the drop pose above the bin (OMPL) and released. An attempt
+execution.execute_grasp), then carried to the drop pose above the bin (OMPL) clear of what the bin holds
+(the freest drop point first; when none is clear of it, to the freest regardless) and released. An attempt
 that misses leaves its object where it lies; its grasp is not planned again (a retry takes the next
 candidate: planning.grasp.same_grasp). After each attempt the arm returns to its ready pose along a
 planned path (straight, else OMPL around the table's objects; the joints are reset only when no path is
@@ -224,11 +225,17 @@ def drop_configurations(cfg: ClearConfig, table_z_B_m: float) -> dict[tuple[floa
 def freest_drop(points: list[tuple[float, float]], held_xy_B_m: list[np.ndarray]) -> tuple[float, float]:
     """The drop point farthest (in x, y) from everything the bin holds (the first point when it is
     empty; the earlier point on a tie)."""
+    return drops_by_freedom(points, held_xy_B_m)[0]
+
+
+def drops_by_freedom(points: list[tuple[float, float]], held_xy_B_m: list[np.ndarray]) -> list[tuple[float, float]]:
+    """The drop points, farthest (in x, y) from everything the bin holds first (in their order when it
+    is empty or on a tie)."""
     if not held_xy_B_m:
-        return points[0]
+        return list(points)
     held = np.asarray(held_xy_B_m, float)[:, :2]
     gaps = [float(np.min(np.hypot(*(held - np.asarray(p)).T))) for p in points]
-    return points[int(np.argmax(gaps))]
+    return [points[k] for k in sorted(range(len(points)), key=lambda k: -gaps[k])]
 
 
 def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]) -> list:  # type: ignore[type-arg]
@@ -368,7 +375,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     from edgegrasp.execution import execute_grasp
     from edgegrasp.frames import X_from_pybullet
     from edgegrasp.planning.grasp import GraspPlan
-    from edgegrasp.planning.world import detection_shape
+    from edgegrasp.planning.world import detection_shape, scene_obstacles
     from edgegrasp.recording.mcap_io import Recorder
     from edgegrasp.sim.arm import PyBulletArm
     from edgegrasp.sim.capture import write_trial_capture
@@ -508,19 +515,35 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 done(row, "missed", why)
                 continue
             phase[0] = "carry"
-            # the drop point farthest from what the bin holds: seen (pipeline), or known (the oracle)
-            seen = [d.p_BO_m for d in dets if _in_bin(d, bin_lo, bin_hi, 0.0) and d.size_m[0] < cfg.bin_size_m[0]]
-            known = [p for p in ((X_BW @ X)[:3, 3] for X in X_WO.values()) if _inside(p[:2], bin_lo, bin_hi)]
-            q_drop = q_drops[freest_drop(list(q_drops), known if oracle else seen)]
+            # what the bin holds: seen (pipeline), or known (the oracle); its shapes stick out above the
+            # bin's box when it fills, and a carry through them knocks them out of it
+            holds = [d for d in dets if _in_bin(d, bin_lo, bin_hi, 0.0) and d.size_m[0] < cfg.bin_size_m[0]]
+            if oracle:
+                truth = scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)[0]
+                content = {f"{n} (in the bin)": b for n, b in truth.items()
+                           if n != name and _inside((X_BW @ X_WO[n])[:2, 3], bin_lo, bin_hi)}  # fmt: skip
+                held_xy = [(X_BW @ X_WO[n])[:3, 3] for n in truth if f"{n} (in the bin)" in content]
+            else:
+                content = {f"in the bin {j}": detection_shape(d, sc.X_WB) for j, d in enumerate(holds)}
+                held_xy = [d.p_BO_m for d in holds]
             # the held object goes with the TCP as planned (its perceived shape; the oracle's: the true
             # one) and must clear the table and the other objects; it is put down into the bin
             held = choice.target_shape if oracle and choice.target_shape is not None else detection_shape(det, sc.X_WB)
             assert plan.grasp is not None and plan.grasp.X_BG is not None
             X_GO = np.linalg.inv(sc.X_WB @ plan.grasp.X_BG) @ X_from_pybullet(held.position_W_m, held.quat_W_xyzw)
-            # it clears the bin's walls on its way in (the arm stays above the bin's box)
+            # it clears the bin's walls on its way in (the arm stays above the bin's box) and what the
+            # bin holds: to the drop points freest first, then (when none is clear of them) as before
+            # to the freest ignoring them
+            drops = drops_by_freedom(list(q_drops), held_xy)
+            tries = [(xy, content) for xy in drops] if content else []
+            tries.append((drops[0], {}))
             with collision.holding(held.kind, held.size_m, X_GO, frozenset({"bin"})):
-                carry = plan_motion(robot.joint_state().q_rad, q_drop, spec.lower_rad, spec.upper_rad, collision,
-                                    {**obstacles, **site.bin_parts}, settings.plan.motion)  # fmt: skip
+                for xy, around in tries:
+                    carry = plan_motion(robot.joint_state().q_rad, q_drops[xy], spec.lower_rad, spec.upper_rad,
+                                        collision, {**obstacles, **site.bin_parts, **around},
+                                        settings.plan.motion)  # fmt: skip
+                    if carry.ok:
+                        break
             row = replace(row, carry_plan_ms=carry.planning_ms)
             if not carry.ok:
                 failed_at.append(np.asarray(det.p_BO_m, float))
