@@ -328,9 +328,11 @@ def test_closing_fingers_must_clear_a_neighbour_touching_the_target(arm):
         blind = plan_grasp(arm, det, q0, world, {"table": cell.table, "plate": plate},
                            PlanConfig(closed_fingers_check=False))  # fmt: skip
     assert checked.ok and blind.ok
-    assert blind.closing_width_m == pytest.approx(0.03) and checked.closing_width_m == pytest.approx(0.05)
-    y_G = checked.grasp.X_BG[:3, 1]  # type: ignore[union-attr,index]
-    assert abs(y_G[0]) > 0.9  # closing along x_O (= x_B here): away from the plate
+    # each closes across the side its y_G lies along, width / cos(its rise): blind across the 30 mm
+    # width (onto the plate), checked across the 50 mm length (x_O = x_B here: away from the plate)
+    y_blind, y_checked = (p.grasp.X_BG[:3, 1] for p in (blind, checked))  # type: ignore[union-attr,index]
+    assert abs(y_blind[1]) > abs(y_blind[0]) and blind.closing_width_m == pytest.approx(0.03 / abs(y_blind[1]))
+    assert abs(y_checked[0]) > abs(y_checked[1]) and checked.closing_width_m == pytest.approx(0.05 / abs(y_checked[0]))
 
 
 def test_a_tighter_pre_shape_passes_a_neighbour_the_full_one_meets(arm):

@@ -217,3 +217,36 @@ def test_the_bin_s_parts_stand_where_the_cell_s_bin_stands():
                                    physicsClientId=cell.client), -1, list(inside.position_W_m),
                                    physicsClientId=cell.client)  # fmt: skip
         assert not pb.getClosestPoints(probe, body, 0.003, physicsClientId=cell.client)
+
+
+def test_what_the_bin_holds_is_seen_in_the_depth_over_it(online_run):
+    """bin_content: an empty bin holds nothing; an object put in a corner of it is one box over that
+    cell, up to the object's top (within 1 cm), seen through the run's estimated calibration."""
+    import pybullet as pb
+
+    from edgegrasp import streams
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.stages.clear import Site, bin_content, clear_scenario
+    from edgegrasp.stages.trial import TrialInputs
+
+    run = online_run["run"]
+    inp, cfg = TrialInputs.load(run), ClearConfig()
+    sc, _ = clear_scenario(run.scenario(), cfg, 0)
+    site, top = Site.of(sc, cfg), sc.table.top_z_B_m
+    with Cell(sc) as cell:
+        cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
+        frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 1))
+        assert bin_content(frame.depth_m, inp.intr, inp.X_BC, site, top, sc.X_WB) == {}
+        name, body = next(iter(cell.objects.items()))
+        p_W = sc.X_WB @ np.array([cfg.bin_xy_B_m[0] + 0.03, cfg.bin_xy_B_m[1] + 0.07, top + 0.03, 1.0])
+        pb.resetBasePositionAndOrientation(body, p_W[:3].tolist(), [0, 0, 0, 1], physicsClientId=cell.client)
+        for _ in range(240):
+            pb.stepSimulation(physicsClientId=cell.client)
+        frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 1))
+        X_BO = np.linalg.inv(sc.X_WB) @ cell.object_poses_W()[name]
+        size = next(o.size_m for o in sc.objects if o.name == name)
+        seen = bin_content(frame.depth_m, inp.intr, inp.X_BC, site, top, sc.X_WB)
+    assert list(seen) == ["in the bin (1, 2)"]
+    box = seen["in the bin (1, 2)"]
+    top_seen = (np.linalg.inv(sc.X_WB) @ np.array([*box.position_W_m, 1.0]))[2] + box.size_m[2] / 2
+    assert abs(top_seen - (X_BO[2, 3] + size[2] / 2)) < 0.01, (top_seen, X_BO[2, 3], size)

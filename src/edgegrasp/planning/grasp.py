@@ -202,15 +202,18 @@ def plan_grasp(
             if not fresh:
                 last_reason = f"every grasp of this closing missed before ({len(ranked)} candidates)"
                 continue
-            # each candidate closes across the box's side its y_G lies along ("box": width or length)
-            widths = [_closing_width(g.X_BG, det, symmetry, width) for g in fresh[:per_closing]]  # type: ignore[arg-type]
+            # each candidate closes across the side its y_G lies along ("box": width or length), farther
+            # when y_G is tilted (the pre-shape and the closed fingers' check use that width, at most
+            # the stroke; the pads' edges touch first, so the closing itself fits the stroke)
+            fresh = fresh[:per_closing]
+            widths = [min(stroke, _closing_width(g.X_BG, det, symmetry, yaw, width)) for g in fresh]  # type: ignore[arg-type]
             # the pre-shape; where its fingers (or the arm) meet a neighbour or the table, a tighter one
             clearances = [cfg.preshape_clearance_m]
             if checker is not None and 0 < cfg.tight_preshape_clearance_m < cfg.preshape_clearance_m:
                 clearances.append(cfg.tight_preshape_clearance_m)
             for clearance in clearances:
-                plan, why, n = _first_complete(arm, fresh[:per_closing], q_start_rad, checker, obstacles, cfg, target,
-                                               widths, clearance)  # fmt: skip
+                plan, why, n = _first_complete(arm, fresh, q_start_rad, checker, obstacles, cfg, target, widths,
+                                               clearance)  # fmt: skip
                 tried += n
                 if plan is not None:
                     ms = (time.perf_counter() - t0) * 1e3
@@ -348,14 +351,21 @@ def _check(arm: ArmModel, checker: CollisionWorld, q_start_rad: np.ndarray, q_pr
     return None, ms, motion
 
 
-def _closing_width(X_BG: np.ndarray, det: Detection, symmetry: str, width_m: float) -> float:
-    """The width a grasp closes across (m): a box ("box": both sides fit) across the side its closing
-    axis y_G lies along (its length when y_G is nearer x_O); others: width_m."""
-    if symmetry != "box":
-        return width_m
-    y = np.asarray(X_BG, float)[:2, 1]
-    x_O = np.array([math.cos(det.yaw_rad), math.sin(det.yaw_rad)])
-    return float(det.size_m[0]) if abs(float(y @ x_O)) > abs(float(y @ np.array([-x_O[1], x_O[0]]))) else width_m
+def _closing_width(X_BG: np.ndarray, det: Detection, symmetry: str, yaw_rad: float, width_m: float) -> float:
+    """The width a grasp closes across (m), along its closing axis y_G: the faces' horizontal distance
+    (a cylinder's diameter; a box's width across the closing yaw's direction c = R_z(yaw) e_y, or, "box",
+    its length when y_G is nearer the other side) divided by |y_G . c|: a tilted grasp whose y_G
+    rises by phi closes across width / cos(phi) between vertical faces."""
+    y = np.asarray(X_BG, float)[:3, 1]
+    if symmetry == "cylinder":
+        return width_m / max(float(np.hypot(y[0], y[1])), 1e-9)
+    c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+    across, width = abs(float(y @ c)), width_m
+    if symmetry == "box":
+        along = abs(float(y @ np.array([c[1], -c[0], 0.0])))
+        if along > across:
+            across, width = along, float(det.size_m[0])
+    return width / max(across, 1e-9)
 
 
 def _retreats(arm: ArmModel, g: GraspIkResult, cfg: PlanConfig, ik: IkConfig,

@@ -238,6 +238,51 @@ def drops_by_freedom(points: list[tuple[float, float]], held_xy_B_m: list[np.nda
     return [points[k] for k in sorted(range(len(points)), key=lambda k: -gaps[k])]
 
 
+def bin_content(depth_m: np.ndarray, intr, X_BC: np.ndarray, site: Site, top_z_B_m: float,  # type: ignore[no-untyped-def]
+                X_WB: np.ndarray, cells: tuple[int, int] = (2, 3),
+                floor_m: float = 0.012) -> dict[str, ShapeAt]:  # fmt: skip
+    """What the bin holds as the camera sees it: the bin's inside (inset 1 cm from its outer sides, clear
+    of the walls) split into cells (nx, ny along x_B, y_B); a cell whose highest depth points (the 95th
+    percentile of their z in B, against flying pixels) stand more than floor_m above the table top is a
+    box in W from the table top up to that height, over the cell. Pixels without depth see nothing
+    (a dark object in the bin is not there for the planner). depth_m (H, W) m along the optical axis,
+    distorted pixels (intr), X_BC (4, 4)."""
+    import cv2
+
+    from edgegrasp.perception.segment import pixel_rays, points_C
+
+    lo, hi = site.bin_lo + 0.01, site.bin_hi - 0.01
+    zs = (top_z_B_m, top_z_B_m + 0.25)
+    corners_B = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in zs])
+    X_CB = np.linalg.inv(X_BC)
+    rvec, _ = cv2.Rodrigues(X_CB[:3, :3])
+    px, _ = cv2.projectPoints(corners_B, rvec, X_CB[:3, 3], intr.K, intr.dist)
+    w_px, h_px = intr.image_size_px
+    (u0, v0), (u1, v1) = np.floor(px.reshape(-1, 2).min(axis=0)), np.ceil(px.reshape(-1, 2).max(axis=0))
+    u0, v0, u1, v1 = max(int(u0), 0), max(int(v0), 0), min(int(u1) + 1, w_px), min(int(v1) + 1, h_px)
+    if u1 <= u0 or v1 <= v0:
+        return {}
+    P = points_C(depth_m[v0:v1, u0:u1], pixel_rays(intr)[v0:v1, u0:u1]).reshape(-1, 3)
+    P = P[np.isfinite(P).all(axis=1) & (P[:, 2] > 0)]
+    P_B = P @ X_BC[:3, :3].T + X_BC[:3, 3]
+    inside = np.all((P_B[:, :2] >= lo) & (P_B[:, :2] <= hi), axis=1)
+    P_B = P_B[inside]
+    out: dict[str, ShapeAt] = {}
+    step = (hi - lo) / np.array(cells)
+    ij = np.minimum(((P_B[:, :2] - lo) / step).astype(int), np.array(cells) - 1)
+    for i in range(cells[0]):
+        for j in range(cells[1]):
+            z = P_B[(ij[:, 0] == i) & (ij[:, 1] == j), 2]
+            if len(z) < 20:
+                continue
+            height = float(np.quantile(z, 0.95)) - top_z_B_m
+            if height > floor_m:
+                c = lo + (np.array([i, j]) + 0.5) * step
+                X = X_WB @ make_X(np.eye(3), np.array([c[0], c[1], top_z_B_m + height / 2]))
+                out[f"in the bin ({i}, {j})"] = ShapeAt.at("box", (float(step[0]), float(step[1]), height), X)
+    return out
+
+
 def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]) -> list:  # type: ignore[type-arg]
     """What a perfect perception would report of the named objects: each one's true centre p_BO, yaw
     of its longer side and size (a URDF object: the box of its extents, and its true footprint as an
@@ -438,10 +483,14 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
         spec = inp.arm.spec
         v_free = settings.plan.speed_fraction * spec.velocity_limits_rad_s
 
-        def go_ready(obstacles: dict) -> str:  # type: ignore[type-arg]
-            """Back to the ready pose around the obstacles (the planner's name), or reset when no path."""
-            path = plan_motion(robot.joint_state().q_rad, inp.q_ready_rad, spec.lower_rad, spec.upper_rad,
-                               collision, obstacles, settings.plan.motion)  # fmt: skip
+        def go_ready(obstacles: dict, also: dict | None = None) -> str:  # type: ignore[type-arg]
+            """Back to the ready pose around the obstacles (and ``also`` where a path clears them too: what
+            the bin held before a drop) (the planner's name), or reset when no path."""
+            for around in ([{**obstacles, **also}] if also else []) + [obstacles]:
+                path = plan_motion(robot.joint_state().q_rad, inp.q_ready_rad, spec.lower_rad, spec.upper_rad,
+                                   collision, around, settings.plan.motion)  # fmt: skip
+                if path.ok:
+                    break
             if not path.ok:
                 robot.reset()
                 robot.wait(cfg.settle_s)
@@ -523,9 +572,10 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                 content = {f"{n} (in the bin)": b for n, b in truth.items()
                            if n != name and _inside((X_BW @ X_WO[n])[:2, 3], bin_lo, bin_hi)}  # fmt: skip
                 held_xy = [(X_BW @ X_WO[n])[:3, 3] for n in truth if f"{n} (in the bin)" in content]
-            else:
-                content = {f"in the bin {j}": detection_shape(d, sc.X_WB) for j, d in enumerate(holds)}
+            else:  # seen: the depth over the bin (perception's detections miss what lies in it)
+                content = bin_content(frame.depth_m, inp.intr, inp.X_BC, site, top, sc.X_WB)
                 held_xy = [d.p_BO_m for d in holds]
+                held_xy += [(X_BW @ np.array([*b.position_W_m, 1.0]))[:3] for b in content.values()]
             # the held object goes with the TCP as planned (its perceived shape; the oracle's: the true
             # one) and must clear the table and the other objects; it is put down into the bin
             held = choice.target_shape if oracle and choice.target_shape is not None else detection_shape(det, sc.X_WB)
@@ -558,7 +608,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             robot.open_gripper()
             robot.wait(cfg.settle_s)
             p = (X_BW @ cell.object_poses_W()[name])[:3, 3]
-            row = replace(row, return_planner=go_ready(obstacles))
+            row = replace(row, return_planner=go_ready(obstacles, content))
             if site.holds(p, top):  # in the bin (on what it holds, maybe)
                 done(row, "removed", "in the bin")
             else:
