@@ -277,7 +277,7 @@ def test_the_torso_and_the_other_arm_are_checked_as_a_whole_robot_query_would(ar
         lo[2], hi[2] = hi_s[2] - 0.02, hi_s[2]
         assert lo_t[2] < lo[2] and hi_t[2] > hi[2]  # the torso crosses the slab's height
         body["slab"] = ShapeAt.at("box", tuple(hi - lo), make_X(np.eye(3), (lo + hi) / 2))
-        assert all(world._reaches_body(world._query(o)) for o in body.values())
+        assert all(world._reaches_body(o, world._query(o)) for o in body.values())
         c, found = cell.client, []
         for _ in range(16):
             q1 = rng.uniform(arm.spec.lower_rad, arm.spec.upper_rad)

@@ -16,7 +16,6 @@ pose ``lift_m`` along +z_B. A grasp that missed (``avoid_X_BG``) is not planned 
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import time
@@ -76,10 +75,6 @@ class PlanConfig:
     # the fingers this much a side from the object (0: none); smaller than the perception's errors at
     # their worst (10 mm in clutter), so only a fallback
     tight_preshape_clearance_m: float = 0.006
-
-    def open_width_m(self, width_m: float, stroke_m: float) -> float:
-        """The pre-shape's opening (m between the pads) for a closing width_m."""
-        return preshape_opening_m(width_m, stroke_m, self.preshape_clearance_m)
 
 
 @dataclass(frozen=True)
@@ -263,19 +258,17 @@ def _first_complete(
     checker: CollisionWorld | None,
     obstacles: Mapping[str, Obstacle],
     cfg: PlanConfig,
-    target: Obstacle | None = None,
-    widths_m: Sequence[float] = (),
-    clearance_m: float | None = None,
+    target: Obstacle | None,
+    widths_m: Sequence[float],
+    clearance_m: float,
 ) -> tuple[GraspPlan | None, str, int]:
     """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
     (plan or None, why the last one failed, candidates tried). The free motion is checked against the
     target too (``target``), the last approach and the lift against the others only, with the fingers
-    at the pre-shape (each candidate's closing width ``widths_m`` + ``clearance_m`` a side; default:
-    as they stand); with ``cfg.closed_fingers_check`` the fingers closed to that width at the grasp
-    too (their sweep from the pre-shape ends there: a neighbour touching the target where a finger
-    lands is in the way)."""
+    at the pre-shape (each candidate's closing width ``widths_m`` + ``clearance_m`` a side); with
+    ``cfg.closed_fingers_check`` the fingers closed to that width at the grasp too (their sweep from
+    the pre-shape ends there: a neighbour touching the target where a finger lands is in the way)."""
     stroke = arm.spec.gripper.stroke_m
-    clearance = cfg.preshape_clearance_m if clearance_m is None else clearance_m
     free_obstacles = {**obstacles, "the target": target} if target is not None else obstacles
     v = arm.spec.velocity_limits_rad_s
     ik = IkConfig(timeout_ms=5.0, max_attempts=4)
@@ -295,13 +288,12 @@ def _first_complete(
         approach = _joined(free, last)
         planner = "straight"
         waypoints = np.stack([q_start_rad, pre.q_rad])
-        width = widths_m[k - 1] if widths_m else math.nan
-        open_w = preshape_opening_m(width, stroke, clearance) if widths_m else math.nan
+        width = widths_m[k - 1]
+        open_w = preshape_opening_m(width, stroke, clearance_m)
         if checker is not None:
-            with checker.fingers_open(open_w) if widths_m else contextlib.nullcontext():
-                found = _check(arm, checker, q_start_rad, pre.q_rad, free, last, up, obstacles, free_obstacles, cfg,
-                               k)  # fmt: skip
-            failed, ms, replanned = found
+            with checker.fingers_open(open_w):
+                failed, ms, replanned = _check(arm, checker, q_start_rad, pre.q_rad, free, last, up, obstacles,
+                                               free_obstacles, cfg, k)  # fmt: skip
             motion_ms += ms
             if failed is not None:
                 why = failed
@@ -309,7 +301,7 @@ def _first_complete(
             if replanned is not None:
                 free, _ = quintic(list(replanned.waypoints_rad), cfg.speed_fraction * v, cfg.accel_per_velocity_s * v)
                 approach, planner, waypoints = _joined(free, last), replanned.planner, replanned.waypoints_rad
-            if widths_m and cfg.closed_fingers_check:
+            if cfg.closed_fingers_check:
                 with checker.fingers_open(width):
                     hit = checker.first_collision(g.q_rad[None], obstacles)
                 if hit is not None:

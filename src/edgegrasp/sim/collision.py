@@ -33,6 +33,8 @@ class PyBulletCollisionWorld:
         self.tcp_link: int | None = None  # the link a held object is fixed to (holding)
         self.finger_joints: list[int] = []  # the gripper's two prismatic joints (fingers_open)
         self._held: tuple[int, np.ndarray, frozenset[str]] | None = None  # (body, X_GO, obstacles it may touch)
+        self._still: list[int] | None = None  # the robot's joints whose links this arm does not move
+        self._on_body: dict[tuple[ShapeAt, tuple[float, ...]], bool] = {}  # _reaches_body's answers
 
     @contextmanager
     def holding(self, kind: str, size_m: tuple[float, float, float], X_GO: np.ndarray,
@@ -83,10 +85,20 @@ class PyBulletCollisionWorld:
         return {"bodyB": -1, "collisionShapeB": self._shapes[key], "collisionShapePositionB": o.position_W_m,
                 "collisionShapeOrientationB": o.quat_W_xyzw}  # fmt: skip
 
-    def _reaches_body(self, query: dict[str, Any]) -> bool:
-        """Whether a primitive (its query) is within the margin of a robot link this arm does not move."""
-        pts = pb.getClosestPoints(self.robot, distance=self.margin, physicsClientId=self.client, **query)
-        return any(pt[3] not in self.links for pt in pts)
+    def _reaches_body(self, o: ShapeAt, query: dict[str, Any]) -> bool:
+        """Whether a primitive (its query) is within the margin of a robot link this arm does not move;
+        remembered while those links stand still (OMPL asks at every state)."""
+        c, robot = self.client, self.robot
+        if self._still is None:
+            self._still = [j for j in range(pb.getNumJoints(robot, physicsClientId=c)) if j not in self.links]
+        pose = tuple(st[0] for st in pb.getJointStates(robot, self._still, physicsClientId=c))
+        key = (o, pose)
+        if key not in self._on_body:
+            if len(self._on_body) >= 256:
+                self._on_body.clear()
+            pts = pb.getClosestPoints(robot, distance=self.margin, physicsClientId=c, **query)
+            self._on_body[key] = any(pt[3] not in self.links for pt in pts)
+        return self._on_body[key]
 
     def _union(self, shapes: tuple[ShapeAt, ...]) -> dict[str, Any]:
         """getClosestPoints arguments for the union of these primitives (one compound shape in W)."""
@@ -113,11 +125,18 @@ class PyBulletCollisionWorld:
         # a primitive reaching the robot's links this arm does not move (the torso, the other arm: their
         # own boxes) is checked per moving link behind an AABB screen: in a whole-robot query the narrow
         # phase would compute those links' contacts at every sample (~80 us of a ~100 us sample)
-        on_body = [(o, q) for (_, q), o in zip(each, obstacles.values(), strict=True)
-                   if isinstance(o, ShapeAt) and self._reaches_body(q)]  # fmt: skip
-        shapes = tuple(o for o in obstacles.values() if isinstance(o, ShapeAt) and all(o is not b for b, _ in on_body))
+        on_body: list[tuple[ShapeAt, dict[str, Any]]] = []
+        plain: list[ShapeAt] = []
         # what is queried at every sample: the bodies one by one, the other primitives together
-        screen = [q for (_, q), o in zip(each, obstacles.values(), strict=True) if isinstance(o, int)]
+        screen = []
+        for (_, q), o in zip(each, obstacles.values(), strict=True):
+            if isinstance(o, int):
+                screen.append(q)
+            elif self._reaches_body(o, q):
+                on_body.append((o, q))
+            else:
+                plain.append(o)
+        shapes = tuple(plain)
         if len(shapes) > 1:
             screen.append(self._union(shapes))
         elif shapes:

@@ -566,15 +566,16 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             phase[0] = "carry"
             # what the bin holds: seen (pipeline), or known (the oracle); its shapes stick out above the
             # bin's box when it fills, and a carry through them knocks them out of it
-            holds = [d for d in dets if _in_bin(d, bin_lo, bin_hi, 0.0) and d.size_m[0] < cfg.bin_size_m[0]]
             if oracle:
+                p_B = {n: (X_BW @ X)[:3, 3] for n, X in X_WO.items()}
+                inside = [n for n, p in p_B.items() if n != name and _inside(p[:2], bin_lo, bin_hi)]
                 truth = scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)[0]
-                content = {f"{n} (in the bin)": b for n, b in truth.items()
-                           if n != name and _inside((X_BW @ X_WO[n])[:2, 3], bin_lo, bin_hi)}  # fmt: skip
-                held_xy = [(X_BW @ X_WO[n])[:3, 3] for n in truth if f"{n} (in the bin)" in content]
+                content = {f"{n} (in the bin)": truth[n] for n in inside}
+                held_xy = [p_B[n] for n in inside]
             else:  # seen: the depth over the bin (perception's detections miss what lies in it)
                 content = bin_content(frame.depth_m, inp.intr, inp.X_BC, site, top, sc.X_WB)
-                held_xy = [d.p_BO_m for d in holds]
+                held_xy = [d.p_BO_m for d in dets
+                           if _in_bin(d, bin_lo, bin_hi, 0.0) and d.size_m[0] < cfg.bin_size_m[0]]  # fmt: skip
                 held_xy += [(X_BW @ np.array([*b.position_W_m, 1.0]))[:3] for b in content.values()]
             # the held object goes with the TCP as planned (its perceived shape; the oracle's: the true
             # one) and must clear the table and the other objects; it is put down into the bin
