@@ -247,7 +247,14 @@ def convex_hull_2d(P: np.ndarray) -> np.ndarray:
 def polygon_area(P: np.ndarray) -> float:
     """Signed area of a polygon (k, 2) (positive counter-clockwise)."""
     x, y = P[:, 0], P[:, 1]
-    return float((x * np.roll(y, -1) - np.roll(x, -1) * y).sum() / 2)
+    return float((x * _next(y) - _next(x) * y).sum() / 2)
+
+
+def _next(a: np.ndarray) -> np.ndarray:
+    """np.roll(a, -1) of a 1-D array (the next vertex of each), without np.roll's ~20 us a call."""
+    out = np.empty_like(a)
+    out[:-1], out[-1:] = a[1:], a[:1]
+    return out
 
 
 def principal_axes(P: np.ndarray) -> tuple[float, float, float]:
@@ -256,7 +263,7 @@ def principal_axes(P: np.ndarray) -> tuple[float, float, float]:
     if polygon_area(P) < 0:
         P = P[::-1]
     x, y = P[:, 0] - P[:, 0].mean(), P[:, 1] - P[:, 1].mean()
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    xn, yn = _next(x), _next(y)
     cross = x * yn - xn * y
     a = cross.sum() / 2
     if abs(a) < 1e-15:

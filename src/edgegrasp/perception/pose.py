@@ -22,7 +22,7 @@ from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
 from edgegrasp.meshes import polygon_area, principal_axes
 from edgegrasp.perception import outline
-from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, quantile
+from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, median, quantile
 from edgegrasp.scenario import ObjectSpec
 
 _K3 = np.ones((3, 3), np.uint8)
@@ -216,7 +216,7 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     if irregular:
         E = _plane_basis(n_C)
         foot_uv = _at_heights(seg, px[0][raised], h[raised]) @ E.T
-        c_uv, outline_uv = _footprint(foot_uv, pixel_m=float(np.median(z)) / float(intr.K[0, 0]))
+        c_uv, outline_uv = _footprint(foot_uv, pixel_m=median(z) / float(intr.K[0, 0]))
         origin_C = -d_plane * n_C  # the plane's point nearest the camera
         on_plane_C = origin_C + c_uv @ E
         p_BO = R_BC @ (on_plane_C + 0.5 * height * n_C) + p_BC
@@ -232,7 +232,7 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     x0, y0, _, _ = r.roi
     centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
     # 1 sigma: half a pixel at the face's range and the depth noise through the face's median height
-    pixel_m = float(np.median(z)) / float(intr.K[0, 0])
+    pixel_m = median(z) / float(intr.K[0, 0])
     std = math.hypot(0.5 * pixel_m, seg.table.noise_m / seg.smooth_px / math.sqrt(m))
     return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px, "depth", std,
                      _ccw(outline_B), irregular, notes)  # fmt: skip
@@ -319,16 +319,16 @@ def _occluded_border(seg: Segmentation, r: Region, cfg: SegmentConfig) -> float:
     hides part of the object, so its outline and centre are not all seen."""
     x0, y0, x1, y1 = r.roi
     depth = seg.depth_m[y0:y1, x0:x1]
-    mask = r.mask.astype(np.uint8)
-    ring = (cv2.dilate(mask, _K5) > 0) & ~r.mask
-    edge = r.mask & ~(cv2.erode(mask, _K5) > 0)
-    inner = depth[edge]
+    mask = r.mask.view(np.uint8)  # 0 / 1
+    ring = cv2.subtract(cv2.dilate(mask, _K5), mask)  # just outside
+    edge = cv2.subtract(mask, cv2.erode(mask, _K5))  # just inside
+    inner = depth[edge > 0]
     inner = inner[np.isfinite(inner)]
-    outer = depth[ring]
+    outer = depth[ring > 0]
     outer = outer[np.isfinite(outer)]
     if len(inner) < 3 or len(outer) < 3:
         return 0.0
-    return float(np.count_nonzero(outer < float(np.median(inner)) - cfg.occluder_step_m)) / len(outer)
+    return float(np.count_nonzero(outer < median(inner) - cfg.occluder_step_m)) / len(outer)
 
 
 def _region_heights(seg: Segmentation, r: Region, min_pixels: int) -> tuple[np.ndarray, ...] | None:

@@ -271,6 +271,17 @@ def quantile(x: np.ndarray, q: float) -> float:
     return float(np.partition(x, k)[k])
 
 
+def median(x: np.ndarray) -> float:
+    """np.median of a 1-D array without NaN, the same value (the mean of the two middle order
+    statistics when the length is even) by one partition: np.median's checks cost ~50 us a call."""
+    n = len(x)
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    p = np.partition(x, (k - 1, k))
+    return float((p[k - 1] + p[k]) / 2)
+
+
 def pixel_rays(intr: CameraIntrinsics) -> np.ndarray:
     """(H, W, 2) float32 undistorted normalised coordinates of every distorted pixel centre, computed
     once per camera model (cv2.undistortPoints, iterative inverse of Brown-Conrady)."""
@@ -749,7 +760,8 @@ class _Flood:
         if cfg.flood_colour_edge > 0:
             # nor across a colour edge: an object lying flush against the robot's mount is another surface
             lab = cv2.cvtColor(rgb[oy : oy + h, ox : ox + w], cv2.COLOR_RGB2Lab)
-            step = cv2.subtract(cv2.dilate(lab, _K3), cv2.erode(lab, _K3)).max(axis=2)
+            L, a, b = cv2.split(cv2.morphologyEx(lab, cv2.MORPH_GRADIENT, _K3))  # dilate - erode
+            step = cv2.max(cv2.max(L, a), b)  # the largest channel step (numpy's max over axis 2: ~20x slower)
             blocked[step > cfg.flood_colour_edge] = 1
         self.work = cv2.copyMakeBorder(blocked, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)  # 0: raised, unfilled
         self.height = height_window(ox, oy, ox + w, oy + h)
