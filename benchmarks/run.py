@@ -1283,13 +1283,25 @@ def _carry_job(args: tuple[str, int, str, bool, str]) -> dict:  # type: ignore[t
     gate = _CARRY_GATE.get(folder)
     if gate is None:
         gate = _CARRY_GATE[folder] = C.workspace_gate(Path(folder))
-    trials = C.draw_trials(int(seed), k + 1) if which == "feasible" else C.draw_infeasible(int(seed), k + 1)
+    if which == "infeasible":
+        trials = C.draw_infeasible(int(seed), k + 1)
+    else:  # "feasible" trays, or "box": boxes wider than the stroke, squeezed
+        trials = C.draw_trials(int(seed), k + 1, "box" if which == "box" else "tray")
     cfg = dataclasses.replace(CarryConfig(), closed_chain=closed)
     row, _ = C.run_trial(C.carry_scenario(), trials[k], cfg, gate=gate)
-    return {**dataclasses.asdict(row), "closed_chain": closed}
+    return {**dataclasses.asdict(row), "closed_chain": closed, "set": which}
 
 
 _CARRY_GATE: dict[str, object] = {}
+
+
+def _squeeze_figures(pressed: list[dict]) -> dict[str, object]:  # type: ignore[type-arg]
+    """The squeezes' force (N: median, min) and depth past the planned contact (mm: median, max)."""
+    if not pressed:
+        return {"squeeze_force_N": None, "squeeze_depth_mm": None}
+    f, d = [r["squeeze_force_N"] for r in pressed], [r["squeeze_depth_mm"] for r in pressed]
+    return {"squeeze_force_N": {"median": float(np.median(f)), "min": min(f)},
+            "squeeze_depth_mm": {"median": float(np.median(d)), "max": max(d)}}  # fmt: skip
 
 
 def bench_carry(quick: bool) -> dict[str, object]:
@@ -1303,7 +1315,9 @@ def bench_carry(quick: bool) -> dict[str, object]:
     carries, mm and degrees); the final object error; the internal force peak; infeasible refused
     before any motion (each with its stage and reason); planning ms (median, p95). Trials: 100 + 50
     (EDGEGRASP_CARRY_TRIALS scales the feasible count, the infeasible half of it; quick: 4 + 5), on
-    every usable core. Writes benchmarks/results/carry/ (trials.parquet, report.json)."""
+    every usable core. Also 40 seeded boxes wider than the stroke (draw_trials "box", squeezed between the
+    hands force-limited; EDGEGRASP_CARRY_BOXES, quick: 2): the same figures and the squeeze's force and
+    depth. Writes benchmarks/results/carry/ (trials.parquet, report.json)."""
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
@@ -1317,12 +1331,14 @@ def bench_carry(quick: bool) -> dict[str, object]:
 
     n = 4 if quick else int(os.environ.get("EDGEGRASP_CARRY_TRIALS", "100"))
     m = 5 if quick else max(5, n // 2)
+    nb = 2 if quick else int(os.environ.get("EDGEGRASP_CARRY_BOXES", "40"))
     workers = usable_cores()
     with tempfile.TemporaryDirectory(prefix="edgegrasp-carry-") as tmp:
         folder = str(analyse_workspace(Path(tmp) / "workspace"))
         jobs = [(folder, k, "feasible", True, "0") for k in range(n)]
         jobs += [(folder, k, "infeasible", True, "0") for k in range(m)]
         jobs += [(folder, k, "feasible", False, "0") for k in range(n)]
+        jobs += [(folder, k, "box", True, "0") for k in range(nb)]
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
             rows = list(ex.map(_carry_job, jobs))
     out_dir = _OUT["dir"] / "carry"
@@ -1363,14 +1379,17 @@ def bench_carry(quick: bool) -> dict[str, object]:
             "failures": sorted({f"{r['stage']}: {r['reason'][:90]}" for r in rs if not r["success"]}),
         }  # fmt: skip
 
-    feasible = [r for r in rows if r["expect"] == "feasible" and r["closed_chain"]]
-    baseline = [r for r in rows if r["expect"] == "feasible" and not r["closed_chain"]]
-    infeasible = [r for r in rows if r["expect"] != "feasible"]
+    feasible = [r for r in rows if r["set"] == "feasible" and r["closed_chain"]]
+    baseline = [r for r in rows if r["set"] == "feasible" and not r["closed_chain"]]
+    infeasible = [r for r in rows if r["set"] == "infeasible"]
+    boxes = [r for r in rows if r["set"] == "box"]
+    pressed = [r for r in boxes if r["squeeze_force_N"] is not None]
     refused = {c: [f"{r['stage']}: {r['reason'][:100]}" for r in infeasible if r["expect"] == c]
                for c in sorted({r["expect"] for r in infeasible})}  # fmt: skip
     report = {
         "trials": {"feasible": n, "infeasible": m}, "workers": workers,
         "closed_chain": figures(feasible), "joint_space_baseline": figures(baseline),
+        "squeezed_boxes": {**figures(boxes), "boxes": nb, **_squeeze_figures(pressed)},
         "infeasible": {"refused_before_motion": sum(not r["planned"] for r in infeasible), "of": len(infeasible),
                        "by_kind": refused,
                        "plan_ms_median": float(np.median([r["plan_ms"] for r in infeasible])) if infeasible else None},
@@ -1380,6 +1399,9 @@ def bench_carry(quick: bool) -> dict[str, object]:
     print(f"  feasible: {c['succeeded']}/{n} carried ({c['planned']} planned); hands {c['rel_pos_err_mm']} mm; "
           f"baseline {b['succeeded']}/{n}, hands {b['rel_pos_err_mm']} mm; infeasible refused "
           f"{report['infeasible']['refused_before_motion']}/{m}; plan {c['plan_ms']} ms")  # fmt: skip
+    x = report["squeezed_boxes"]
+    print(f"  boxes squeezed: {x['succeeded']}/{nb} carried ({x['planned']} planned); hands {x['rel_pos_err_mm']} mm; "
+          f"force {x['squeeze_force_N']} N, peak {x['internal_force_peak_N']} N")  # fmt: skip
     return report
 
 

@@ -895,7 +895,10 @@ def carry(
     trials: Annotated[int, typer.Option(help="Seeded carries (1-1000).", min=1, max=1000)] = 3,
     suite: Annotated[str, typer.Option("--suite", help="The objects' suite: large (handled trays).")] = "large",
     kind: Annotated[
-        str | None, typer.Option("--object", help="Carry this kind instead: tray, bar or box (planning.carry).")
+        str | None,
+        typer.Option(
+            "--object", help="Carry this kind instead: tray or box (seeded sizes), or bar, tray, box with --size."
+        ),
     ] = None,
     size: Annotated[
         str | None, typer.Option("--size", help="... of this size 'width,length,height' m (with --object).")
@@ -917,17 +920,19 @@ def carry(
     if suite != "large":
         raise InputError(f"--suite: the carry takes the 'large' suite's objects, got {suite!r}")
     obj = None
-    if kind is not None or size is not None:
-        if kind is None or size is None:
-            raise InputError("--object and --size go together")
+    if size is not None:
+        if kind is None:
+            raise InputError("--size needs --object (tray, bar or box)")
         obj = CarryObject(kind, tuple(float(v) for v in _floats(size, 3, "--size")))  # type: ignore[arg-type]
+    elif kind is not None and kind not in ("tray", "box"):
+        raise InputError(f"--object {kind!r} needs --size: seeded carries draw trays or boxes")
     goal_T = None
     if goal is not None:
         parts = [float(v) for v in goal.replace(",", " ").split()]
         if len(parts) not in (2, 3) or not all(_math.isfinite(v) for v in parts):
             raise InputError(f"--goal: expected 'x,y' or 'x,y,yaw_deg' (finite numbers), got {goal!r}")
         goal_T = (parts[0], parts[1], _math.radians(parts[2]) if len(parts) == 3 else None)
-    chosen = draw_trials(seed, trials)
+    chosen = draw_trials(seed, trials, kind if kind in ("tray", "box") and obj is None else "tray")
     if obj is not None:
         chosen = [_replace(t, obj=obj) for t in chosen]
     if goal_T is not None:

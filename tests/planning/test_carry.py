@@ -102,11 +102,42 @@ def test_refusals_name_the_stage_and_the_reason(arms):
 
     gate = plan_carry(right, left, tray, X0, far, q0, inside=inside)
     assert not gate.ok and gate.stage == "workspace" and gate.reason == "beyond 0.6 m" and gate.grasps_tried == 0
-    # a box wider than the stroke: refused before any IK, saying why (no force control to squeeze it)
-    box = plan_carry(right, left, CarryObject("box", (0.30, 0.12, 0.10)), X0, X0, q0)
-    assert not box.ok and box.stage == "grasp" and box.grasps_tried == 0
-    assert "wider than the hands' 8.5 cm stroke" in box.reason and "force control" in box.reason
+    # a box wider than the stroke is squeezed between the hands (its end faces): one too low for two
+    # fingertips a hand is refused before any IK, saying why; so is a bar no hand closes across
+    low = plan_carry(right, left, CarryObject("box", (0.30, 0.20, 0.03)), X0, X0, q0)
+    assert not low.ok and low.stage == "grasp" and low.grasps_tried == 0
+    assert "3.0 cm high" in low.reason and "needs 4 cm of its end faces" in low.reason
+    wide_bar = plan_carry(right, left, CarryObject("bar", (0.10, 0.30, 0.04)), X0, X0, q0)
+    assert not wide_bar.ok and wide_bar.grasps_tried == 0 and "wider than the hands' 8.5 cm stroke" in wide_bar.reason
     with pytest.raises(ValueError, match="unknown object kind"):
         CarryObject("plate", (0.1, 0.3, 0.02))
     with pytest.raises(ValueError, match="positive"):
         CarryObject("tray", (0.1, -0.3, 0.02))
+
+
+def test_a_squeezing_hand_touches_the_end_face_with_its_fingertips_back_edge():
+    """hand_offsets for a box wider than the stroke: each hand points down beside an end face, leaning
+    in by the roll, the back edge of its nearer finger's tip on the face squeeze_below_top_m below the
+    top; the left hand is the right one mirrored."""
+    from edgegrasp.planning.carry import (
+        FINGER_THICK_M,
+        FINGER_TIP_PAST_TCP_M,
+        CarryConfig,
+        grasp_choices,
+        hand_offsets,
+        squeezes,
+    )
+
+    cfg = CarryConfig()
+    box = CarryObject("box", (0.14, 0.24, 0.06))
+    assert squeezes(box, 0.085, cfg) and not squeezes(CarryObject("box", (0.05, 0.24, 0.06)), 0.085, cfg)
+    choices = grasp_choices(box, cfg, squeeze=True)
+    assert {r for _, r in choices} == {math.radians(a) for a in (0, 10, 20, 30, 40)}
+    for yaw, roll in choices:
+        X_r, X_l = hand_offsets(box, yaw, roll, cfg, squeeze=True)
+        y_G, z_G = X_r[:3, 1], X_r[:3, 2]
+        facing = y_G if y_G[1] > 0 else -y_G  # the finger nearer the box
+        edge = X_r[:3, 3] + FINGER_THICK_M * facing + FINGER_TIP_PAST_TCP_M * z_G
+        assert abs(edge[1] + 0.12) < 1e-12 and abs(edge[2] - (0.03 - cfg.squeeze_below_top_m)) < 1e-12
+        assert z_G[2] < -0.7 and z_G[1] >= -1e-12  # down, leaning in (towards +y_O) over the box
+        assert np.allclose(X_l[:3, 3] * [1, -1, 1], X_r[:3, 3])

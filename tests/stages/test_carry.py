@@ -46,7 +46,8 @@ def test_a_goal_out_of_reach_is_a_refusal_row_and_bad_objects_exit_2(tmp_path, c
     assert row["execute_s"] is None and math.isnan(row["final_pos_err_mm"] or math.nan)
     for args, says in ((["--object", "plate", "--size", "0.1,0.3,0.05"], "unknown object kind"),
                        (["--object", "tray", "--size", "0.1,-0.3,0.05"], "positive"),
-                       (["--object", "tray"], "go together"), (["--goal", "0.3"], "--goal"),
+                       (["--object", "bar"], "needs --size"),
+                       (["--size", "0.1,0.3,0.05"], "needs --object"), (["--goal", "0.3"], "--goal"),
                        (["--suite", "clutter"], "--suite")):  # fmt: skip
         bad = tmp_path / "bad"
         assert main(["carry", "--out", str(bad), *args]) == 2
@@ -103,3 +104,23 @@ def test_the_dual_collision_check_finds_the_table_the_torso_and_the_other_arm():
         assert why is not None and "object touches the torso" in why, why
         pos0 = pb.getBasePositionAndOrientation(body, physicsClientId=cell.client)[0]
     assert np.allclose(pos0, (sc.X_WT @ np.array([0.3, 0.0, top + 0.025, 1.0]))[:3], atol=1e-6)  # restored
+
+
+def test_a_box_wider_than_the_stroke_is_squeezed_force_limited_and_carried(tmp_path):
+    """A seeded box 10-16 cm wide (no hand closes across it): the hands press its end faces until each
+    feels the squeeze force (an admittance loop on PyBullet's contact forces), then carry it to its goal
+    within 1 cm and 3 degrees; the internal force stays below the bound and the rows say how hard and how
+    deep the hands pressed."""
+    from edgegrasp.stages.carry import SQUEEZE_FORCE_N, SQUEEZE_MAX_DEPTH_M, SQUEEZE_MAX_FORCE_N
+
+    out = tmp_path / "box"
+    (trial,) = draw_trials(0, 1, "box")
+    assert trial.obj.kind == "box" and trial.obj.size_m[0] > 0.085
+    s = carry_run(out, seed=0, trials=1, echo=lambda m: None, chosen=[trial])
+    (r,) = pq.read_table(out / "summary.parquet").to_pylist()
+    assert s.succeeded == 1 and r["success"] and not r["dropped"], r
+    assert r["final_pos_err_mm"] <= 10 and r["final_rot_err_deg"] <= 3
+    assert SQUEEZE_FORCE_N <= r["squeeze_force_N"] < SQUEEZE_MAX_FORCE_N
+    assert 0 < r["squeeze_depth_mm"] <= 1e3 * SQUEEZE_MAX_DEPTH_M
+    assert SQUEEZE_FORCE_N * 0.5 < r["internal_force_peak_N"] < SQUEEZE_MAX_FORCE_N
+    assert r["rel_pos_err_median_mm"] < 1.0

@@ -33,6 +33,9 @@ from edgegrasp.robot.interface import JointTrajectory
 
 S_Y = np.diag([1.0, -1.0, 1.0])  # the reflection y -> -y (T's x-z plane)
 CARRY_KINDS = ("tray", "bar", "box")
+FINGER_TIP_PAST_TCP_M = 0.005  # arm.urdf.LinkGeometry: the fingertips' ends this far past the TCP along z_G
+FINGER_THICK_M = 0.01  # ... and each finger this thick along y_G
+MIN_SQUEEZE_HEIGHT_M = 0.04  # a squeezed box's end faces must be this high: two fingertips on each
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,8 @@ class CarryConfig:
     roll_step_rad: float = math.radians(10.0)
     max_roll_rad: float = math.radians(60.0)  # about a tray's handle
     max_incline_rad: float = math.radians(20.0)  # the pads against a bar's or box's faces
+    max_squeeze_roll_rad: float = math.radians(40.0)  # a squeezing hand leaning in over the box
+    squeeze_below_top_m: float = 0.02  # ... its fingertip touching the end face this far below the top
     stroke_margin_m: float = 0.01  # what each hand closes across must be this much narrower than its stroke
     max_joint_step_rad: float = 0.25
     speed_fraction: float = 0.3  # free motion to the pre-grasps
@@ -123,25 +128,44 @@ def mirror_X(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def grasp_choices(obj: CarryObject, cfg: CarryConfig) -> list[tuple[float, float]]:
+def grasp_choices(obj: CarryObject, cfg: CarryConfig, squeeze: bool = False) -> list[tuple[float, float]]:
     """The right hand's grasps to try, (yaw, roll) rad: the TCP pointing down at yaw (arm.ik.grasp_pose),
     then turned by roll about x_O, smallest roll first. A tray's handle is a rod along x_O: the fingers
     close across it (along y_O: yaw 0 or pi) and may turn about it by any roll, the pads still closing
     antipodally on the rod; a bar's or box's end closes across its width (yaw +-pi/2), the roll tilting
-    the pads against its faces (up to max_incline_rad)."""
+    the pads against its faces (up to max_incline_rad). A squeezed box (``squeeze``): the back of one
+    closed finger against each end face (y_G along y_O: this arm's wrist does not reach y_G along x_O
+    at table height), the hand leaning in over the box by a roll about x_O of 0 .. max_squeeze_roll_rad
+    (straight down is out of reach here too): the fingertip's back edge touches the face."""
     yaws = (0.0, math.pi) if obj.kind == "tray" else (math.pi / 2, -math.pi / 2)
     limit = cfg.max_roll_rad if obj.kind == "tray" else cfg.max_incline_rad
+    if squeeze:  # the closed fingers' back against each end face, the hand leaning in over the box
+        n = int(cfg.max_squeeze_roll_rad / cfg.roll_step_rad + 1e-9)
+        return [(yaw, k * cfg.roll_step_rad) for k in range(n + 1) for yaw in (0.0, math.pi)]
     rolls = sorted({r for k in range(int(limit / cfg.roll_step_rad + 1e-9) + 1)
                     for r in (k * cfg.roll_step_rad, -k * cfg.roll_step_rad)}, key=lambda r: (abs(r), r))  # fmt: skip
     return [(yaw, roll) for roll in rolls for yaw in yaws]
 
 
-def hand_offsets(obj: CarryObject, yaw_rad: float, roll_rad: float, cfg: CarryConfig) -> tuple[np.ndarray, np.ndarray]:
+def hand_offsets(obj: CarryObject, yaw_rad: float, roll_rad: float, cfg: CarryConfig,
+                 squeeze: bool = False) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(X_OG_r, X_OG_l): the right hand at the -y_O end, the left at the +y_O end (its mirror image).
     A tray: the TCP handle_depth_m past its handle's axis along the approach, at the middle; a bar and
-    a box: at the end, inset by a pad's width, grip_depth_m below the top."""
+    a box: at the end, inset by a pad's width, grip_depth_m below the top. A squeezed box: pointing down
+    beside its end face, leaning in over the box by roll about x_O, the back edge of the nearer closed
+    finger's tip (a finger's thickness from the TCP along y_G, 5 mm past it along z_G) touching the face
+    squeeze_below_top_m below the box's top (above its centre: the box hangs below the two contacts),
+    or 1 cm above the table for a low box."""
     from edgegrasp.frames import rot_x
 
+    if squeeze:
+        h, c, s = obj.size_m[2], math.cos(roll_rad), math.sin(roll_rad)
+        z_touch = max(h / 2 - cfg.squeeze_below_top_m, -h / 2 + 0.01)
+        p = np.array([0.0, -obj.size_m[1] / 2 - (FINGER_THICK_M * c + FINGER_TIP_PAST_TCP_M * s),
+                      z_touch - (FINGER_THICK_M * s - FINGER_TIP_PAST_TCP_M * c)])  # fmt: skip
+        X = grasp_pose(p, yaw_rad, 0.0, 0.0)
+        X_r = make_X(rot_x(roll_rad) @ X[:3, :3], p)
+        return X_r, mirror_X(X_r)
     if obj.kind == "tray":
         p = np.array([0.0, -obj.handle_y_O_m(), obj.handle_z_O_m()])
     else:
@@ -157,6 +181,12 @@ def hand_offsets(obj: CarryObject, yaw_rad: float, roll_rad: float, cfg: CarryCo
 def closing_width_m(obj: CarryObject) -> float:
     """What each hand's fingers close across: a tray's handle, a bar's or box's width."""
     return obj.handle_d_m if obj.kind == "tray" else obj.size_m[0]
+
+
+def squeezes(obj: CarryObject, stroke_m: float, cfg: CarryConfig) -> bool:
+    """Whether the hands squeeze obj between them (a box no hand closes across: wider than the stroke
+    less stroke_margin_m) instead of each closing on one end."""
+    return obj.kind == "box" and closing_width_m(obj) > stroke_m - cfg.stroke_margin_m
 
 
 def object_path(X_TO_start: np.ndarray, X_TO_goal: np.ndarray, lift_m: float, step_m: float,
@@ -180,10 +210,11 @@ def object_path(X_TO_start: np.ndarray, X_TO_goal: np.ndarray, lift_m: float, st
     return np.array(poses), ends
 
 
-def _ik(arm: ArmModel, X_BT: np.ndarray, X_TG: np.ndarray, seed: np.ndarray | None, cfg: CarryConfig,
-        near: bool = False) -> np.ndarray | None:  # fmt: skip
-    """IK of one hand's target X_TG; near: the seed is a waypoint away, so damped least squares from it
-    alone first (the same branch, ~10x cheaper), the full search only when that fails."""
+def hand_ik(arm: ArmModel, X_BT: np.ndarray, X_TG: np.ndarray, seed: np.ndarray | None, cfg: CarryConfig,
+            near: bool = False) -> np.ndarray | None:  # fmt: skip
+    """IK of one hand's target X_TG (in T; X_BT: T in the arm's base B); near: the seed is a waypoint
+    away, so damped least squares from it alone first (the same branch, ~10x cheaper), the full search
+    only when that fails."""
     if near and seed is not None:
         res = solve_ik(arm, X_BT @ X_TG, seed, _NEAR, None)
         if res.success:
@@ -202,7 +233,7 @@ def chain_ik(arm: ArmModel, X_TO_path: np.ndarray, X_OG: np.ndarray, q0: np.ndar
     X_BT = np.linalg.inv(arm.spec.X_TB)
     out = [np.asarray(q0, float)]
     for k in range(1, len(X_TO_path)):
-        q = _ik(arm, X_BT, X_TO_path[k] @ X_OG, out[-1], cfg, near=True)
+        q = hand_ik(arm, X_BT, X_TO_path[k] @ X_OG, out[-1], cfg, near=True)
         if q is None:
             return np.array(out), k, "no IK"
         if np.max(np.abs(q - out[-1])) > cfg.max_joint_step_rad:
@@ -271,9 +302,10 @@ def graspable_at_both_ends(right: ArmModel, left: ArmModel, obj: CarryObject, X_
     static half of a carry's feasibility (the path between may still fail)."""
     cfg = cfg or CarryConfig()
     X_BT = [np.linalg.inv(a.spec.X_TB) for a in (right, left)]
-    for yaw, roll in grasp_choices(obj, cfg):
-        X_OG = hand_offsets(obj, yaw, roll, cfg)
-        if all(_ik(a, B, X_TO @ X, None, cfg) is not None for X_TO in (X_TO_start, X_TO_goal)
+    squeeze = squeezes(obj, min(a.spec.gripper.stroke_m for a in (right, left)), cfg)
+    for yaw, roll in grasp_choices(obj, cfg, squeeze):
+        X_OG = hand_offsets(obj, yaw, roll, cfg, squeeze)
+        if all(hand_ik(a, B, X_TO @ X, None, cfg) is not None for X_TO in (X_TO_start, X_TO_goal)
                for a, B, X in zip((right, left), X_BT, X_OG, strict=True)):  # fmt: skip
             return True
     return False
@@ -306,7 +338,6 @@ def plan_carry(
     t0 = time.perf_counter()
     X_BT = [np.linalg.inv(a.spec.X_TB) for a in (right, left)]
     v = [cfg.speed_fraction * a.spec.velocity_limits_rad_s for a in (right, left)]
-    vc = [cfg.carry_speed_fraction * a.spec.velocity_limits_rad_s for a in (right, left)]
     path, ends = object_path(X_TO_start, X_TO_goal, cfg.lift_m, cfg.step_m, cfg.step_rad)
     why: tuple[str, str] = ("grasp", "no grasp pair tried")
     tried = 0
@@ -322,32 +353,35 @@ def plan_carry(
                          plan_ms=(time.perf_counter() - t0) * 1e3)  # fmt: skip
 
     width, stroke = closing_width_m(obj), min(a.spec.gripper.stroke_m for a in (right, left))
-    if width > stroke - cfg.stroke_margin_m:  # no hand closes across it: before any IK, with the reason
-        how = ("squeezing it between the palms needs force control, which these position-controlled arms lack"
-               if obj.kind == "box" else "no hand can hold its end")  # fmt: skip
+    squeeze = squeezes(obj, stroke, cfg)
+    if squeeze and obj.size_m[2] < MIN_SQUEEZE_HEIGHT_M:  # before any IK, with the reason
+        need_cm = 100 * MIN_SQUEEZE_HEIGHT_M
+        return refuse("grasp", f"the box is {100 * obj.size_m[2]:.1f} cm high: squeezing it needs {need_cm:.0f} "
+                               "cm of its end faces for two fingertips a hand")  # fmt: skip
+    if width > stroke - cfg.stroke_margin_m and not squeeze:  # no hand closes across it
         margin_mm = 1000 * cfg.stroke_margin_m
         return refuse("grasp", f"the {obj.kind} is {100 * width:.1f} cm across its ends, wider than the hands' "
-                               f"{100 * stroke:.1f} cm stroke less {margin_mm:.0f} mm; {how}")  # fmt: skip
+                               f"{100 * stroke:.1f} cm stroke less {margin_mm:.0f} mm: no hand holds it")  # fmt: skip
     if inside is not None:  # the object's own path first: no grasp can make it reachable
         out = inside("object", path[:, :3, 3])
         if out is not None:
             return refuse("workspace", out)
-    for yaw, roll in grasp_choices(obj, cfg):
+    for yaw, roll in grasp_choices(obj, cfg, squeeze):
         tried += 1
-        X_OG = hand_offsets(obj, yaw, roll, cfg)
+        X_OG = hand_offsets(obj, yaw, roll, cfg, squeeze)
         grasp = [X_TO_start @ X for X in X_OG]
         back = [make_X(np.eye(3), -cfg.approach_m * g[:3, 2]) @ g for g in grasp]
-        found = [_ik(a, B, g, None, cfg) for a, B, g in zip((right, left), X_BT, grasp, strict=True)]
+        found = [hand_ik(a, B, g, None, cfg) for a, B, g in zip((right, left), X_BT, grasp, strict=True)]
         if found[0] is None or found[1] is None:
             failed("grasp", f"no IK for the {'right' if found[0] is None else 'left'} hand's grasp")
             continue
         q_grasp = [found[0], found[1]]
-        found = [_ik(a, B, g, q, cfg) for a, B, g, q in zip((right, left), X_BT, back, q_grasp, strict=True)]
+        found = [hand_ik(a, B, g, q, cfg) for a, B, g, q in zip((right, left), X_BT, back, q_grasp, strict=True)]
         if found[0] is None or found[1] is None:
             failed("grasp", f"no IK for the {'right' if found[0] is None else 'left'} hand's pre-grasp")
             continue
         q_pre = [found[0], found[1]]
-        at_goal = [_ik(a, B, X_TO_goal @ X, None, cfg) for a, B, X in zip((right, left), X_BT, X_OG, strict=True)]
+        at_goal = [hand_ik(a, B, X_TO_goal @ X, None, cfg) for a, B, X in zip((right, left), X_BT, X_OG, strict=True)]
         if at_goal[0] is None or at_goal[1] is None:  # cheaper than finding out at the path's end
             failed("goal", f"no IK for the {'right' if at_goal[0] is None else 'left'} hand's grasp at the goal")
             continue
@@ -357,42 +391,69 @@ def plan_carry(
             if out is not None:
                 failed("workspace", out)
                 continue
-        chains = [chain_ik(a, path, X, q, cfg) for a, X, q in zip((right, left), X_OG, q_grasp, strict=True)]
-        bad = [(c[1], side, c[2]) for c, side in zip(chains, ("right", "left"), strict=True) if c[1] >= 0]
-        if bad:
-            k, side, what = min(bad)
-            p = path[k][:3, 3]
-            failed("path", f"{what} for the {side} hand at waypoint {k} of {len(path)} (object at "
-                           f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in T)")  # fmt: skip
+        held = closed_chain(right, left, path, ends, X_OG, (q_grasp[0], q_grasp[1]), cfg)
+        if isinstance(held[0], str):
+            failed(held[0], str(held[1]))
             continue
-        q_r, q_l = chains[0][0], chains[1][0]
+        carry, (q_r, q_l) = held  # type: ignore[misc]
         descend = [_straight(a, b, g, q, cfg) for a, b, g, q in zip((right, left), back, grasp, q_pre, strict=True)]
         if descend[0] is None or descend[1] is None:
             failed("grasp", "no straight descent to the grasps")
             continue
         approach = _timed([np.vstack([q0, q1]) for q0, q1 in zip(q_start, q_pre, strict=True)], v, cfg)
-        carry = {}
-        for (name, k1), k0 in zip(ends, [0] + [e for _, e in ends[:-1]], strict=True):
-            leg = [q_r[k0 : k1 + 1], q_l[k0 : k1 + 1]]
-            carry[name] = _timed(leg, vc, cfg)
-            if not cfg.closed_chain:  # the baseline: each arm straight in joint space between the leg's ends
-                ends_only = [np.vstack([q[0], q[-1]]) for q in leg]
-                carry[name] = _timed(ends_only, vc, cfg, carry[name][0].duration_s)
-        goal = [X_TO_goal @ X for X in X_OG]
-        up = [make_X(np.eye(3), -cfg.approach_m * g[:3, 2]) @ g for g in goal]
-        retreat = [
-            _straight(a, g, u, q[-1], cfg) for a, g, u, q in zip((right, left), goal, up, (q_r, q_l), strict=True)
-        ]
-        if retreat[0] is None or retreat[1] is None:
-            failed("path", "no straight retreat from the goal")
+        segments = {"approach": approach, "descend": _timed([descend[0], descend[1]], v, cfg), **carry}
+        hit = _collision(segments, X_OG[0], check)
+        if hit is not None:
+            failed("collision", hit)
             continue
-        segments = {"approach": approach, "descend": _timed([descend[0], descend[1]], v, cfg), **carry,
-                    "retreat": _timed([retreat[0], retreat[1]], v, cfg)}  # fmt: skip
-        if check is not None:
-            hit = next(((name, h) for name, (a, b) in segments.items()
-                        if (h := check(name, a.q_rad, b.q_rad, X_OG[0])) is not None), None)  # fmt: skip
-            if hit is not None:
-                failed("collision", f"{hit[0]}: {hit[1]}")
-                continue
         return CarryPlan(True, "", "", X_OG, segments, path, (q_r, q_l), tried, (time.perf_counter() - t0) * 1e3)
     return refuse(*why)
+
+
+def _collision(segments: dict[str, tuple[JointTrajectory, JointTrajectory]], X_OG_r: np.ndarray,
+               check: Checker | None) -> str | None:  # fmt: skip
+    """The first segment's collision ("segment: why"), or None (also without a checker)."""
+    if check is None:
+        return None
+    return next((f"{name}: {h}" for name, (a, b) in segments.items()
+                 if (h := check(name, a.q_rad, b.q_rad, X_OG_r)) is not None), None)  # fmt: skip
+
+
+Held = tuple[dict[str, tuple[JointTrajectory, JointTrajectory]], tuple[np.ndarray, np.ndarray]]
+
+
+def closed_chain(right: ArmModel, left: ArmModel, path: np.ndarray, ends: list[tuple[str, int]],
+                 X_OG: tuple[np.ndarray, np.ndarray], q_grasp: tuple[np.ndarray, np.ndarray], cfg: CarryConfig,
+                 check: Checker | None = None) -> Held | tuple[str, str]:  # fmt: skip
+    """The held legs (lift, move, lower: object_path's ``ends``) and the retreat from the goal for hands
+    holding the object by X_OG with joints q_grasp at path[0]: (segments, both arms' waypoint joints
+    (m, 6)), or (stage, reason) when there is no IK along the path, no straight retreat or (with
+    ``check``) a collision. Also what a carry replans from once the hands hold the object where they
+    really do (a squeeze ends a few millimetres inside the planned contact)."""
+    vc = [cfg.carry_speed_fraction * a.spec.velocity_limits_rad_s for a in (right, left)]
+    v = [cfg.speed_fraction * a.spec.velocity_limits_rad_s for a in (right, left)]
+    chains = [chain_ik(a, path, X, q, cfg) for a, X, q in zip((right, left), X_OG, q_grasp, strict=True)]
+    bad = [(c[1], side, c[2]) for c, side in zip(chains, ("right", "left"), strict=True) if c[1] >= 0]
+    if bad:
+        k, side, what = min(bad)
+        p = path[k][:3, 3]
+        return "path", (f"{what} for the {side} hand at waypoint {k} of {len(path)} (object at "
+                        f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in T)")  # fmt: skip
+    q_r, q_l = chains[0][0], chains[1][0]
+    carry = {}
+    for (name, k1), k0 in zip(ends, [0] + [e for _, e in ends[:-1]], strict=True):
+        leg = [q_r[k0 : k1 + 1], q_l[k0 : k1 + 1]]
+        carry[name] = _timed(leg, vc, cfg)
+        if not cfg.closed_chain:  # the baseline: each arm straight in joint space between the leg's ends
+            ends_only = [np.vstack([q[0], q[-1]]) for q in leg]
+            carry[name] = _timed(ends_only, vc, cfg, carry[name][0].duration_s)
+    goal = [path[-1] @ X for X in X_OG]
+    up = [make_X(np.eye(3), -cfg.approach_m * g[:3, 2]) @ g for g in goal]
+    retreat = [_straight(a, g, u, q[-1], cfg) for a, g, u, q in zip((right, left), goal, up, (q_r, q_l), strict=True)]
+    if retreat[0] is None or retreat[1] is None:
+        return "path", "no straight retreat from the goal"
+    segments = {**carry, "retreat": _timed([retreat[0], retreat[1]], v, cfg)}
+    hit = _collision(segments, X_OG[0], check)
+    if hit is not None:
+        return "collision", hit
+    return segments, (q_r, q_l)

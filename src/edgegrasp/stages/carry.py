@@ -27,8 +27,18 @@ import numpy as np
 
 from edgegrasp import streams
 from edgegrasp.frames import inv_X, make_X, rot_z, rotation_angle_rad
-from edgegrasp.planning.carry import CarryConfig, CarryObject, CarryPlan, closing_width_m, plan_carry
+from edgegrasp.planning.carry import (
+    CarryConfig,
+    CarryObject,
+    CarryPlan,
+    closed_chain,
+    closing_width_m,
+    object_path,
+    plan_carry,
+    squeezes,
+)
 from edgegrasp.recording import tables
+from edgegrasp.robot.interface import JointTrajectory
 from edgegrasp.scenario import Scenario, TableSpec
 
 # the table in front of the torso, both arms' side (B is the right shoulder; T is 0.20 m to its left)
@@ -37,6 +47,12 @@ GRIP_FORCE_N = 40.0
 SUCCESS_POS_M, SUCCESS_ROT_DEG = 0.01, 3.0
 DROP_M = 0.02
 PRESHAPE_M = 0.016  # the fingers open this much wider than what they close on
+# a squeezed box (planning.carry.squeezes): each hand presses its end face until its contact force
+# reaches SQUEEZE_FORCE_N (a 0.3 kg box on pads of friction 1.0 needs 1.5 N a hand), stepping
+# SQUEEZE_STEP_M along its z_G at most SQUEEZE_MAX_DEPTH_M past the planned contact; the internal force
+# over the carry must stay below SQUEEZE_MAX_FORCE_N
+SQUEEZE_FORCE_N, SQUEEZE_MAX_FORCE_N = 15.0, 60.0
+SQUEEZE_STEP_M, SQUEEZE_MAX_DEPTH_M = 0.0005, 0.02
 COLLISION_MARGIN_M = 0.003
 
 
@@ -59,13 +75,15 @@ class CarryTrial:
         return make_X(rot_z(yaw), np.array([x, y, top_z_T_m + self.obj.size_m[2] / 2]))
 
 
-def draw_trials(seed: int, n: int) -> list[CarryTrial]:
+def draw_trials(seed: int, n: int, kind: str = "tray") -> list[CarryTrial]:
     """n seeded feasible trials (trial k from streams.CARRY_TRIAL): handled trays 10-18 cm wide, 20-36 cm
     long (28-44 cm between the handles), 4-7 cm high, starting at x_T 0.22-0.30 m, y_T +-2 cm, yaw +-8
     degrees; the goal 8 cm back to 14 cm forward and +-5 cm sideways of it, turned by up to +-10
     degrees; each drawn again (up to 50 times) until the tray stands clear of the torso (its handles'
     and walls' corners 2 cm in front of it) at both ends and one grasp pair reaches both
-    (planning.carry.graspable_at_both_ends: the path between is the planner's to find)."""
+    (planning.carry.graspable_at_both_ends: the path between is the planner's to find). kind "box":
+    boxes wider than the stroke (squeezed: 10-16 cm wide, 20-30 cm between the end faces, 4.5-8 cm
+    high, 0.2-0.8 kg), drawn the same way (trial k from streams.CARRY_TRIAL numbered from 20,000)."""
     from edgegrasp.arm.model import ArmModel
     from edgegrasp.arm.spec import default_arm
     from edgegrasp.planning.carry import graspable_at_both_ends
@@ -73,15 +91,21 @@ def draw_trials(seed: int, n: int) -> list[CarryTrial]:
     right, left = ArmModel(default_arm("right")), ArmModel(default_arm("left"))
     top = CARRY_TABLE.top_z_B_m
     out = []
+    if kind not in ("tray", "box"):
+        raise ValueError(f"seeded carries draw trays or boxes, not {kind!r}")
     for k in range(n):
-        rng = streams.CARRY_TRIAL.rng(seed, k)
+        rng = streams.CARRY_TRIAL.rng(seed, k if kind == "tray" else 20_000 + k)
         for _ in range(50):
-            size = (float(rng.uniform(0.10, 0.18)), float(rng.uniform(0.20, 0.36)), float(rng.uniform(0.04, 0.07)))
+            if kind == "tray":
+                size = (float(rng.uniform(0.10, 0.18)), float(rng.uniform(0.20, 0.36)), float(rng.uniform(0.04, 0.07)))
+                obj = CarryObject("tray", size)
+            else:
+                size = (float(rng.uniform(0.10, 0.16)), float(rng.uniform(0.20, 0.30)), float(rng.uniform(0.045, 0.08)))
+                obj = CarryObject("box", size, mass_kg=float(rng.uniform(0.2, 0.8)))
             x, y, yaw = rng.uniform(0.22, 0.30), rng.uniform(-0.02, 0.02), math.radians(rng.uniform(-8, 8))
             turn = math.radians(rng.uniform(-10, 10))
             goal = (x + rng.uniform(-0.08, 0.14), y + rng.uniform(-0.05, 0.05), yaw + turn)
-            t = CarryTrial(k, CarryObject("tray", size), (float(x), float(y), float(yaw)),
-                           tuple(float(v) for v in goal))  # type: ignore[arg-type]  # fmt: skip
+            t = CarryTrial(k, obj, (float(x), float(y), float(yaw)), tuple(float(v) for v in goal))  # type: ignore[arg-type]
             clear = all(_clear_of_torso(t.obj, p) for p in (t.start_T, t.goal_T))
             if clear and graspable_at_both_ends(right, left, t.obj, t.X_TO("start", top), t.X_TO("goal", top)):
                 break
@@ -168,6 +192,8 @@ class CarryRow:
     final_pos_err_mm: float | None = _f("mm")
     final_rot_err_deg: float | None = _f("deg")
     internal_force_peak_N: float | None = _f("N")
+    squeeze_force_N: float | None = _f("N")  # a squeezed box: the smaller hand's force when the squeeze ended
+    squeeze_depth_mm: float | None = _f("mm")  # ... and how far past the planned contact the hands pressed
     dropped: bool = False
     success: bool = False
 
@@ -193,6 +219,64 @@ def _contact_force_W(client: int, robot: int, body: int, links: set[int]) -> np.
         if pt[3] in links:
             f -= pt[9] * np.array(pt[7])
     return f
+
+
+def _body_X_W(client: int, body: int) -> np.ndarray:
+    """(4, 4) a body's base pose in W."""
+    import pybullet as pb
+
+    pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=client)
+    return make_X(np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3), np.array(pos))
+
+
+def _push_N(client: int, robot: int, body: int, links: set[int], z_W: np.ndarray) -> float:
+    """The force (N) a hand's links press body with along the hand's z_G (z_W, in W)."""
+    return float(_contact_force_W(client, robot, body, links) @ z_W)
+
+
+def squeeze(dual, models, body: int, hand_links: dict[str, set[int]], cfg: CarryConfig,  # type: ignore[no-untyped-def]
+            ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[float, float], float] | str:  # fmt: skip
+    """Press a box between the hands, force-limited (an admittance loop on the measured contact forces:
+    these arms are position-controlled): each hand steps SQUEEZE_STEP_M towards the other (horizontally,
+    the end faces' normal) from where it stands (the planned contact) until its links press the box with
+    SQUEEZE_FORCE_N, then holds; the other goes on. Returns both arms' commanded joints, the forces (N,
+    right and left) and the depth reached (m), or why not (one line)."""
+    from edgegrasp.planning.carry import hand_ik
+    from edgegrasp.sim.arm import DT_S
+
+    c, robot = dual.cell.client, dual.cell.robot
+    sides = ("right", "left")
+    q = [arm._q_target.copy() for arm in dual.arms]
+    X_BG0 = [m.fk(qq) for m, qq in zip(models, q, strict=True)]
+    # B and T differ by translations only (arm.md): the direction between the TCPs is one vector in all
+    gap = (models[1].spec.X_TB @ X_BG0[1])[:3, 3] - (models[0].spec.X_TB @ X_BG0[0])[:3, 3]
+    gap[2] = 0.0
+    towards = [gap / np.linalg.norm(gap), -gap / np.linalg.norm(gap)]
+    depth, done, force = [0.0, 0.0], [False, False], [0.0, 0.0]
+    while not all(done):
+        q_next = list(q)
+        for i in range(2):
+            if done[i]:
+                continue
+            depth[i] += SQUEEZE_STEP_M
+            if depth[i] > SQUEEZE_MAX_DEPTH_M:
+                return (f"squeeze: the {sides[i]} hand pressed {1000 * SQUEEZE_MAX_DEPTH_M:.0f} mm past the planned "
+                        f"contact and felt {force[i]:.1f} N (< {SQUEEZE_FORCE_N:.0f} N)")  # fmt: skip
+            target = make_X(np.eye(3), depth[i] * towards[i]) @ X_BG0[i]
+            got = hand_ik(models[i], np.eye(4), target, q[i], cfg, near=True)
+            if got is None:
+                return f"squeeze: no IK for the {sides[i]} hand {1000 * depth[i]:.1f} mm past the contact"
+            q_next[i] = got
+        n = 6  # 25 ms a step, then 25 ms to settle
+        traj = [JointTrajectory(np.arange(n + 1) * DT_S, np.linspace(a, b, n + 1), np.zeros((n + 1, 6)))
+                for a, b in zip(q, q_next, strict=True)]  # fmt: skip
+        dual.move(*traj)
+        dual.wait(n * DT_S)
+        q = q_next
+        for i, side in enumerate(sides):
+            force[i] = _push_N(c, robot, body, hand_links[side], towards[i])
+            done[i] = done[i] or force[i] >= SQUEEZE_FORCE_N
+    return (q[0], q[1]), (force[0], force[1]), max(depth)
 
 
 def workspace_gate(folder: Path):  # type: ignore[no-untyped-def]
@@ -249,7 +333,12 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
         for side in ("right", "left"):
             cell.set_arm(side, q_ready)
         check = DualCollision(cell, body, COLLISION_MARGIN_M)
-        check.opening_m["open"] = closing_width_m(t.obj) + PRESHAPE_M
+        stroke = min(right.spec.gripper.stroke_m, left.spec.gripper.stroke_m)
+        pressed = squeezes(t.obj, stroke, cfg)  # a box between the sides of the hands' closed fingers
+        opening = 0.0 if pressed else closing_width_m(t.obj) + PRESHAPE_M
+        check.opening_m["open"] = opening
+        if pressed:
+            check.opening_m["closed"] = opening
         plan = plan_carry(right, left, t.obj, X0, X1, (q_ready, q_ready.copy()), cfg, gate, check)
         row = _row(t, plan)
         if not plan.ok:
@@ -291,20 +380,43 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
                     record_arm_tf(rec, chain, q, t_ns)
 
         dual = DualArm(cell, (q_ready, q_ready.copy()), observe, observe_every=8)
-        dual.open(closing_width_m(t.obj) + PRESHAPE_M)  # clear of a tray's end wall beside its handle
+        dual.open(opening)  # clear of a tray's end wall beside its handle; a squeeze's fingertips spread
         for side, arm in (("right", dual.right), ("left", dual.left)):
             hand_links[side] = set(arm.finger_links)
         t_exec = time.perf_counter()
-        for name, (a, b) in plan.segments.items():
-            if name == "lift":
+        segments = dict(plan.segments)
+        failure = ""
+        pressed_with: tuple[tuple[float, float], float] | None = None
+        for name in list(segments):
+            if name == "lift" and pressed:
+                phase[0] = "squeeze"
+                got = squeeze(dual, (right, left), body, hand_links, cfg)
+                if isinstance(got, str):
+                    failure = got
+                    break
+                q_cmd, forces, depth = got
+                pressed_with = (forces, depth)
+                # replan the held legs from where the hands press: the object's pose now, each hand's
+                # commanded grasp of it (a few mm inside the planned contact; not collision-checked again)
+                X_TO_now = X_TW @ _body_X_W(c, body)
+                X_OG_cmd = tuple(inv_X(X_TO_now) @ a.spec.X_TB @ a.fk(q) for a, q in zip((right, left), q_cmd,
+                                                                                         strict=True))  # fmt: skip
+                path_now, ends_now = object_path(X_TO_now, X1, cfg.lift_m, cfg.step_m, cfg.step_rad)
+                held = closed_chain(right, left, path_now, ends_now, X_OG_cmd, q_cmd, cfg)  # type: ignore[arg-type]
+                if isinstance(held[0], str):
+                    failure = f"squeeze: the held path from the pressed grasp failed ({held[0]}: {held[1]})"
+                    break
+                segments.update(held[0])  # type: ignore[arg-type]
+                X_rel0.append(inv_X(dual.X_WG()[0]) @ dual.X_WG()[1])
+            elif name == "lift":
                 phase[0] = "close"
                 dual.close(GRIP_FORCE_N)
                 X_rel0.append(inv_X(dual.X_WG()[0]) @ dual.X_WG()[1])
-            if name == "retreat":
+            if name == "retreat" and not pressed:
                 phase[0] = "release"
                 dual.open(closing_width_m(t.obj) + 0.03)
             phase[0] = name
-            dual.move(a, b)
+            dual.move(*segments[name])
         phase[0] = "done"
         dual.wait(0.5)
         pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=c)
@@ -322,7 +434,13 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
                   final_pos_err_mm=pos_err * 1e3, final_rot_err_deg=rot_err,
                   internal_force_peak_N=max(force) if force else None, dropped=bool(dropped),
                   success=bool(not dropped and pos_err <= SUCCESS_POS_M and rot_err <= SUCCESS_ROT_DEG))  # fmt: skip
-    if not row.success:
+    if pressed_with is not None:
+        row = replace(row, squeeze_force_N=min(pressed_with[0]), squeeze_depth_mm=1e3 * pressed_with[1])
+    crushed = pressed and force and max(force) > SQUEEZE_MAX_FORCE_N
+    if failure or crushed:
+        why = failure or f"the squeeze's internal force peaked at {max(force):.0f} N (> {SQUEEZE_MAX_FORCE_N:.0f} N)"
+        row = replace(row, stage="execute", reason=why, success=False)
+    elif not row.success:
         why = "dropped" if dropped else f"off the goal by {pos_err * 1e3:.1f} mm, {rot_err:.1f} deg"
         row = replace(row, stage="execute", reason=why)
     return row, {k: np.array(v) for k, v in log.items()}
@@ -405,10 +523,11 @@ def carry_run(out: str | Path, seed: int, trials: int, cfg: CarryConfig | None =
         tables.write(tmp / "summary.parquet", tables.records_table(CarryRow, [r.__dict__ for r in rows]))
         done = [r for r in rows if r.planned]
         med = lambda xs: float(np.median(xs)) if xs else None  # noqa: E731
+        finite = lambda x: x is not None and math.isfinite(x)  # noqa: E731  (a failed execution: NaN)
         summary = CarrySummary(len(rows), len(done), sum(r.success for r in rows),
                                sum(r.success for r in done) / len(done) if done else None,
-                               med([r.rel_pos_err_median_mm for r in done if r.rel_pos_err_median_mm is not None]),
-                               med([r.rel_rot_err_median_deg for r in done if r.rel_rot_err_median_deg is not None]),
+                               med([r.rel_pos_err_median_mm for r in done if finite(r.rel_pos_err_median_mm)]),
+                               med([r.rel_rot_err_median_deg for r in done if finite(r.rel_rot_err_median_deg)]),
                                med([r.plan_ms for r in rows if r.plan_ms is not None]),
                                time.perf_counter() - t_start)  # fmt: skip
         atomic_write_text(tmp / "summary.json", json.dumps(summary.__dict__, indent=2) + "\n")
@@ -421,11 +540,12 @@ def summary_markdown(out: str | Path, s: CarrySummary) -> str:
 
     rows = pq.read_table(Path(out) / "summary.parquet").to_pylist()
     lines = [f"# Two-arm carry: {s.succeeded} of {s.trials} carried ({s.planned} planned)", "",
-             "| trial | tray (cm) | outcome | hands, median (mm) | final error (mm) | plan (ms) |",
+             "| trial | object, span (cm) | outcome | hands, median (mm) | final error (mm) | plan (ms) |",
              "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for r in rows:
         what = "carried" if r["success"] else f"{r['stage']}: {r['reason'][:80]}"
         rel = f"{r['rel_pos_err_median_mm']:.2f}" if r["rel_pos_err_median_mm"] is not None else ""
         fin = f"{r['final_pos_err_mm']:.1f}" if r["final_pos_err_mm"] is not None else ""
-        lines.append(f"| {r['trial']} | {r['span_m'] * 100:.0f} | {what} | {rel} | {fin} | {r['plan_ms']:.0f} |")
+        obj = f"{r['kind']}, {r['span_m'] * 100:.0f}"
+        lines.append(f"| {r['trial']} | {obj} | {what} | {rel} | {fin} | {r['plan_ms']:.0f} |")
     return "\n".join(lines) + "\n"
