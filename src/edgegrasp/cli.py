@@ -906,6 +906,9 @@ def carry(
     goal: Annotated[
         str | None, typer.Option("--goal", help="Every trial's goal 'x,y[,yaw_deg]' in the torso frame T (m).")
     ] = None,
+    perceive: Annotated[
+        bool, typer.Option("--perceive", help="Plan each box's carry from the camera's view of it, not the truth.")
+    ] = False,
     live: LiveOpt = False,
     live_port: LivePortOpt = 8765,
     live_wait: LiveWaitOpt = 0.0,
@@ -933,6 +936,8 @@ def carry(
             raise InputError(f"--goal: expected 'x,y' or 'x,y,yaw_deg' (finite numbers), got {goal!r}")
         goal_T = (parts[0], parts[1], _math.radians(parts[2]) if len(parts) == 3 else None)
     chosen = draw_trials(seed, trials, kind if kind in ("tray", "box") and obj is None else "tray")
+    if perceive and (obj or chosen[0].obj).kind != "box":
+        raise InputError("--perceive: the camera finds boxes (--object box); trays are not found whole yet")
     if obj is not None:
         chosen = [_replace(t, obj=obj) for t in chosen]
     if goal_T is not None:
@@ -941,7 +946,7 @@ def carry(
     t0 = time.perf_counter()
     try:
         with _live(live, live_port, live_wait):
-            summary = carry_run(out, seed, trials, echo=typer.echo, chosen=chosen)
+            summary = carry_run(out, seed, trials, echo=typer.echo, chosen=chosen, perceive=perceive)
     except OSError as exc:
         raise InputError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
     typer.echo("")

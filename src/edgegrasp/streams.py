@@ -44,8 +44,10 @@ TRIAL_NOISE = Stream("trial sensor noise", 17, per="trial")
 SUITE_PLACEMENT = Stream("suite scene", 23, per="scene")
 # trial k of a two-arm carry run (stages/carry.py): its object, start and goal
 CARRY_TRIAL = Stream("carry trial", 29, per="trial")
+# ... its camera's sensor noise (a carry that perceives its object): frame 2k the empty table, 2k + 1 the object
+CARRY_NOISE = Stream("carry sensor noise", 31, per="frame")
 ALL = (CAPTURE_BOARD_POSES, CAPTURE_NOISE, HANDEYE_CONFIGURATIONS, HANDEYE_NOISE, PLACEMENT, EVALUATION_NOISE,
-       TRIAL_NOISE, SUITE_PLACEMENT, CARRY_TRIAL)  # fmt: skip  # a run's streams: distinct numbers
+       TRIAL_NOISE, SUITE_PLACEMENT, CARRY_TRIAL, CARRY_NOISE)  # fmt: skip  # a run's streams: distinct numbers
 
 # `edgegrasp demo` (the arm foundation's checks; no camera, no run directory): its own seed's streams
 ARM_DEMO_FK = Stream("arm demo FK configurations", 0)

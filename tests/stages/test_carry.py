@@ -124,3 +124,17 @@ def test_a_box_wider_than_the_stroke_is_squeezed_force_limited_and_carried(tmp_p
     assert 0 < r["squeeze_depth_mm"] <= 1e3 * SQUEEZE_MAX_DEPTH_M
     assert SQUEEZE_FORCE_N * 0.5 < r["internal_force_peak_N"] < SQUEEZE_MAX_FORCE_N
     assert r["rel_pos_err_median_mm"] < 1.0
+
+
+def test_a_box_is_carried_from_what_the_camera_sees():
+    """perceive=True: the carry cell's camera (the active-stereo sensor model, its noise seeded) sees the
+    box on the carry table; the plan starts from the detection (size, pose, yaw: errors in the row, each
+    under a centimetre / a degree), the box is squeezed and carried to its goal all the same."""
+    from edgegrasp.planning.carry import CarryConfig
+    from edgegrasp.stages.carry import carry_scenario, run_trial
+
+    (trial,) = draw_trials(0, 1, "box")
+    row, samples = run_trial(carry_scenario(), trial, CarryConfig(), perceive=True)
+    assert row.perceived and row.success, row
+    assert row.perceived_xy_err_mm < 10 and row.perceived_size_err_mm < 10 and row.perceived_yaw_err_deg < 1
+    assert samples is not None and "squeeze" in set(samples["phase"])

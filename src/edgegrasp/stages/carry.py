@@ -39,10 +39,13 @@ from edgegrasp.planning.carry import (
 )
 from edgegrasp.recording import tables
 from edgegrasp.robot.interface import JointTrajectory
-from edgegrasp.scenario import Scenario, TableSpec
+from edgegrasp.scenario import CameraSpec, Scenario, TableSpec
 
 # the table in front of the torso, both arms' side (B is the right shoulder; T is 0.20 m to its left)
 CARRY_TABLE = TableSpec(centre_xy_B_m=(0.37, 0.20), size_xy_m=(0.50, 0.80))
+# the carry cell's camera: the default one's optics, in front of the torso above the carry table, looking
+# at where the carried objects stand (x_T 0.2-0.45 m, y_T +-0.1 m; T is at (0, 0, 1) m in W)
+CARRY_CAMERA = CameraSpec(eye_W_m=(0.95, 0.0, 1.40), target_W_m=(0.34, 0.0, 0.67))
 GRIP_FORCE_N = 40.0
 SUCCESS_POS_M, SUCCESS_ROT_DEG = 0.01, 3.0
 DROP_M = 0.02
@@ -194,13 +197,18 @@ class CarryRow:
     internal_force_peak_N: float | None = _f("N")
     squeeze_force_N: float | None = _f("N")  # a squeezed box: the smaller hand's force when the squeeze ended
     squeeze_depth_mm: float | None = _f("mm")  # ... and how far past the planned contact the hands pressed
+    perceived: bool = False  # planned from the camera's view of the object (run_trial perceive), not the truth
+    perceived_xy_err_mm: float | None = _f("mm")  # ... its start position's error (x, y in T)
+    perceived_size_err_mm: float | None = _f("mm")  # ... its largest size error
+    perceived_yaw_err_deg: float | None = _f("deg")  # ... its yaw's error (modulo pi)
     dropped: bool = False
     success: bool = False
 
 
 def carry_scenario(base: Scenario | None = None) -> Scenario:
-    """The carry cell: the default scenario with the table in front of the torso (CARRY_TABLE)."""
-    return replace(base or Scenario(), table=CARRY_TABLE, objects=())
+    """The carry cell: the default scenario with the table in front of the torso (CARRY_TABLE) and the
+    camera over it (CARRY_CAMERA)."""
+    return replace(base or Scenario(), table=CARRY_TABLE, camera=CARRY_CAMERA, objects=())
 
 
 def _row(t: CarryTrial, plan: CarryPlan) -> CarryRow:
@@ -279,6 +287,49 @@ def squeeze(dual, models, body: int, hand_links: dict[str, set[int]], cfg: Carry
     return (q[0], q[1]), (force[0], force[1]), max(depth)
 
 
+def perceived_trial(sc: Scenario, t: CarryTrial, cell, body: int, table) -> CarryTrial | str:  # type: ignore[no-untyped-def]
+    """The trial as the camera sees it: the object (a box: its size, pose and yaw from the detection
+    with the largest area, perception.pose.locate through the scenario's camera model and pose X_BC,
+    with the sensor model's noise; the ends along the longer side) and the trial's own goal; or why
+    not (one line). ``table``: the empty table's perception.segment.TableModel."""
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.pose import locate
+    from edgegrasp.perception.segment import SegmentConfig, segment
+    from edgegrasp.sim.cell import add_noise
+
+    # a carried box's top and side faces cover up to ~25,000 px here (16 x 30 cm): the default's 20,000 px
+    # (one hand's objects) would drop it as the robot's surface
+    cfg = SegmentConfig(max_area_px=60_000)
+
+    if t.obj.kind != "box":
+        raise ValueError(f"a carry perceives boxes, not a {t.obj.kind} (trays are not found whole: see the README)")
+    cam = sc.camera
+    intr = CameraIntrinsics(K=cam.K, dist=np.array(cam.dist), image_size_px=cam.size_px)
+    frame = add_noise(cell.render(), sc, streams.CARRY_NOISE.rng(sc.seed, 2 * t.trial + 1))
+    dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+    if not dets:
+        return "perception found no object on the carry table"
+    d = max(dets, key=lambda x: x.area_px)
+    length, width, height = d.size_m
+    p_T = default_arm("right").X_TB[:3, 3] + d.p_BO_m  # B is T moved (arm.md)
+    yaw = d.yaw_rad % math.pi - math.pi / 2  # y_O along the longer side (its yaw), in [-pi/2, pi/2)
+    obj = CarryObject("box", (float(width), float(length), float(height)), mass_kg=t.obj.mass_kg)
+    return replace(t, obj=obj, start_T=(float(p_T[0]), float(p_T[1]), float(yaw)))
+
+
+def empty_table_model(sc: Scenario, cell, trial: int):  # type: ignore[no-untyped-def]
+    """The carry table's perception.segment.TableModel from a frame of it before the object is added."""
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import table_model
+    from edgegrasp.sim.cell import add_noise
+
+    cam = sc.camera
+    intr = CameraIntrinsics(K=cam.K, dist=np.array(cam.dist), image_size_px=cam.size_px)
+    frame = add_noise(cell.render(), sc, streams.CARRY_NOISE.rng(sc.seed, 2 * trial))
+    return table_model(frame.rgb, frame.depth_m, intr)
+
+
 def workspace_gate(folder: Path):  # type: ignore[no-untyped-def]
     """planning.carry's ``inside`` from a dual-arm workspace analysis folder (TCP voxels):
     workspace.query.CarryWorkspace.outside."""
@@ -300,11 +351,12 @@ def analyse_workspace(folder: Path) -> Path:
 
 
 def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: int = 0,  # type: ignore[no-untyped-def]
-              gate=None) -> tuple[CarryRow, dict[str, np.ndarray] | None]:  # fmt: skip
+              gate=None, perceive: bool = False) -> tuple[CarryRow, dict[str, np.ndarray] | None]:  # fmt: skip
     """Plan and (when planned) execute one trial in a fresh cell: its row and the recorded samples
     ({"t_s", "q_right", "q_left", "phase"}: for the joint curves), or None when refused. ``rec``: a
     recording.mcap_io.Recorder for /tf and the joints (times from t0_ns); ``gate``: the workspaces the
-    object and the hands must lie in (workspace_gate)."""
+    object and the hands must lie in (workspace_gate); ``perceive``: plan from what the camera sees
+    (perceived_trial: a box's size and start pose), not from the truth."""
     import pybullet as pb
 
     from edgegrasp.arm.model import ArmModel
@@ -327,20 +379,38 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
     low = [math.inf]
     with Cell(sc) as cell:
         c = cell.client
+        table_seen = None
+        if perceive:  # the empty table first, as the fixed camera learns it
+            for side in ("right", "left"):
+                cell.set_arm(side, q_ready)
+            table_seen = empty_table_model(sc, cell, t.trial)
         body = cell.add_carry_object("object", t.obj, X_WT @ X0)
         for _ in range(60):  # settle on the table
             pb.stepSimulation(physicsClientId=c)
         for side in ("right", "left"):
             cell.set_arm(side, q_ready)
+        seen = t  # what the plan starts from
+        if perceive:
+            got = perceived_trial(sc, t, cell, body, table_seen)
+            if isinstance(got, str):
+                return replace(_row(t, CarryPlan(False, "perceive", got)), perceived=True), None
+            seen = got
         check = DualCollision(cell, body, COLLISION_MARGIN_M)
         stroke = min(right.spec.gripper.stroke_m, left.spec.gripper.stroke_m)
-        pressed = squeezes(t.obj, stroke, cfg)  # a box between the sides of the hands' closed fingers
-        opening = 0.0 if pressed else closing_width_m(t.obj) + PRESHAPE_M
+        pressed = squeezes(seen.obj, stroke, cfg)  # a box between the sides of the hands' closed fingers
+        opening = 0.0 if pressed else closing_width_m(seen.obj) + PRESHAPE_M
         check.opening_m["open"] = opening
         if pressed:
             check.opening_m["closed"] = opening
-        plan = plan_carry(right, left, t.obj, X0, X1, (q_ready, q_ready.copy()), cfg, gate, check)
+        X0_seen, X1_seen = seen.X_TO("start", top), seen.X_TO("goal", top)
+        plan = plan_carry(right, left, seen.obj, X0_seen, X1_seen, (q_ready, q_ready.copy()), cfg, gate, check)
         row = _row(t, plan)
+        if perceive:
+            size_err = max(abs(a - b) for a, b in zip(seen.obj.size_m, t.obj.size_m, strict=True))
+            yaw_err = (seen.start_T[2] - t.start_T[2] + math.pi / 2) % math.pi - math.pi / 2  # a box: mod pi
+            xy_err = math.dist(seen.start_T[:2], t.start_T[:2])
+            row = replace(row, perceived=True, perceived_xy_err_mm=1e3 * xy_err, perceived_size_err_mm=1e3 * size_err,
+                          perceived_yaw_err_deg=abs(math.degrees(yaw_err)))  # fmt: skip
         if not plan.ok:
             return row, None
         hand_links = {j: set() for j in ("right", "left")}  # type: ignore[var-annotated]
@@ -390,18 +460,18 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
         for name in list(segments):
             if name == "lift" and pressed:
                 phase[0] = "squeeze"
-                got = squeeze(dual, (right, left), body, hand_links, cfg)
-                if isinstance(got, str):
-                    failure = got
+                pressing = squeeze(dual, (right, left), body, hand_links, cfg)
+                if isinstance(pressing, str):
+                    failure = pressing
                     break
-                q_cmd, forces, depth = got
+                q_cmd, forces, depth = pressing
                 pressed_with = (forces, depth)
                 # replan the held legs from where the hands press: the object's pose now, each hand's
                 # commanded grasp of it (a few mm inside the planned contact; not collision-checked again)
                 X_TO_now = X_TW @ _body_X_W(c, body)
                 X_OG_cmd = tuple(inv_X(X_TO_now) @ a.spec.X_TB @ a.fk(q) for a, q in zip((right, left), q_cmd,
                                                                                          strict=True))  # fmt: skip
-                path_now, ends_now = object_path(X_TO_now, X1, cfg.lift_m, cfg.step_m, cfg.step_rad)
+                path_now, ends_now = object_path(X_TO_now, X1_seen, cfg.lift_m, cfg.step_m, cfg.step_rad)
                 held = closed_chain(right, left, path_now, ends_now, X_OG_cmd, q_cmd, cfg)  # type: ignore[arg-type]
                 if isinstance(held[0], str):
                     failure = f"squeeze: the held path from the pressed grasp failed ({held[0]}: {held[1]})"
@@ -493,11 +563,12 @@ class CarrySummary:
 
 
 def carry_run(out: str | Path, seed: int, trials: int, cfg: CarryConfig | None = None, echo=print,  # type: ignore[no-untyped-def]
-              chosen: list[CarryTrial] | None = None) -> CarrySummary:  # fmt: skip
+              chosen: list[CarryTrial] | None = None, perceive: bool = False) -> CarrySummary:  # fmt: skip
     """Run ``trials`` seeded carries (draw_trials; ``chosen``: these instead) into the folder out
     (written as a whole: a failure leaves it as it was): summary.parquet, carry.mcap,
     trial_NNN_joints.{parquet,png}, summary.json, and workspace/ (the cooperative workspace every
-    carry's hands are checked against before planning their path)."""
+    carry's hands are checked against before planning their path). ``perceive``: each carry plans from
+    the camera's view of its object (run_trial)."""
     import json
 
     from edgegrasp.atomic import atomic_write_text
@@ -512,7 +583,7 @@ def carry_run(out: str | Path, seed: int, trials: int, cfg: CarryConfig | None =
         gate = workspace_gate(analyse_workspace(tmp / "workspace"))
         t0_ns = 0
         for t in chosen if chosen is not None else draw_trials(seed, trials):
-            row, samples = run_trial(sc, t, cfg, rec, t0_ns, gate)
+            row, samples = run_trial(sc, t, cfg, rec, t0_ns, gate, perceive)
             rec.record("/carry/trial", {k: v for k, v in row.__dict__.items()}, t0_ns)
             if samples is not None:
                 write_joint_curves(tmp, samples, f"trial_{t.trial:03d}_joints")
