@@ -3,7 +3,11 @@
 The top face is the set of the object's pixels whose (filtered) height above the table lies within a
 band of the highest (``SegmentConfig.top_band_m``, wider with noisy depth); h is their median height. Each top pixel's
 undistorted ray is intersected with the plane parallel to the table at height h, so the face's shape
-and centre come from pixels and calibration and depth noise enters only through h. The slope of the raw
+and centre come from pixels and calibration and depth noise enters only through h (band pixels lower
+than h, a side face's top edge, meet the plane at their own height). The centre is the face's area
+centroid: each pixel weighted by the patch of plane it sees, z^2 / |n . (u, v, 1)| per unit image area
+(the Jacobian of P = z (u, v, 1) on the plane n . P + d = 0; a plain mean of the pixels would lean
+towards the camera, where a face's pixels are denser). The slope of the raw
 heights across the face gives the tilt. p_CO = top centre - h/2 n: O is the object's centre (n the
 table normal). Yaw comes from the minimum-area rectangle of the top face in the
 table plane (x_B, y_B): a box's yaw is known modulo pi/2, a cylinder's not at all (``round``).
@@ -193,9 +197,15 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     gain = seg.table.gain.ravel()[idx].astype(np.float64)
     # each top pixel's ray meets the plane parallel to the table at that height: the face's geometry
     # comes from pixels and the calibration, depth noise enters only through one median height
-    top = _at_heights(seg, idx, height, gain)
+    # (a pixel of the band below the median height: the top edge of a side face seen beside the top, met
+    # with the plane at its own height when cfg.band_own_height)
+    top = _at_heights(seg, idx, np.minimum(h[sel], height) if cfg.band_own_height else height, gain)
     m = len(top)
-    centre_C = np.full(m, 1.0 / m) @ top  # the top face's centre (a mean as one product)
+    if cfg.area_weighted_centre:  # each pixel sees z^2 / |gain| of the plane (Jacobian of P = z (u, v, 1))
+        w = np.abs(gain) ** -3.0  # z = (h - d) / gain, h one height
+        centre_C = (w / w.sum()) @ top
+    else:
+        centre_C = np.full(m, 1.0 / m) @ top  # the top face's pixels' mean (as one product)
     p_BO = R_BC @ (centre_C - 0.5 * height * n_C) + p_BC
     # the face in the table plane's x_B, y_B, about its centre (m, 2)
     dxy = (top - centre_C) @ R_BC[:2].T

@@ -75,6 +75,13 @@ class SegmentConfig:
     # noisy depth) of the top_quantile height; a region needs min_depth_pixels with depth
     top_band_m: float = 0.004
     top_quantile: float = 0.95
+    # the top face's centre is its area centroid (each pixel weighted by the patch of the face it sees,
+    # z^2 / |n . ray|: a plain mean of pixels leans towards the camera, where pixels are denser: 2.2 mm on
+    # 10-14 cm boxes); False: the plain mean (recordings before)
+    area_weighted_centre: bool = True
+    # a top-band pixel lower than the face's height (the side face's top millimetres the band takes in)
+    # meets the plane at its own height, not the face's (where its ray would lie beyond the edge)
+    band_own_height: bool = True
     min_depth_pixels: int = 10
     round_below: float = 0.85  # hull area / min-area rectangle below this: round (a disc is pi/4)
     edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges
