@@ -229,10 +229,12 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
         c_uv, outline_uv = _footprint(foot_uv, pixel_m=median(z) / float(intr.K[0, 0]))
         origin_C = -d_plane * n_C  # the plane's point nearest the camera
         on_plane_C = origin_C + c_uv @ E
-        p_BO = R_BC @ (on_plane_C + 0.5 * height * n_C) + p_BC
         outline_B = ((origin_C + outline_uv @ E) @ R_BC.T + p_BC)[:, :2]
         is_round = False
         yaw, length_m, width_m = principal_axes(outline_B)
+        if cfg.irregular_height_quantile > 0:  # its top is a peak, not a face: the band's median is below it
+            height = quantile(h, cfg.irregular_height_quantile)
+        p_BO = R_BC @ (on_plane_C + 0.5 * height * n_C) + p_BC
         size = (length_m, width_m, height)
     conf = float(min(1.0, r.rectangularity) * min(1.0, m / cfg.full_confidence_px) * (1.0 - missing))
     flags = _flags(r, size, conf, gripper_stroke_m, cfg, missing)

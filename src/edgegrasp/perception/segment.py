@@ -87,6 +87,9 @@ class SegmentConfig:
     edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges
     max_tilt_deg: float = 10.0  # a top face tilted more than this: noted (Detection.notes), not refused
     irregular_below: float = 0.3  # the top band holds less of the raised pixels than this: not a prism
+    # ... whose height is this quantile of its raised pixels' heights (a peak; 0: the band's median, as
+    # for a prism's face: recordings before; that read shapes 4.2 mm low on average)
+    irregular_height_quantile: float = 0.99
     max_missing_fraction: float = 0.3  # flagged when depth is missing on more of the region
     max_occluded_border: float = 0.25  # flagged when more of its border lies behind a nearer surface (0: off)
     occluder_step_m: float = 0.02  # ... a surface this much nearer to the camera than the region's edge
