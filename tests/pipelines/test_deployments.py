@@ -109,9 +109,11 @@ def test_the_served_deployments_run(prefect_server, online_run, tmp_path):
         attempts = pq.read_table(clear_out / "clear" / "attempts.parquet").num_rows
         assert cleared["objects"] == 2 and cleared["attempts"] == attempts >= 1 and cleared["removed"] >= 1
         carry_out = tmp_path / "carry"
-        _deploy(env, "carry/default", ["trials=1", f"out={carry_out}"], 300)
+        # a box wider than the stroke, seen by the carry cell's camera, squeezed between the hands
+        _deploy(env, "carry/default", ["trials=1", "kind=box", "perceive=true", f"out={carry_out}"], 300)
         (carried,) = pq.read_table(carry_out / "summary.parquet").to_pylist()
-        assert carried["planned"] and carried["success"], carried
+        assert carried["planned"] and carried["success"] and carried["perceived"], carried
+        assert carried["kind"] == "box" and carried["squeeze_force_N"] >= 15, carried
         assert (carry_out / "carry.mcap").is_file() and (carry_out / "trial_000_joints.png").is_file()
         replay_out = tmp_path / "replayed"
         _deploy(
