@@ -558,11 +558,12 @@ def bench_suites(quick: bool) -> dict[str, object]:
     tmp = Path(tempfile.mkdtemp(prefix="edgegrasp-bench-"))
     try:
         run = Run.open(_calibrated_run(tmp))
-        sc, intr, X_BC = run.scenario(), run.intrinsics(), run.handeye().X_BC
+        sc, intr, handeye = run.scenario(), run.intrinsics(), run.handeye()
+        X_BC = handeye.X_BC
         objs: list[dict] = []
         scenes: list[dict] = []
         for name in SUITES:
-            o, sr = evaluate_suite(sc, intr, X_BC, name, range(n))
+            o, sr = evaluate_suite(sc, intr, X_BC, name, range(n), X_BC_std=handeye.X_BC_std)
             objs, scenes = objs + o, scenes + sr
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

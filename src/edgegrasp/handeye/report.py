@@ -34,6 +34,15 @@ class HandEyeResult:
     X_NK: np.ndarray  # the board in its mount N: X_GK (eye-to-hand) or X_BK (eye-in-hand)
     chosen_method: str
     reprojection_rms_px: float
+    loo_spread_deg: float = math.nan  # the jackknife standard error of X_MC: rotation (deg) ...
+    loo_spread_m: float = math.nan  # ... and translation (m); NaN when not reported
+
+    @property
+    def X_BC_std(self) -> tuple[float, float] | None:
+        """(translation m, rotation rad) 1-sigma of X_BC / X_GC (the jackknife spread), or None."""
+        if not (math.isfinite(self.loo_spread_m) and math.isfinite(self.loo_spread_deg)):
+            return None
+        return self.loo_spread_m, math.radians(self.loo_spread_deg)
 
     @property
     def X_BC(self) -> np.ndarray:
@@ -65,8 +74,13 @@ class HandEyeResult:
         for k, X in zip(keys, (X_MC, X_NK), strict=True):
             if X.shape != (4, 4) or not np.all(np.isfinite(X)):
                 raise ValueError(f"hand-eye result {path}: {k} must be a finite 4x4 transform")
-        return HandEyeResult(str(setup), X_MC, X_NK, str(d.get("chosen_method", "")),
-                             float(d.get("reprojection_rms_px", math.nan)))  # fmt: skip
+
+        def num(key: str) -> float:
+            v = d.get(key)
+            return float(v) if isinstance(v, int | float) else math.nan
+
+        return HandEyeResult(str(setup), X_MC, X_NK, str(d.get("chosen_method", "")), num("reprojection_rms_px"),
+                             num("loo_spread_deg"), num("loo_spread_m"))  # fmt: skip
 
 
 def report_dict(rep: HandEyeReport, fixes: list[tuple[str, str]]) -> dict[str, object]:

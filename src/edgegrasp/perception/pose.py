@@ -16,6 +16,7 @@ X_BO = X_BC @ X_CO.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -52,8 +53,8 @@ class Detection:
     # how it was located: "depth" (its top face's depth), "outline+depth" (depth missing on most of it:
     # the outline's rays met with the table plane, the height from the depth it has), "outline" (no
     # depth on it: the height fitted to the outline too); position_std_m: 1-sigma of p_BO's error the
-    # route expects (pixel size, depth noise, the height's uncertainty through the outline's geometry;
-    # not the calibration's error, which the benchmark shows dominates the depth route)
+    # route expects (pixel size, depth noise, the height's uncertainty through the outline's geometry) and,
+    # given the camera pose's uncertainty (locate's X_BC_std), the calibration's
     route: str = "depth"
     position_std_m: float = math.nan
     # the outline seen from above (k, 2) in B's x, y (m), counter-clockwise: a prism's top face (its
@@ -98,8 +99,12 @@ def locate(
     X_BC: np.ndarray,
     gripper_stroke_m: float = 0.085,
     cfg: SegmentConfig | None = None,
+    X_BC_std: tuple[float, float] | None = None,
 ) -> list[Detection]:
-    """One Detection per segmented region; what cannot be trusted is flagged with the reason."""
+    """One Detection per segmented region; what cannot be trusted is flagged with the reason. X_BC_std:
+    the camera pose's 1-sigma (translation m, rotation rad: the hand-eye's jackknife spread); with
+    cfg.calibration_in_std each position_std_m adds it (t, and r times the object's range, in
+    quadrature), else position_std_m is perception's own."""
     cfg = cfg or SegmentConfig()
     band = max(cfg.top_band_m, 3.0 * seg.table.noise_m / seg.smooth_px)
     out = []
@@ -111,6 +116,10 @@ def locate(
         else:
             d = None if px is None else _locate_region(seg, r, px, intr, X_BC, band, gripper_stroke_m, cfg)
         if d is not None:
+            if X_BC_std is not None and cfg.calibration_in_std:
+                range_m = float(np.linalg.norm(X_BC[:3, :3].T @ (d.p_BO_m - X_BC[:3, 3])))
+                std = math.sqrt(d.position_std_m**2 + X_BC_std[0] ** 2 + (X_BC_std[1] * range_m) ** 2)
+                d = dataclasses.replace(d, position_std_m=std)
             out.append(d)
     return out
 

@@ -82,6 +82,9 @@ class SegmentConfig:
     # a top-band pixel lower than the face's height (the side face's top millimetres the band takes in)
     # meets the plane at its own height, not the face's (where its ray would lie beyond the edge)
     band_own_height: bool = True
+    # position_std_m includes the camera pose's uncertainty when locate is given it (False: perception's
+    # own only, as recordings before did)
+    calibration_in_std: bool = True
     min_depth_pixels: int = 10
     round_below: float = 0.85  # hull area / min-area rectangle below this: round (a disc is pi/4)
     edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges

@@ -78,10 +78,12 @@ def evaluate(
     conditions: Sequence[Condition] = (NOMINAL,),
     cfg: SegmentConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
+    X_BC_std: tuple[float, float] | None = None,
 ) -> tuple[list[dict], list[dict]]:
     """(object rows, scene rows) over every condition x seed. Object rows: condition, seed, object,
     kind, found, flagged, err_m, yaw_err_deg. Scene rows: condition, seed, n_objects, n_detections,
-    false_positives, pipeline_ms (segment + locate, the table model estimated once per condition)."""
+    false_positives, pipeline_ms (segment + locate, the table model estimated once per condition).
+    X_BC_std: the camera pose's 1-sigma (locate's), for the detections' position_std_m."""
     from edgegrasp.sim.cell import Cell, add_noise
 
     reach = grasp_reachable()
@@ -101,7 +103,8 @@ def evaluate(
                 if table is None:  # the fixed camera learns its table once per condition
                     table = table_model(frame.rgb, frame.depth_m, intr, cfg)
                 t0 = time.perf_counter()
-                dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg)
+                dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg,
+                              X_BC_std=X_BC_std)  # fmt: skip
                 ms = (time.perf_counter() - t0) * 1e3
                 rows, matched = _match(c.name, s, objs, dets, scenario.table.top_z_B_m)
                 obj_rows += rows
@@ -129,6 +132,7 @@ def evaluate_suite(
     seeds: Sequence[int],
     cfg: SegmentConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
+    X_BC_std: tuple[float, float] | None = None,
 ) -> tuple[list[dict], list[dict]]:
     """evaluate()'s rows for the scenes of a suite (edgegrasp.suites: its objects, light and the
     active-stereo sensor; scene k = streams.evaluation_scene(k) of the run's seed), seen by the run's
@@ -155,7 +159,7 @@ def evaluate_suite(
             frame = add_noise(cell.render(), sc, streams.EVALUATION_NOISE.rng(scenario.seed, s))
             visible = cell.visible_fractions()
             t0 = time.perf_counter()
-            dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg)
+            dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, X_BC, cfg=cfg, X_BC_std=X_BC_std)
             ms = (time.perf_counter() - t0) * 1e3
             rows, matched = _match(suite, s, sc.objects, dets, sc.table.top_z_B_m)
             t0 = time.perf_counter()
@@ -253,11 +257,14 @@ def run_evaluation(
 
     run = Run.open(run_dir)
     check_output(out, "eval-perception", [run.root])
-    scenario, intr, X_BC = run.scenario(), run.intrinsics(), run.handeye().X_BC
+    handeye = run.handeye()
+    scenario, intr, X_BC = run.scenario(), run.intrinsics(), handeye.X_BC
     t0 = time.perf_counter()
-    objs, scene_rows = evaluate(scenario, intr, X_BC, range(scenes), (NOMINAL,), progress=progress)
+    objs, scene_rows = evaluate(scenario, intr, X_BC, range(scenes), (NOMINAL,), progress=progress,
+                                X_BC_std=handeye.X_BC_std)  # fmt: skip
     if sweep:
-        more = evaluate(scenario, intr, X_BC, range(sweep_scenes or scenes), SWEEP[1:], progress=progress)
+        more = evaluate(scenario, intr, X_BC, range(sweep_scenes or scenes), SWEEP[1:], progress=progress,
+                        X_BC_std=handeye.X_BC_std)  # fmt: skip
         objs, scene_rows = objs + more[0], scene_rows + more[1]
     summary = summarise(objs, scene_rows)
     report = {

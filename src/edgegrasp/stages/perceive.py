@@ -175,7 +175,8 @@ def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: b
     from edgegrasp.stages.run import Run
 
     run = Run.open(run_dir)
-    intr, X_BC = run.intrinsics(), run.handeye().X_BC
+    handeye = run.handeye()
+    intr, X_BC = run.intrinsics(), handeye.X_BC
     frames = scene_frames(run)
     if not frames:
         raise ValueError(f"{run_dir}: capture.mcap holds no scene frames")
@@ -198,7 +199,7 @@ def perceive_run(run_dir: str, cfg: SegmentConfig | None = None, debug_images: b
                 except ValueError as e:  # a bad frame is flagged and skipped, never a crash
                     rec.record("/perception/skipped", {"frame": fi, "reason": str(e)}, t)
                     continue
-                dets = locate(seg, intr, X_BC, cfg=cfg)
+                dets = locate(seg, intr, X_BC, cfg=cfg, X_BC_std=handeye.X_BC_std)
                 rows += [DetectionRow.of(fi, i, d) for i, d in enumerate(dets)]
                 record_detections(rec, t, dets, project)
                 _write_images(tmp, fi, rgb, dets, seg.debug if debug_images else {})

@@ -97,6 +97,7 @@ class TrialInputs:
     cooperative: CooperativeModel | None
     arm: ArmModel
     q_ready_rad: np.ndarray  # (6,)
+    X_BC_std: tuple[float, float] | None = None  # X_BC's 1-sigma (m, rad), the hand-eye's jackknife spread
 
     @staticmethod
     def load(run: Run) -> TrialInputs:
@@ -108,7 +109,9 @@ class TrialInputs:
         workspace = WorkspaceModel.load(ws_dir) if ws_dir.is_dir() else None
         coop = CooperativeModel.load(run.path("workspace")) if workspace is not None else None
         arm = ArmModel(default_arm("right"))
-        return TrialInputs(intr, run.table(intr), run.handeye().X_BC, workspace, coop, arm, ready_configuration(arm))
+        handeye = run.handeye()
+        return TrialInputs(intr, run.table(intr), handeye.X_BC, workspace, coop, arm, ready_configuration(arm),
+                           handeye.X_BC_std)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,8 @@ def perceive(
 
     inp.table.warm(seg_cfg)  # the fixed camera's per-pixel set-up: once, not per frame
     t0 = time.perf_counter()
-    dets = locate(segment(rgb, depth_m, inp.intr, inp.table, seg_cfg), inp.intr, inp.X_BC, cfg=seg_cfg)
+    dets = locate(segment(rgb, depth_m, inp.intr, inp.table, seg_cfg), inp.intr, inp.X_BC, cfg=seg_cfg,
+                  X_BC_std=inp.X_BC_std)  # fmt: skip
     return dets, (time.perf_counter() - t0) * 1e3
 
 
