@@ -142,3 +142,40 @@ def test_an_object_partly_behind_a_nearer_one_is_flagged_and_one_beside_it_is_no
             flags[name] = near[0].flags
     assert any("partly hidden" in f for f in flags["behind"]), flags
     assert flags["beside"] == () and flags["alone"] == (), flags
+
+
+def test_a_wide_box_s_centre_does_not_lean_towards_the_camera():
+    """The large suite's boxes (wider than the stroke) through the true camera model: the top face's area
+    centroid lands within 2 mm of the truth on 4 scenes (median under 1.6 mm), where the plain mean of
+    its pixels (area_weighted_centre False, as before) leaned ~3 mm or more towards the camera (+x_B here):
+    the pixels are denser on the face's near side. The calibration's std widens position_std_m."""
+    from dataclasses import replace
+
+    from edgegrasp import streams
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import SegmentConfig, table_model
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.suites import suite_scenario, suite_scene
+
+    sc = suite_scenario("large", 0)
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    err = {True: [], False: []}
+    with Cell(replace(sc, objects=())) as cell:
+        empty = add_noise(cell.render(), sc, np.random.default_rng(1))
+        table = table_model(empty.rgb, empty.depth_m, intr)
+        for k in range(4):
+            scene = suite_scene(sc, streams.evaluation_scene(k))
+            cell.set_objects(scene.objects)
+            frame = add_noise(cell.render(), scene, np.random.default_rng(2 + k))
+            for weighted in (True, False):
+                cfg = SegmentConfig(area_weighted_centre=weighted)
+                dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+                for o in scene.objects:
+                    d = min(dets, key=lambda d: float(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m)))))
+                    err[weighted].append(d.p_BO_m[:2] - np.array(o.xy_B_m))
+            plain = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, sc.X_BC)
+            wide = locate(segment(frame.rgb, frame.depth_m, intr, table), intr, sc.X_BC, X_BC_std=(0.002, 0.002))
+            assert all(w.position_std_m > max(p.position_std_m, 0.002) for p, w in zip(plain, wide, strict=True))
+    new, old = np.array(err[True]) * 1e3, np.array(err[False]) * 1e3
+    assert np.all(np.hypot(new[:, 0], new[:, 1]) < 2.0) and np.median(np.hypot(new[:, 0], new[:, 1])) < 1.6, new
+    assert np.median(old[:, 0]) > 2.5 and np.median(old[:, 0]) > np.median(new[:, 0]) + 1.5, old
