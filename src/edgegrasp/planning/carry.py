@@ -27,14 +27,15 @@ import numpy as np
 
 from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
 from edgegrasp.arm.model import ArmModel
+from edgegrasp.arm.urdf import LinkGeometry
 from edgegrasp.frames import make_X, rot_z
 from edgegrasp.planning.trajectory import PEAK_ACC, PEAK_VEL
 from edgegrasp.robot.interface import JointTrajectory
 
 S_Y = np.diag([1.0, -1.0, 1.0])  # the reflection y -> -y (T's x-z plane)
 CARRY_KINDS = ("tray", "bar", "box")
-FINGER_TIP_PAST_TCP_M = 0.005  # arm.urdf.LinkGeometry: the fingertips' ends this far past the TCP along z_G
-FINGER_THICK_M = 0.01  # ... and each finger this thick along y_G
+FINGER_TIP_PAST_TCP_M = LinkGeometry().finger_tip_past_tcp_m  # the fingertips' ends past the TCP along z_G
+FINGER_THICK_M = LinkGeometry().finger_size_m[1]  # ... and each finger's thickness along y_G
 MIN_SQUEEZE_HEIGHT_M = 0.04  # a squeezed box's end faces must be this high: two fingertips on each
 
 

@@ -51,9 +51,9 @@ SUCCESS_POS_M, SUCCESS_ROT_DEG = 0.01, 3.0
 DROP_M = 0.02
 PRESHAPE_M = 0.016  # the fingers open this much wider than what they close on
 # a squeezed box (planning.carry.squeezes): each hand presses its end face until its contact force
-# reaches SQUEEZE_FORCE_N (a 0.3 kg box on pads of friction 1.0 needs 1.5 N a hand), stepping
-# SQUEEZE_STEP_M along its z_G at most SQUEEZE_MAX_DEPTH_M past the planned contact; the internal force
-# over the carry must stay below SQUEEZE_MAX_FORCE_N
+# reaches SQUEEZE_FORCE_N (a 0.8 kg box on pads of friction 1.0 needs 4 N a hand), stepping
+# SQUEEZE_STEP_M towards the other hand, at most SQUEEZE_MAX_DEPTH_M past the planned contact; the
+# internal force over the carry must stay below SQUEEZE_MAX_FORCE_N
 SQUEEZE_FORCE_N, SQUEEZE_MAX_FORCE_N = 15.0, 60.0
 SQUEEZE_STEP_M, SQUEEZE_MAX_DEPTH_M = 0.0005, 0.02
 COLLISION_MARGIN_M = 0.003
@@ -287,13 +287,21 @@ def squeeze(dual, models, body: int, hand_links: dict[str, set[int]], cfg: Carry
     return (q[0], q[1]), (force[0], force[1]), max(depth)
 
 
-def perceived_trial(sc: Scenario, t: CarryTrial, cell, body: int, table) -> CarryTrial | str:  # type: ignore[no-untyped-def]
+def _camera_model(sc: Scenario):  # type: ignore[no-untyped-def]
+    """The scenario camera's intrinsics (camera.calibration.CameraIntrinsics: the carry uses the true model)."""
+    from edgegrasp.camera.calibration import CameraIntrinsics
+
+    cam = sc.camera
+    return CameraIntrinsics(K=cam.K, dist=np.array(cam.dist), image_size_px=cam.size_px)
+
+
+def perceived_trial(sc: Scenario, t: CarryTrial, cell, table) -> CarryTrial | str:  # type: ignore[no-untyped-def]
     """The trial as the camera sees it: the object (a box: its size, pose and yaw from the detection
     with the largest area, perception.pose.locate through the scenario's camera model and pose X_BC,
-    with the sensor model's noise; the ends along the longer side) and the trial's own goal; or why
-    not (one line). ``table``: the empty table's perception.segment.TableModel."""
+    with the sensor model's noise; the ends along the longer side; its mass is not seen: the default)
+    and the trial's own goal; or why not (one line). ``table``: the empty table's
+    perception.segment.TableModel."""
     from edgegrasp.arm.spec import default_arm
-    from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.perception.pose import locate
     from edgegrasp.perception.segment import SegmentConfig, segment
     from edgegrasp.sim.cell import add_noise
@@ -304,8 +312,7 @@ def perceived_trial(sc: Scenario, t: CarryTrial, cell, body: int, table) -> Carr
 
     if t.obj.kind != "box":
         raise ValueError(f"a carry perceives boxes, not a {t.obj.kind} (trays are not found whole: see the README)")
-    cam = sc.camera
-    intr = CameraIntrinsics(K=cam.K, dist=np.array(cam.dist), image_size_px=cam.size_px)
+    intr = _camera_model(sc)
     frame = add_noise(cell.render(), sc, streams.CARRY_NOISE.rng(sc.seed, 2 * t.trial + 1))
     dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
     if not dets:
@@ -314,20 +321,17 @@ def perceived_trial(sc: Scenario, t: CarryTrial, cell, body: int, table) -> Carr
     length, width, height = d.size_m
     p_T = default_arm("right").X_TB[:3, 3] + d.p_BO_m  # B is T moved (arm.md)
     yaw = d.yaw_rad % math.pi - math.pi / 2  # y_O along the longer side (its yaw), in [-pi/2, pi/2)
-    obj = CarryObject("box", (float(width), float(length), float(height)), mass_kg=t.obj.mass_kg)
+    obj = CarryObject("box", (float(width), float(length), float(height)))
     return replace(t, obj=obj, start_T=(float(p_T[0]), float(p_T[1]), float(yaw)))
 
 
 def empty_table_model(sc: Scenario, cell, trial: int):  # type: ignore[no-untyped-def]
     """The carry table's perception.segment.TableModel from a frame of it before the object is added."""
-    from edgegrasp.camera.calibration import CameraIntrinsics
     from edgegrasp.perception.segment import table_model
     from edgegrasp.sim.cell import add_noise
 
-    cam = sc.camera
-    intr = CameraIntrinsics(K=cam.K, dist=np.array(cam.dist), image_size_px=cam.size_px)
     frame = add_noise(cell.render(), sc, streams.CARRY_NOISE.rng(sc.seed, 2 * trial))
-    return table_model(frame.rgb, frame.depth_m, intr)
+    return table_model(frame.rgb, frame.depth_m, _camera_model(sc))
 
 
 def workspace_gate(folder: Path):  # type: ignore[no-untyped-def]
@@ -391,7 +395,7 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
             cell.set_arm(side, q_ready)
         seen = t  # what the plan starts from
         if perceive:
-            got = perceived_trial(sc, t, cell, body, table_seen)
+            got = perceived_trial(sc, t, cell, table_seen)
             if isinstance(got, str):
                 return replace(_row(t, CarryPlan(False, "perceive", got)), perceived=True), None
             seen = got
