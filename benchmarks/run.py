@@ -1286,11 +1286,11 @@ def _carry_job(args: tuple[str, int, str, bool, str]) -> dict:  # type: ignore[t
         gate = _CARRY_GATE[folder] = C.workspace_gate(Path(folder))
     if which == "infeasible":
         trials = C.draw_infeasible(int(seed), k + 1)
-    else:  # "feasible" trays, or "box" / "box_seen": boxes wider than the stroke, squeezed (from the truth /
-        # from what the camera sees)
-        trials = C.draw_trials(int(seed), k + 1, "tray" if which == "feasible" else "box")
+    else:  # "feasible" trays ("tray_seen": planned from what the camera sees), or "box" / "box_seen":
+        # boxes wider than the stroke, squeezed
+        trials = C.draw_trials(int(seed), k + 1, "box" if which.startswith("box") else "tray")
     cfg = dataclasses.replace(CarryConfig(), closed_chain=closed)
-    row, _ = C.run_trial(C.carry_scenario(), trials[k], cfg, gate=gate, perceive=which == "box_seen")
+    row, _ = C.run_trial(C.carry_scenario(), trials[k], cfg, gate=gate, perceive=which.endswith("_seen"))
     return {**dataclasses.asdict(row), "closed_chain": closed, "set": which}
 
 
@@ -1330,8 +1330,9 @@ def bench_carry(quick: bool) -> dict[str, object]:
     (EDGEGRASP_CARRY_TRIALS scales the feasible count, the infeasible half of it; quick: 4 + 5), on
     every usable core. Also 40 seeded boxes wider than the stroke (draw_trials "box", squeezed between the
     hands force-limited; EDGEGRASP_CARRY_BOXES, quick: 2): the same figures and the squeeze's force and
-    depth; and the same boxes planned from what the carry cell's camera sees (run_trial perceive): the
-    perceived start, size and yaw errors. Writes benchmarks/results/carry/ (trials.parquet, report.json)."""
+    depth; and the same boxes, and the first 40 trays, planned from what the carry cell's camera sees
+    (run_trial perceive): the perceived start, size and yaw errors. Writes benchmarks/results/carry/
+    (trials.parquet, report.json)."""
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
@@ -1352,7 +1353,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
         jobs = [(folder, k, "feasible", True, "0") for k in range(n)]
         jobs += [(folder, k, "infeasible", True, "0") for k in range(m)]
         jobs += [(folder, k, "feasible", False, "0") for k in range(n)]
-        jobs += [(folder, k, which, True, "0") for which in ("box", "box_seen") for k in range(nb)]
+        jobs += [(folder, k, which, True, "0") for which in ("box", "box_seen", "tray_seen") for k in range(nb)]
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
             rows = list(ex.map(_carry_job, jobs))
     out_dir = _OUT["dir"] / "carry"
@@ -1399,6 +1400,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
     boxes = [r for r in rows if r["set"] == "box"]
     pressed = [r for r in boxes if r["squeeze_force_N"] is not None]
     seen = [r for r in rows if r["set"] == "box_seen"]
+    trays_seen = [r for r in rows if r["set"] == "tray_seen"]
     refused = {c: [f"{r['stage']}: {r['reason'][:100]}" for r in infeasible if r["expect"] == c]
                for c in sorted({r["expect"] for r in infeasible})}  # fmt: skip
     report = {
@@ -1406,6 +1408,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
         "closed_chain": figures(feasible), "joint_space_baseline": figures(baseline),
         "squeezed_boxes": {**figures(boxes), "boxes": nb, **_squeeze_figures(pressed)},
         "squeezed_boxes_perceived": {**figures(seen), **_perceived_figures(seen)},
+        "trays_perceived": {**figures(trays_seen), **_perceived_figures(trays_seen)},
         "infeasible": {"refused_before_motion": sum(not r["planned"] for r in infeasible), "of": len(infeasible),
                        "by_kind": refused,
                        "plan_ms_median": float(np.median([r["plan_ms"] for r in infeasible])) if infeasible else None},
@@ -1418,9 +1421,10 @@ def bench_carry(quick: bool) -> dict[str, object]:
     x = report["squeezed_boxes"]
     print(f"  boxes squeezed: {x['succeeded']}/{nb} carried ({x['planned']} planned); hands {x['rel_pos_err_mm']} mm; "
           f"force {x['squeeze_force_N']} N, peak {x['internal_force_peak_N']} N")  # fmt: skip
-    y = report["squeezed_boxes_perceived"]
-    print(f"  boxes from the camera: {y['succeeded']}/{nb} carried ({y['planned']} planned); "
-          f"start {y['perceived_xy_err_mm']} mm, size {y['perceived_size_err_mm']} mm")  # fmt: skip
+    for key, what in (("squeezed_boxes_perceived", "boxes"), ("trays_perceived", "trays")):
+        y = report[key]
+        print(f"  {what} from the camera: {y['succeeded']}/{nb} carried ({y['planned']} planned); "
+              f"start {y['perceived_xy_err_mm']} mm, size {y['perceived_size_err_mm']} mm")  # fmt: skip
     return report
 
 

@@ -32,15 +32,14 @@ def carry_flow(seed: int = 0, trials: int = 3, out: str = "recordings/carry", su
                perceive: bool = False) -> dict:  # fmt: skip
     """Carry ``trials`` seeded handled trays (kind "tray") or boxes wider than the stroke, squeezed
     between the hands ("box") with both arms (goal_T: every trial's goal x, y m in T instead;
-    perceive: each box's carry planned from the camera's view of it); returns the summary."""
+    perceive: each carry planned from the camera's view of its object); returns the summary."""
     if suite != "large":
         raise ValueError(f"suite: the carry takes the 'large' suite's objects, got {suite!r}")
     if not 1 <= trials <= 1000:
         raise ValueError(f"trials must be within 1 .. 1000, got {trials}")
     if kind not in ("tray", "box"):
         raise ValueError(f"kind: seeded carries draw trays or boxes, got {kind!r}")
-    if perceive and kind != "box":
-        raise ValueError("perceive: the camera finds boxes (kind 'box'); trays are not found whole yet")
+
     summary = carry_task.submit(out, seed, trials, goal_T, kind, perceive).result()  # type: ignore[call-overload]
     md = summary_markdown(out, CarrySummary(**summary))
     create_markdown_artifact(md, key="carry-summary", description="Two-arm carry: every trial")

@@ -907,7 +907,7 @@ def carry(
         str | None, typer.Option("--goal", help="Every trial's goal 'x,y[,yaw_deg]' in the torso frame T (m).")
     ] = None,
     perceive: Annotated[
-        bool, typer.Option("--perceive", help="Plan each box's carry from the camera's view of it, not the truth.")
+        bool, typer.Option("--perceive", help="Plan each carry from the camera's view of the object, not the truth.")
     ] = False,
     live: LiveOpt = False,
     live_port: LivePortOpt = 8765,
@@ -936,8 +936,8 @@ def carry(
             raise InputError(f"--goal: expected 'x,y' or 'x,y,yaw_deg' (finite numbers), got {goal!r}")
         goal_T = (parts[0], parts[1], _math.radians(parts[2]) if len(parts) == 3 else None)
     chosen = draw_trials(seed, trials, kind if kind in ("tray", "box") and obj is None else "tray")
-    if perceive and (obj or chosen[0].obj).kind != "box":
-        raise InputError("--perceive: the camera finds boxes (--object box); trays are not found whole yet")
+    if perceive and (obj or chosen[0].obj).kind not in ("box", "tray"):
+        raise InputError("--perceive: the carry's camera finds boxes and trays, not bars")
     if obj is not None:
         chosen = [_replace(t, obj=obj) for t in chosen]
     if goal_T is not None:

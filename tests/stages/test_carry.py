@@ -138,3 +138,16 @@ def test_a_box_is_carried_from_what_the_camera_sees():
     assert row.perceived and row.success, row
     assert row.perceived_xy_err_mm < 10 and row.perceived_size_err_mm < 10 and row.perceived_yaw_err_deg < 1
     assert samples is not None and "squeeze" in set(samples["phase"])
+
+
+def test_a_tray_is_carried_from_the_footprint_the_camera_sees():
+    """A tray has no top face to detect (its floor is too low to tell from the table): the carry takes
+    the largest raised blob's footprint (perception.pose.blob_footprints) less its handles, plans from
+    it and carries the tray to its goal; the start is seen within 3 mm and 1 degree."""
+    from edgegrasp.planning.carry import CarryConfig
+    from edgegrasp.stages.carry import carry_scenario, run_trial
+
+    (trial,) = draw_trials(0, 1)
+    row, _ = run_trial(carry_scenario(), trial, CarryConfig(), perceive=True)
+    assert trial.obj.kind == "tray" and row.perceived and row.success, row
+    assert row.perceived_xy_err_mm < 3 and row.perceived_yaw_err_deg < 1 and row.perceived_size_err_mm < 15

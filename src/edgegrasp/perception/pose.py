@@ -27,7 +27,7 @@ from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.frames import make_X, rot_z
 from edgegrasp.meshes import polygon_area, principal_axes
 from edgegrasp.perception import outline
-from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, median, quantile
+from edgegrasp.perception.segment import Region, Segmentation, SegmentConfig, TableModel, median, quantile
 from edgegrasp.scenario import ObjectSpec
 
 _K3 = np.ones((3, 3), np.uint8)
@@ -303,6 +303,64 @@ def _footprint(xy: np.ndarray, pixel_m: float) -> tuple[np.ndarray, np.ndarray]:
     c = lo + FOOTPRINT_CELL_M * (np.array([xs.mean(), ys.mean()]) + 0.5)
     cs, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     return c, lo + FOOTPRINT_CELL_M * (max(cs, key=cv2.contourArea).reshape(-1, 2) + 0.5)
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """A raised blob seen from above (blob_footprints): the minimum-area rectangle of what it covers on
+    the table plane, centre_B_m (3,) its centre on the plane in B (m), yaw_rad of its longer side about
+    the table's normal in B ([0, pi)), length_m >= width_m, height_m above the table (the 0.99-quantile
+    of its pixels' heights), pixels with depth."""
+
+    centre_B_m: np.ndarray
+    yaw_rad: float
+    length_m: float
+    width_m: float
+    height_m: float
+    pixels: int
+
+
+def blob_footprints(depth_m: np.ndarray, intr: CameraIntrinsics, table: TableModel, X_BC: np.ndarray,
+                    cfg: SegmentConfig | None = None) -> list[Footprint]:  # fmt: skip
+    """The coarse route, for objects without a top face (an open tray: walls, a floor too low to tell
+    from the table, handles): every blob of pixels more than min_height_m above the table inside its
+    image region (a 3 x 3 opening, at least min_area_px), each pixel's ray met with the plane parallel to
+    the table at the pixel's own height and projected along the normal (the footprint raster of
+    irregular objects: 1 mm cells, half a pixel grown), its minimum-area rectangle. Largest first."""
+    cfg = cfg or SegmentConfig()
+    z = depth_m.astype(np.float32, copy=False)
+    h_img = table.height_m(z)
+    above = cv2.bitwise_and(cv2.compare(h_img, cfg.min_height_m, cv2.CMP_GT), table.region)  # type: ignore[call-overload]
+    above = cv2.morphologyEx(above, cv2.MORPH_OPEN, _K3)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=8)
+    n_C, d = table.plane_C[:3], float(table.plane_C[3])
+    E = _plane_basis(n_C)
+    R_BC, p_BC = X_BC[:3, :3], X_BC[:3, 3]
+    origin_C = -d * n_C
+    out = []
+    for i in range(1, n):
+        if stats[i, cv2.CC_STAT_AREA] < cfg.min_area_px:
+            continue
+        ys, xs = np.nonzero(labels == i)
+        zz = z[ys, xs].astype(np.float64)
+        ok = np.isfinite(zz)
+        if np.count_nonzero(ok) < cfg.min_depth_pixels:
+            continue
+        ys, xs, zz = ys[ok], xs[ok], zz[ok]
+        hh = h_img[ys, xs].astype(np.float64)
+        rays = table.rays[ys, xs].astype(np.float64)
+        gain = table.gain[ys, xs].astype(np.float64)
+        t = (hh - d) / gain  # each ray met with the plane at its pixel's height
+        P = np.column_stack([rays * t[:, None], t])
+        uv = P @ E.T
+        _, outline_uv = _footprint(uv, pixel_m=median(zz) / float(intr.K[0, 0]))
+        rect = cv2.minAreaRect(outline_uv.astype(np.float32))
+        (cu, cv), corners_uv = rect[0], cv2.boxPoints(rect).astype(np.float64)
+        corners_B = (origin_C + corners_uv @ E) @ R_BC.T + p_BC
+        yaw, length, width = long_side_yaw(corners_B[:, :2].astype(np.float32))
+        centre_B = R_BC @ (origin_C + np.array([cu, cv]) @ E) + p_BC
+        out.append(Footprint(centre_B, yaw, length, width, quantile(hh, 0.99), len(zz)))
+    return sorted(out, key=lambda f: -f.pixels)
 
 
 def _outline(shape: tuple[int, ...], fy: np.ndarray, fx: np.ndarray, xy_mm: np.ndarray,

@@ -296,32 +296,47 @@ def _camera_model(sc: Scenario):  # type: ignore[no-untyped-def]
 
 
 def perceived_trial(sc: Scenario, t: CarryTrial, cell, table) -> CarryTrial | str:  # type: ignore[no-untyped-def]
-    """The trial as the camera sees it: the object (a box: its size, pose and yaw from the detection
-    with the largest area, perception.pose.locate through the scenario's camera model and pose X_BC,
-    with the sensor model's noise; the ends along the longer side; its mass is not seen: the default)
-    and the trial's own goal; or why not (one line). ``table``: the empty table's
-    perception.segment.TableModel."""
+    """The trial as the camera sees it (the scenario's camera model and pose X_BC, with the sensor
+    model's noise) and the trial's own goal; or why not (one line). A box: its size, centre and yaw from
+    the detection with the largest area (perception.pose.locate). A tray has no top face to detect
+    (its floor is too low to tell from the table): the largest raised blob's footprint
+    (perception.pose.blob_footprints) gives its centre, yaw, width and height, its length is the
+    footprint's less the handles the carry's trays have (handle_out_m and the rod beyond each end
+    wall). The ends lie along the longer side; the mass is not seen (the default). ``table``: the
+    empty table's perception.segment.TableModel."""
     from edgegrasp.arm.spec import default_arm
-    from edgegrasp.perception.pose import locate
+    from edgegrasp.perception.pose import blob_footprints, locate
     from edgegrasp.perception.segment import SegmentConfig, segment
     from edgegrasp.sim.cell import add_noise
 
     # a carried box's top and side faces cover up to ~25,000 px here (16 x 30 cm): the default's 20,000 px
     # (one hand's objects) would drop it as the robot's surface
     cfg = SegmentConfig(max_area_px=60_000)
-
-    if t.obj.kind != "box":
-        raise ValueError(f"a carry perceives boxes, not a {t.obj.kind} (trays are not found whole: see the README)")
+    if t.obj.kind not in ("box", "tray"):
+        raise ValueError(f"a carry perceives boxes and trays, not a {t.obj.kind}")
     intr = _camera_model(sc)
     frame = add_noise(cell.render(), sc, streams.CARRY_NOISE.rng(sc.seed, 2 * t.trial + 1))
-    dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
-    if not dets:
-        return "perception found no object on the carry table"
-    d = max(dets, key=lambda x: x.area_px)
-    length, width, height = d.size_m
-    p_T = default_arm("right").X_TB[:3, 3] + d.p_BO_m  # B is T moved (arm.md)
-    yaw = d.yaw_rad % math.pi - math.pi / 2  # y_O along the longer side (its yaw), in [-pi/2, pi/2)
-    obj = CarryObject("box", (float(width), float(length), float(height)))
+    if t.obj.kind == "tray":
+        feet = blob_footprints(frame.depth_m, intr, table, sc.X_BC, cfg)
+        if not feet:
+            return "perception found no object on the carry table"
+        f = feet[0]
+        tray = CarryObject("tray", (1.0, 1.0, 1.0))  # the carry's handle design (defaults)
+        span = f.length_m - 2 * (tray.handle_out_m + tray.handle_d_m / 2)
+        if span <= 2 * tray.wall_m or f.width_m <= 2 * tray.wall_m:
+            return f"the raised blob seen ({f.length_m * 100:.1f} x {f.width_m * 100:.1f} cm) is too small for a tray"
+        obj = CarryObject("tray", (float(f.width_m), float(span), float(f.height_m)))
+        p_B, yaw_long = f.centre_B_m, f.yaw_rad
+    else:
+        dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+        if not dets:
+            return "perception found no object on the carry table"
+        d = max(dets, key=lambda x: x.area_px)
+        length, width, height = d.size_m
+        obj = CarryObject("box", (float(width), float(length), float(height)))
+        p_B, yaw_long = d.p_BO_m, d.yaw_rad
+    p_T = default_arm("right").X_TB[:3, 3] + p_B  # B is T moved (arm.md)
+    yaw = yaw_long % math.pi - math.pi / 2  # y_O along the longer side (its yaw), in [-pi/2, pi/2)
     return replace(t, obj=obj, start_T=(float(p_T[0]), float(p_T[1]), float(yaw)))
 
 
