@@ -1288,7 +1288,7 @@ def _carry_job(args: tuple[str, int, str, bool, str]) -> dict:  # type: ignore[t
         trials = C.draw_infeasible(int(seed), k + 1)
     else:  # "feasible" trays ("tray_seen": planned from what the camera sees), or "box" / "box_seen":
         # boxes wider than the stroke, squeezed
-        trials = C.draw_trials(int(seed), k + 1, "box" if which.startswith("box") else "tray")
+        trials = C.draw_trials(int(seed), k + 1, which.split("_")[0] if which != "feasible" else "tray")
     cfg = dataclasses.replace(CarryConfig(), closed_chain=closed)
     row, _ = C.run_trial(C.carry_scenario(), trials[k], cfg, gate=gate, perceive=which.endswith("_seen"))
     return {**dataclasses.asdict(row), "closed_chain": closed, "set": which}
@@ -1320,7 +1320,8 @@ def _perceived_figures(rows: list[dict]) -> dict[str, object]:  # type: ignore[t
 def bench_carry(quick: bool) -> dict[str, object]:
     """Two-arm carrying (edgegrasp.stages.carry) in PyBullet: 100 seeded feasible carries (draw_trials:
     handled trays moved up to 16 cm and turned up to 10 degrees) and 50 seeded infeasible ones
-    (draw_infeasible: start or goal out of reach, trays too long or too short for two hands, bars), and,
+    (draw_infeasible: start or goal out of reach, trays too long or too short for two hands, boards too
+    low to press), and,
     side by side, the same feasible carries without the closed chain (each arm straight in joint space
     between each leg's ends: the baseline the constraint is measured against). Figures: success (at the
     goal within 1 cm and 3 degrees, never dropped) of all feasible and of the planned ones; the hands'
@@ -1331,7 +1332,8 @@ def bench_carry(quick: bool) -> dict[str, object]:
     every usable core. Also 40 seeded boxes wider than the stroke (draw_trials "box", squeezed between the
     hands force-limited; EDGEGRASP_CARRY_BOXES, quick: 2): the same figures and the squeeze's force and
     depth; and the same boxes, and the first 40 trays, planned from what the carry cell's camera sees
-    (run_trial perceive): the perceived start, size and yaw errors. Writes benchmarks/results/carry/
+    (run_trial perceive): the perceived start, size and yaw errors; and 40 seeded bars (their ends
+    pressed: no pinch reaches them). Writes benchmarks/results/carry/
     (trials.parquet, report.json)."""
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
@@ -1353,7 +1355,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
         jobs = [(folder, k, "feasible", True, "0") for k in range(n)]
         jobs += [(folder, k, "infeasible", True, "0") for k in range(m)]
         jobs += [(folder, k, "feasible", False, "0") for k in range(n)]
-        jobs += [(folder, k, which, True, "0") for which in ("box", "box_seen", "tray_seen") for k in range(nb)]
+        jobs += [(folder, k, which, True, "0") for which in ("box", "box_seen", "tray_seen", "bar") for k in range(nb)]
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
             rows = list(ex.map(_carry_job, jobs))
     out_dir = _OUT["dir"] / "carry"
@@ -1401,6 +1403,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
     pressed = [r for r in boxes if r["squeeze_force_N"] is not None]
     seen = [r for r in rows if r["set"] == "box_seen"]
     trays_seen = [r for r in rows if r["set"] == "tray_seen"]
+    bars = [r for r in rows if r["set"] == "bar"]
     refused = {c: [f"{r['stage']}: {r['reason'][:100]}" for r in infeasible if r["expect"] == c]
                for c in sorted({r["expect"] for r in infeasible})}  # fmt: skip
     report = {
@@ -1409,6 +1412,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
         "squeezed_boxes": {**figures(boxes), "boxes": nb, **_squeeze_figures(pressed)},
         "squeezed_boxes_perceived": {**figures(seen), **_perceived_figures(seen)},
         "trays_perceived": {**figures(trays_seen), **_perceived_figures(trays_seen)},
+        "bars_pressed": {**figures(bars), **_squeeze_figures([r for r in bars if r["squeeze_force_N"] is not None])},
         "infeasible": {"refused_before_motion": sum(not r["planned"] for r in infeasible), "of": len(infeasible),
                        "by_kind": refused,
                        "plan_ms_median": float(np.median([r["plan_ms"] for r in infeasible])) if infeasible else None},
@@ -1421,6 +1425,9 @@ def bench_carry(quick: bool) -> dict[str, object]:
     x = report["squeezed_boxes"]
     print(f"  boxes squeezed: {x['succeeded']}/{nb} carried ({x['planned']} planned); hands {x['rel_pos_err_mm']} mm; "
           f"force {x['squeeze_force_N']} N, peak {x['internal_force_peak_N']} N")  # fmt: skip
+    z = report["bars_pressed"]
+    print(f"  bars pressed at their ends: {z['succeeded']}/{nb} carried ({z['planned']} planned); hands "
+          f"{z['rel_pos_err_mm']} mm")  # fmt: skip
     for key, what in (("squeezed_boxes_perceived", "boxes"), ("trays_perceived", "trays")):
         y = report[key]
         print(f"  {what} from the camera: {y['succeeded']}/{nb} carried ({y['planned']} planned); "

@@ -13,7 +13,7 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 
-from edgegrasp.stages.carry import CarrySummary, carry_run, draw_trials, summary_markdown
+from edgegrasp.stages.carry import CARRY_DRAWS, CarrySummary, carry_run, draw_trials, summary_markdown
 
 
 @task(cache_policy=NO_CACHE, persist_result=False)
@@ -37,8 +37,8 @@ def carry_flow(seed: int = 0, trials: int = 3, out: str = "recordings/carry", su
         raise ValueError(f"suite: the carry takes the 'large' suite's objects, got {suite!r}")
     if not 1 <= trials <= 1000:
         raise ValueError(f"trials must be within 1 .. 1000, got {trials}")
-    if kind not in ("tray", "box"):
-        raise ValueError(f"kind: seeded carries draw trays or boxes, got {kind!r}")
+    if kind not in CARRY_DRAWS:
+        raise ValueError(f"kind: seeded carries draw {', '.join(CARRY_DRAWS)}, got {kind!r}")
 
     summary = carry_task.submit(out, seed, trials, goal_T, kind, perceive).result()  # type: ignore[call-overload]
     md = summary_markdown(out, CarrySummary(**summary))

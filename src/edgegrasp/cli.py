@@ -897,7 +897,7 @@ def carry(
     kind: Annotated[
         str | None,
         typer.Option(
-            "--object", help="Carry this kind instead: tray or box (seeded sizes), or bar, tray, box with --size."
+            "--object", help="Carry this kind instead: tray, box or bar (seeded sizes), or any of them with --size."
         ),
     ] = None,
     size: Annotated[
@@ -918,7 +918,7 @@ def carry(
     from dataclasses import replace as _replace
 
     from edgegrasp.planning.carry import CarryObject
-    from edgegrasp.stages.carry import carry_run, draw_trials, summary_markdown
+    from edgegrasp.stages.carry import CARRY_DRAWS, carry_run, draw_trials, summary_markdown
 
     if suite != "large":
         raise InputError(f"--suite: the carry takes the 'large' suite's objects, got {suite!r}")
@@ -927,17 +927,17 @@ def carry(
         if kind is None:
             raise InputError("--size needs --object (tray, bar or box)")
         obj = CarryObject(kind, tuple(float(v) for v in _floats(size, 3, "--size")))  # type: ignore[arg-type]
-    elif kind is not None and kind not in ("tray", "box"):
-        raise InputError(f"--object {kind!r} needs --size: seeded carries draw trays or boxes")
+    elif kind is not None and kind not in CARRY_DRAWS:
+        raise InputError(f"--object {kind!r} needs --size: seeded carries draw {', '.join(CARRY_DRAWS)}")
     goal_T = None
     if goal is not None:
         parts = [float(v) for v in goal.replace(",", " ").split()]
         if len(parts) not in (2, 3) or not all(_math.isfinite(v) for v in parts):
             raise InputError(f"--goal: expected 'x,y' or 'x,y,yaw_deg' (finite numbers), got {goal!r}")
         goal_T = (parts[0], parts[1], _math.radians(parts[2]) if len(parts) == 3 else None)
-    chosen = draw_trials(seed, trials, kind if kind in ("tray", "box") and obj is None else "tray")
+    chosen = draw_trials(seed, trials, kind if kind in CARRY_DRAWS and obj is None else "tray")
     if perceive and (obj or chosen[0].obj).kind not in ("box", "tray"):
-        raise InputError("--perceive: the carry's camera finds boxes and trays, not bars")
+        raise InputError("--perceive: the carry's camera finds boxes and trays, not bars yet")
     if obj is not None:
         chosen = [_replace(t, obj=obj) for t in chosen]
     if goal_T is not None:

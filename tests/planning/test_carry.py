@@ -102,11 +102,11 @@ def test_refusals_name_the_stage_and_the_reason(arms):
 
     gate = plan_carry(right, left, tray, X0, far, q0, inside=inside)
     assert not gate.ok and gate.stage == "workspace" and gate.reason == "beyond 0.6 m" and gate.grasps_tried == 0
-    # a box wider than the stroke is squeezed between the hands (its end faces): one too low for two
-    # fingertips a hand is refused before any IK, saying why; so is a bar no hand closes across
-    low = plan_carry(right, left, CarryObject("box", (0.30, 0.20, 0.03)), X0, X0, q0)
+    # a box wider than the stroke is squeezed between the hands (its end faces): one too low for the
+    # fingertips' edge is refused before any IK, saying why; so is a bar no hand closes across
+    low = plan_carry(right, left, CarryObject("box", (0.30, 0.20, 0.02)), X0, X0, q0)
     assert not low.ok and low.stage == "grasp" and low.grasps_tried == 0
-    assert "3.0 cm high" in low.reason and "needs 4 cm of its end faces" in low.reason
+    assert "2.0 cm high" in low.reason and "needs 3 cm of its end faces" in low.reason
     wide_bar = plan_carry(right, left, CarryObject("bar", (0.10, 0.30, 0.04)), X0, X0, q0)
     assert not wide_bar.ok and wide_bar.grasps_tried == 0 and "wider than the hands' 8.5 cm stroke" in wide_bar.reason
     with pytest.raises(ValueError, match="unknown object kind"):

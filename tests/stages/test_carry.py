@@ -46,7 +46,7 @@ def test_a_goal_out_of_reach_is_a_refusal_row_and_bad_objects_exit_2(tmp_path, c
     assert row["execute_s"] is None and math.isnan(row["final_pos_err_mm"] or math.nan)
     for args, says in ((["--object", "plate", "--size", "0.1,0.3,0.05"], "unknown object kind"),
                        (["--object", "tray", "--size", "0.1,-0.3,0.05"], "positive"),
-                       (["--object", "bar"], "needs --size"),
+                       (["--object", "plate"], "needs --size"),
                        (["--size", "0.1,0.3,0.05"], "needs --object"), (["--goal", "0.3"], "--goal"),
                        (["--suite", "clutter"], "--suite")):  # fmt: skip
         bad = tmp_path / "bad"
@@ -151,3 +151,15 @@ def test_a_tray_is_carried_from_the_footprint_the_camera_sees():
     row, _ = run_trial(carry_scenario(), trial, CarryConfig(), perceive=True)
     assert trial.obj.kind == "tray" and row.perceived and row.success, row
     assert row.perceived_xy_err_mm < 3 and row.perceived_yaw_err_deg < 1 and row.perceived_size_err_mm < 15
+
+
+def test_a_bar_lying_across_the_torso_is_carried_by_pressing_its_ends():
+    """This wrist closes across no bar lying along y_T at table height (the pinch plan is refused), so
+    run_trial presses its ends as it squeezes a wide box; a seeded bar reaches its goal."""
+    from edgegrasp.planning.carry import CarryConfig
+    from edgegrasp.stages.carry import carry_scenario, run_trial
+
+    (trial,) = draw_trials(0, 1, "bar")
+    row, samples = run_trial(carry_scenario(), trial, CarryConfig())
+    assert trial.obj.kind == "bar" and row.success and row.squeeze_force_N is not None, row
+    assert samples is not None and "squeeze" in set(samples["phase"])

@@ -36,7 +36,9 @@ S_Y = np.diag([1.0, -1.0, 1.0])  # the reflection y -> -y (T's x-z plane)
 CARRY_KINDS = ("tray", "bar", "box")
 FINGER_TIP_PAST_TCP_M = LinkGeometry().finger_tip_past_tcp_m  # the fingertips' ends past the TCP along z_G
 FINGER_THICK_M = LinkGeometry().finger_size_m[1]  # ... and each finger's thickness along y_G
-MIN_SQUEEZE_HEIGHT_M = 0.04  # a squeezed box's end faces must be this high: two fingertips on each
+# a squeezed object's end faces must be this high: the fingertip's edge presses squeeze_below_top_m below
+# the top or 1 cm above the table, the higher of the two
+MIN_SQUEEZE_HEIGHT_M = 0.03
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,7 @@ class CarryConfig:
     max_incline_rad: float = math.radians(20.0)  # the pads against a bar's or box's faces
     max_squeeze_roll_rad: float = math.radians(40.0)  # a squeezing hand leaning in over the box
     squeeze_below_top_m: float = 0.02  # ... its fingertip touching the end face this far below the top
+    release_m: float = 0.03  # ... and letting go: this far away from the other hand while rising approach_m
     stroke_margin_m: float = 0.01  # what each hand closes across must be this much narrower than its stroke
     max_joint_step_rad: float = 0.25
     speed_fraction: float = 0.3  # free motion to the pre-grasps
@@ -119,6 +122,7 @@ class CarryPlan:
     carry_q: tuple[np.ndarray, np.ndarray] | None = None  # (m, 6) rad each: the closed chain's waypoints
     grasps_tried: int = 0
     plan_ms: float = 0.0
+    squeeze: bool = False  # the hands press the object's ends (squeezes) instead of closing on them
 
 
 def mirror_X(X: np.ndarray) -> np.ndarray:
@@ -300,15 +304,18 @@ _DEPTH = ("grasp", "goal", "workspace", "path", "collision")  # how far a candid
 def graspable_at_both_ends(right: ArmModel, left: ArmModel, obj: CarryObject, X_TO_start: np.ndarray,
                            X_TO_goal: np.ndarray, cfg: CarryConfig | None = None) -> bool:  # fmt: skip
     """Whether one grasp pair (grasp_choices) has IK for both hands at both the start and the goal: the
-    static half of a carry's feasibility (the path between may still fail)."""
+    static half of a carry's feasibility (the path between may still fail). A bar's grasps are tried
+    pinched, then pressed (as run_trial plans them)."""
     cfg = cfg or CarryConfig()
     X_BT = [np.linalg.inv(a.spec.X_TB) for a in (right, left)]
-    squeeze = squeezes(obj, min(a.spec.gripper.stroke_m for a in (right, left)), cfg)
-    for yaw, roll in grasp_choices(obj, cfg, squeeze):
-        X_OG = hand_offsets(obj, yaw, roll, cfg, squeeze)
-        if all(hand_ik(a, B, X_TO @ X, None, cfg) is not None for X_TO in (X_TO_start, X_TO_goal)
-               for a, B, X in zip((right, left), X_BT, X_OG, strict=True)):  # fmt: skip
-            return True
+    must = squeezes(obj, min(a.spec.gripper.stroke_m for a in (right, left)), cfg)
+    modes = (True,) if must else (False, True) if obj.kind == "bar" else (False,)  # a bar: pinched, else pressed
+    for squeeze in modes:
+        for yaw, roll in grasp_choices(obj, cfg, squeeze):
+            X_OG = hand_offsets(obj, yaw, roll, cfg, squeeze)
+            if all(hand_ik(a, B, X_TO @ X, None, cfg) is not None for X_TO in (X_TO_start, X_TO_goal)
+                   for a, B, X in zip((right, left), X_BT, X_OG, strict=True)):  # fmt: skip
+                return True
     return False
 
 
@@ -326,6 +333,7 @@ def plan_carry(
     cfg: CarryConfig | None = None,
     inside: Callable[[str, np.ndarray], str | None] | None = None,
     check: Checker | None = None,
+    squeeze: bool | None = None,
 ) -> CarryPlan:
     """Plan a two-arm carry of obj from X_TO_start to X_TO_goal (4, 4 in T; upright on the table), the
     arms starting at q_start (right, left) rad. Grasp pairs are tried most upright first; the first
@@ -334,7 +342,9 @@ def plan_carry(
     gates it first: the object's centre along the whole path ("object": the cooperative workspace,
     the paper's rule before moving an object with two arms), then each candidate's hands at every
     waypoint ("right", "left": each arm's own workspace) before their IK. Refusals say which stage
-    the candidate that came furthest failed at: grasp (start), goal, workspace, path, collision."""
+    the candidate that came furthest failed at: grasp (start), goal, workspace, path, collision.
+    ``squeeze``: press the object's ends (a bar or a box) instead of closing on them; None: only where
+    no hand closes across it (squeezes)."""
     cfg = cfg or CarryConfig()
     t0 = time.perf_counter()
     X_BT = [np.linalg.inv(a.spec.X_TB) for a in (right, left)]
@@ -354,11 +364,14 @@ def plan_carry(
                          plan_ms=(time.perf_counter() - t0) * 1e3)  # fmt: skip
 
     width, stroke = closing_width_m(obj), min(a.spec.gripper.stroke_m for a in (right, left))
-    squeeze = squeezes(obj, stroke, cfg)
+    if squeeze is None:
+        squeeze = squeezes(obj, stroke, cfg)
+    if squeeze and obj.kind == "tray":
+        raise ValueError("a tray is held by its handles, not squeezed")
     if squeeze and obj.size_m[2] < MIN_SQUEEZE_HEIGHT_M:  # before any IK, with the reason
         need_cm = 100 * MIN_SQUEEZE_HEIGHT_M
-        return refuse("grasp", f"the box is {100 * obj.size_m[2]:.1f} cm high: squeezing it needs {need_cm:.0f} "
-                               "cm of its end faces for two fingertips a hand")  # fmt: skip
+        return refuse("grasp", f"the {obj.kind} is {100 * obj.size_m[2]:.1f} cm high: squeezing it needs "
+                               f"{need_cm:.0f} cm of its end faces")  # fmt: skip
     if width > stroke - cfg.stroke_margin_m and not squeeze:  # no hand closes across it
         margin_mm = 1000 * cfg.stroke_margin_m
         return refuse("grasp", f"the {obj.kind} is {100 * width:.1f} cm across its ends, wider than the hands' "
@@ -392,7 +405,7 @@ def plan_carry(
             if out is not None:
                 failed("workspace", out)
                 continue
-        held = closed_chain(right, left, path, ends, X_OG, (q_grasp[0], q_grasp[1]), cfg)
+        held = closed_chain(right, left, path, ends, X_OG, (q_grasp[0], q_grasp[1]), cfg, squeeze=squeeze)
         if isinstance(held[0], str):
             failed(held[0], str(held[1]))
             continue
@@ -407,7 +420,8 @@ def plan_carry(
         if hit is not None:
             failed("collision", hit)
             continue
-        return CarryPlan(True, "", "", X_OG, segments, path, (q_r, q_l), tried, (time.perf_counter() - t0) * 1e3)
+        return CarryPlan(True, "", "", X_OG, segments, path, (q_r, q_l), tried, (time.perf_counter() - t0) * 1e3,
+                         squeeze)  # fmt: skip
     return refuse(*why)
 
 
@@ -425,12 +439,14 @@ Held = tuple[dict[str, tuple[JointTrajectory, JointTrajectory]], tuple[np.ndarra
 
 def closed_chain(right: ArmModel, left: ArmModel, path: np.ndarray, ends: list[tuple[str, int]],
                  X_OG: tuple[np.ndarray, np.ndarray], q_grasp: tuple[np.ndarray, np.ndarray], cfg: CarryConfig,
-                 check: Checker | None = None) -> Held | tuple[str, str]:  # fmt: skip
+                 check: Checker | None = None, squeeze: bool = False) -> Held | tuple[str, str]:  # fmt: skip
     """The held legs (lift, move, lower: object_path's ``ends``) and the retreat from the goal for hands
     holding the object by X_OG with joints q_grasp at path[0]: (segments, both arms' waypoint joints
     (m, 6)), or (stage, reason) when there is no IK along the path, no straight retreat or (with
-    ``check``) a collision. Also what a carry replans from once the hands hold the object where they
-    really do (a squeeze ends a few millimetres inside the planned contact)."""
+    ``check``) a collision. The retreat backs off along the approach, or (``squeeze``: the hands press
+    the object's ends) away from each other by release_m and up: backing off along a vertical approach
+    would lift the pressed object with it. Also what a carry replans from once the hands hold the object
+    where they really do (a squeeze ends a few millimetres inside the planned contact)."""
     vc = [cfg.carry_speed_fraction * a.spec.velocity_limits_rad_s for a in (right, left)]
     v = [cfg.speed_fraction * a.spec.velocity_limits_rad_s for a in (right, left)]
     chains = [chain_ik(a, path, X, q, cfg) for a, X, q in zip((right, left), X_OG, q_grasp, strict=True)]
@@ -449,7 +465,13 @@ def closed_chain(right: ArmModel, left: ArmModel, path: np.ndarray, ends: list[t
             ends_only = [np.vstack([q[0], q[-1]]) for q in leg]
             carry[name] = _timed(ends_only, vc, cfg, carry[name][0].duration_s)
     goal = [path[-1] @ X for X in X_OG]
-    up = [make_X(np.eye(3), -cfg.approach_m * g[:3, 2]) @ g for g in goal]
+    if squeeze:  # each hand away from the object's middle along y_O (the right hand at -y_O), then up
+        R_TO = path[-1][:3, :3]
+        away = [R_TO @ np.array([0.0, -1.0, 0.0]), R_TO @ np.array([0.0, 1.0, 0.0])]
+        up = [make_X(np.eye(3), cfg.release_m * a + np.array([0.0, 0.0, cfg.approach_m])) @ g
+              for a, g in zip(away, goal, strict=True)]  # fmt: skip
+    else:
+        up = [make_X(np.eye(3), -cfg.approach_m * g[:3, 2]) @ g for g in goal]
     retreat = [_straight(a, g, u, q[-1], cfg) for a, g, u, q in zip((right, left), goal, up, (q_r, q_l), strict=True)]
     if retreat[0] is None or retreat[1] is None:
         return "path", "no straight retreat from the goal"

@@ -78,6 +78,9 @@ class CarryTrial:
         return make_X(rot_z(yaw), np.array([x, y, top_z_T_m + self.obj.size_m[2] / 2]))
 
 
+CARRY_DRAWS = {"tray": 0, "box": 20_000, "bar": 30_000}  # seeded carries' kinds: their streams' first trial
+
+
 def draw_trials(seed: int, n: int, kind: str = "tray") -> list[CarryTrial]:
     """n seeded feasible trials (trial k from streams.CARRY_TRIAL): handled trays 10-18 cm wide, 20-36 cm
     long (28-44 cm between the handles), 4-7 cm high, starting at x_T 0.22-0.30 m, y_T +-2 cm, yaw +-8
@@ -86,7 +89,9 @@ def draw_trials(seed: int, n: int, kind: str = "tray") -> list[CarryTrial]:
     and walls' corners 2 cm in front of it) at both ends and one grasp pair reaches both
     (planning.carry.graspable_at_both_ends: the path between is the planner's to find). kind "box":
     boxes wider than the stroke (squeezed: 10-16 cm wide, 20-30 cm between the end faces, 4.5-8 cm
-    high, 0.2-0.8 kg), drawn the same way (trial k from streams.CARRY_TRIAL numbered from 20,000)."""
+    high, 0.2-0.8 kg), drawn the same way (trial k from streams.CARRY_TRIAL numbered from 20,000); kind
+    "bar": square bars 3-5 cm across, 30-45 cm long, 0.2-0.6 kg (from 30,000; their ends are pressed:
+    this wrist closes across none lying along y_T at table height)."""
     from edgegrasp.arm.model import ArmModel
     from edgegrasp.arm.spec import default_arm
     from edgegrasp.planning.carry import graspable_at_both_ends
@@ -94,14 +99,19 @@ def draw_trials(seed: int, n: int, kind: str = "tray") -> list[CarryTrial]:
     right, left = ArmModel(default_arm("right")), ArmModel(default_arm("left"))
     top = CARRY_TABLE.top_z_B_m
     out = []
-    if kind not in ("tray", "box"):
-        raise ValueError(f"seeded carries draw trays or boxes, not {kind!r}")
+    if kind not in CARRY_DRAWS:
+        raise ValueError(f"seeded carries draw {', '.join(CARRY_DRAWS)}, not {kind!r}")
     for k in range(n):
-        rng = streams.CARRY_TRIAL.rng(seed, k if kind == "tray" else 20_000 + k)
+        rng = streams.CARRY_TRIAL.rng(seed, k + CARRY_DRAWS[kind])
         for _ in range(50):
             if kind == "tray":
                 size = (float(rng.uniform(0.10, 0.18)), float(rng.uniform(0.20, 0.36)), float(rng.uniform(0.04, 0.07)))
                 obj = CarryObject("tray", size)
+            elif kind == "bar":
+                side = float(rng.uniform(0.03, 0.05))
+                obj = CarryObject(
+                    "bar", (side, float(rng.uniform(0.30, 0.45)), side), mass_kg=float(rng.uniform(0.2, 0.6))
+                )
             else:
                 size = (float(rng.uniform(0.10, 0.16)), float(rng.uniform(0.20, 0.30)), float(rng.uniform(0.045, 0.08)))
                 obj = CarryObject("box", size, mass_kg=float(rng.uniform(0.2, 0.8)))
@@ -127,16 +137,17 @@ def _clear_of_torso(obj: CarryObject, pose_T: tuple[float, float, float], gap_m:
     return min(xs) >= LinkGeometry().torso_size_m[0] / 2 + gap_m
 
 
-INFEASIBLE = ("start outside", "goal outside", "too long", "too short", "a bar")
+INFEASIBLE = ("start outside", "goal outside", "too long", "too short", "too low")
 
 
 def draw_infeasible(seed: int, n: int) -> list[CarryTrial]:
     """n seeded carries that cannot be done (trial k of streams.CARRY_TRIAL, numbered from 10,000), in
     turn: the start beyond both arms' reach (x_T 0.50-0.60 m), the goal beyond it (x_T 0.55-0.65 m or
     |y_T| 0.30-0.40 m), a tray too long for the hands' span (1.08-1.28 m: its handles beyond either
-    arm's reach), one too short for two hands (1.5-2 cm, its handles 5 mm out: 2.5-3 cm apart), and a bar
-    lying across the torso (no grasp closes across it: arm.md's wrist). Measured: trays of 0.9 m and
-    of 5 cm (handles 5 cm apart) were carried."""
+    arm's reach), one too short for two hands (1.5-2 cm, its handles 5 mm out: 2.5-3 cm apart), and a
+    board too low to squeeze (a box wider than the stroke, 1-2.5 cm high: no end face to press).
+    Measured: trays of 0.9 m and of 5 cm (handles 5 cm apart) were carried; so are bars lying across the
+    torso since their ends are pressed (they were in this set before)."""
     out = []
     for k in range(n):
         rng = streams.CARRY_TRIAL.rng(seed, 10_000 + k)
@@ -157,9 +168,10 @@ def draw_infeasible(seed: int, n: int) -> list[CarryTrial]:
             t = replace(t, obj=replace(t.obj, size_m=(w, float(rng.uniform(1.08, 1.28)), h)))
         elif why == "too short":  # the handles 2.5-3 cm apart: two hands' fingers overlap there
             t = replace(t, obj=replace(t.obj, size_m=(w, float(rng.uniform(0.015, 0.02)), h), handle_out_m=0.005))
-        else:
-            bar = (float(rng.uniform(0.03, 0.05)), span + 0.1, float(rng.uniform(0.03, 0.05)))
-            t = replace(t, obj=CarryObject("bar", bar))
+        else:  # a board wider than the stroke, too low for the fingertips' edge to press its ends
+            t = replace(
+                t, obj=CarryObject("box", (float(rng.uniform(0.10, 0.16)), span, float(rng.uniform(0.01, 0.025))))
+            )
         out.append(replace(t, trial=10_000 + k, expect=why))
     return out
 
@@ -416,13 +428,23 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
             seen = got
         check = DualCollision(cell, body, COLLISION_MARGIN_M)
         stroke = min(right.spec.gripper.stroke_m, left.spec.gripper.stroke_m)
-        pressed = squeezes(seen.obj, stroke, cfg)  # a box between the sides of the hands' closed fingers
-        opening = 0.0 if pressed else closing_width_m(seen.obj) + PRESHAPE_M
-        check.opening_m["open"] = opening
-        if pressed:
-            check.opening_m["closed"] = opening
         X0_seen, X1_seen = seen.X_TO("start", top), seen.X_TO("goal", top)
-        plan = plan_carry(right, left, seen.obj, X0_seen, X1_seen, (q_ready, q_ready.copy()), cfg, gate, check)
+
+        def planned(press: bool) -> CarryPlan:
+            """The plan closing on the ends, or (press) squeezing them between the closed fingers."""
+            check.opening_m["open"] = 0.0 if press else closing_width_m(seen.obj) + PRESHAPE_M
+            check.opening_m["closed"] = 0.0
+            return plan_carry(right, left, seen.obj, X0_seen, X1_seen, (q_ready, q_ready.copy()), cfg, gate, check,
+                              squeeze=press)  # fmt: skip
+
+        plan = planned(squeezes(seen.obj, stroke, cfg))
+        if not plan.ok and not plan.squeeze and seen.obj.kind == "bar":
+            # this wrist closes across no bar lying along y_T at table height: its ends are pressed instead
+            pressed_plan = planned(True)
+            if pressed_plan.ok or plan.stage == "grasp":
+                plan = pressed_plan
+        pressed = plan.squeeze
+        opening = 0.0 if pressed else closing_width_m(seen.obj) + PRESHAPE_M
         row = _row(t, plan)
         if perceive:
             size_err = max(abs(a - b) for a, b in zip(seen.obj.size_m, t.obj.size_m, strict=True))
@@ -491,7 +513,7 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
                 X_OG_cmd = tuple(inv_X(X_TO_now) @ a.spec.X_TB @ a.fk(q) for a, q in zip((right, left), q_cmd,
                                                                                          strict=True))  # fmt: skip
                 path_now, ends_now = object_path(X_TO_now, X1_seen, cfg.lift_m, cfg.step_m, cfg.step_rad)
-                held = closed_chain(right, left, path_now, ends_now, X_OG_cmd, q_cmd, cfg)  # type: ignore[arg-type]
+                held = closed_chain(right, left, path_now, ends_now, X_OG_cmd, q_cmd, cfg, squeeze=True)  # type: ignore[arg-type]
                 if isinstance(held[0], str):
                     failure = f"squeeze: the held path from the pressed grasp failed ({held[0]}: {held[1]})"
                     break
