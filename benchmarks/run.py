@@ -1333,7 +1333,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
     hands force-limited; EDGEGRASP_CARRY_BOXES, quick: 2): the same figures and the squeeze's force and
     depth; and the same boxes, and the first 40 trays, planned from what the carry cell's camera sees
     (run_trial perceive): the perceived start, size and yaw errors; and 40 seeded bars (their ends
-    pressed: no pinch reaches them). Writes benchmarks/results/carry/
+    pressed: no pinch reaches them), from the truth and from the camera. Writes benchmarks/results/carry/
     (trials.parquet, report.json)."""
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
@@ -1355,7 +1355,8 @@ def bench_carry(quick: bool) -> dict[str, object]:
         jobs = [(folder, k, "feasible", True, "0") for k in range(n)]
         jobs += [(folder, k, "infeasible", True, "0") for k in range(m)]
         jobs += [(folder, k, "feasible", False, "0") for k in range(n)]
-        jobs += [(folder, k, which, True, "0") for which in ("box", "box_seen", "tray_seen", "bar") for k in range(nb)]
+        sets = ("box", "box_seen", "tray_seen", "bar", "bar_seen")
+        jobs += [(folder, k, which, True, "0") for which in sets for k in range(nb)]
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
             rows = list(ex.map(_carry_job, jobs))
     out_dir = _OUT["dir"] / "carry"
@@ -1404,6 +1405,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
     seen = [r for r in rows if r["set"] == "box_seen"]
     trays_seen = [r for r in rows if r["set"] == "tray_seen"]
     bars = [r for r in rows if r["set"] == "bar"]
+    bars_seen = [r for r in rows if r["set"] == "bar_seen"]
     refused = {c: [f"{r['stage']}: {r['reason'][:100]}" for r in infeasible if r["expect"] == c]
                for c in sorted({r["expect"] for r in infeasible})}  # fmt: skip
     report = {
@@ -1413,6 +1415,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
         "squeezed_boxes_perceived": {**figures(seen), **_perceived_figures(seen)},
         "trays_perceived": {**figures(trays_seen), **_perceived_figures(trays_seen)},
         "bars_pressed": {**figures(bars), **_squeeze_figures([r for r in bars if r["squeeze_force_N"] is not None])},
+        "bars_perceived": {**figures(bars_seen), **_perceived_figures(bars_seen)},
         "infeasible": {"refused_before_motion": sum(not r["planned"] for r in infeasible), "of": len(infeasible),
                        "by_kind": refused,
                        "plan_ms_median": float(np.median([r["plan_ms"] for r in infeasible])) if infeasible else None},
@@ -1428,7 +1431,7 @@ def bench_carry(quick: bool) -> dict[str, object]:
     z = report["bars_pressed"]
     print(f"  bars pressed at their ends: {z['succeeded']}/{nb} carried ({z['planned']} planned); hands "
           f"{z['rel_pos_err_mm']} mm")  # fmt: skip
-    for key, what in (("squeezed_boxes_perceived", "boxes"), ("trays_perceived", "trays")):
+    for key, what in (("squeezed_boxes_perceived", "boxes"), ("trays_perceived", "trays"), ("bars_perceived", "bars")):
         y = report[key]
         print(f"  {what} from the camera: {y['succeeded']}/{nb} carried ({y['planned']} planned); "
               f"start {y['perceived_xy_err_mm']} mm, size {y['perceived_size_err_mm']} mm")  # fmt: skip

@@ -936,8 +936,6 @@ def carry(
             raise InputError(f"--goal: expected 'x,y' or 'x,y,yaw_deg' (finite numbers), got {goal!r}")
         goal_T = (parts[0], parts[1], _math.radians(parts[2]) if len(parts) == 3 else None)
     chosen = draw_trials(seed, trials, kind if kind in CARRY_DRAWS and obj is None else "tray")
-    if perceive and (obj or chosen[0].obj).kind not in ("box", "tray"):
-        raise InputError("--perceive: the carry's camera finds boxes and trays, not bars yet")
     if obj is not None:
         chosen = [_replace(t, obj=obj) for t in chosen]
     if goal_T is not None:

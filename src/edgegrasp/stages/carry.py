@@ -309,8 +309,8 @@ def _camera_model(sc: Scenario):  # type: ignore[no-untyped-def]
 
 def perceived_trial(sc: Scenario, t: CarryTrial, cell, table) -> CarryTrial | str:  # type: ignore[no-untyped-def]
     """The trial as the camera sees it (the scenario's camera model and pose X_BC, with the sensor
-    model's noise) and the trial's own goal; or why not (one line). A box: its size, centre and yaw from
-    the detection with the largest area (perception.pose.locate). A tray has no top face to detect
+    model's noise) and the trial's own goal; or why not (one line). A box or a bar: its size, centre and
+    yaw from the detection with the largest area (perception.pose.locate). A tray has no top face to detect
     (its floor is too low to tell from the table): the largest raised blob's footprint
     (perception.pose.blob_footprints) gives its centre, yaw, width and height, its length is the
     footprint's less the handles the carry's trays have (handle_out_m and the rod beyond each end
@@ -324,8 +324,7 @@ def perceived_trial(sc: Scenario, t: CarryTrial, cell, table) -> CarryTrial | st
     # a carried box's top and side faces cover up to ~25,000 px here (16 x 30 cm): the default's 20,000 px
     # (one hand's objects) would drop it as the robot's surface
     cfg = SegmentConfig(max_area_px=60_000)
-    if t.obj.kind not in ("box", "tray"):
-        raise ValueError(f"a carry perceives boxes and trays, not a {t.obj.kind}")
+
     intr = _camera_model(sc)
     frame = add_noise(cell.render(), sc, streams.CARRY_NOISE.rng(sc.seed, 2 * t.trial + 1))
     if t.obj.kind == "tray":
@@ -345,7 +344,7 @@ def perceived_trial(sc: Scenario, t: CarryTrial, cell, table) -> CarryTrial | st
             return "perception found no object on the carry table"
         d = max(dets, key=lambda x: x.area_px)
         length, width, height = d.size_m
-        obj = CarryObject("box", (float(width), float(length), float(height)))
+        obj = CarryObject(t.obj.kind, (float(width), float(length), float(height)))
         p_B, yaw_long = d.p_BO_m, d.yaw_rad
     p_T = default_arm("right").X_TB[:3, 3] + p_B  # B is T moved (arm.md)
     yaw = yaw_long % math.pi - math.pi / 2  # y_O along the longer side (its yaw), in [-pi/2, pi/2)
