@@ -220,7 +220,7 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     dxy = (top - centre_C) @ R_BC[:2].T
     xy_mm = ((dxy + (R_BC[:2] @ centre_C + p_BC[:2])) * 1000).astype(np.float32)
     tilt = _tilt_rad(dxy, z * gain)
-    yaw, length_mm, width_mm, is_round, hull_mm = _outline(r.mask.shape, fy, fx, xy_mm, cfg)
+    yaw, length_mm, width_mm, is_round, hull_mm = _outline(fy, fx, xy_mm, cfg)
     pad = cfg.edge_pad_m  # a pixel's worth at the edges
     size = (length_mm / 1000 + pad, width_mm / 1000 + pad, height)
     outline_B = hull_mm.reshape(-1, 2).astype(np.float64) / 1000
@@ -363,15 +363,16 @@ def blob_footprints(depth_m: np.ndarray, intr: CameraIntrinsics, table: TableMod
     return sorted(out, key=lambda f: -f.pixels)
 
 
-def _outline(shape: tuple[int, ...], fy: np.ndarray, fx: np.ndarray, xy_mm: np.ndarray,
+def _outline(fy: np.ndarray, fx: np.ndarray, xy_mm: np.ndarray,
              cfg: SegmentConfig) -> tuple[float, float, float, bool, np.ndarray]:  # fmt: skip
     """(yaw rad, length mm, width mm, round, its convex hull (k, 1, 2) float32 mm) of the top face from
     its outline pixels only: an interior pixel, surrounded by its 8 neighbours, stays inside their hull
     under the smooth pixel -> plane map."""
-    face = np.zeros(shape, np.uint8)
-    face[fy, fx] = 1
+    ox, oy = int(fx.min()), int(fy.min())  # the face's bounding box (outside it the mask is 0 anyway)
+    face = np.zeros((int(fy.max()) - oy + 1, int(fx.max()) - ox + 1), np.uint8)
+    face[fy - oy, fx - ox] = 1
     inner = cv2.erode(face, _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    hull_mm = cv2.convexHull(xy_mm[inner[fy, fx] == 0])
+    hull_mm = cv2.convexHull(xy_mm[inner[fy - oy, fx - ox] == 0])
     yaw, length_mm, width_mm = long_side_yaw(hull_mm)
     roundness = float(cv2.contourArea(hull_mm) / max(length_mm * width_mm, 1e-9))  # disc pi/4
     return yaw, length_mm, width_mm, roundness < cfg.round_below, hull_mm
@@ -396,9 +397,13 @@ def _occluded_border(seg: Segmentation, r: Region, cfg: SegmentConfig) -> float:
     """The fraction of a region's border (the pixels just outside it, with depth) where a surface at
     least occluder_step_m nearer to the camera than the region's own edge lies: something in front
     hides part of the object, so its outline and centre are not all seen."""
-    x0, y0, x1, y1 = r.roi
-    depth = seg.depth_m[y0:y1, x0:x1]
-    mask = r.mask.view(np.uint8)  # 0 / 1
+    x0, y0, _, _ = r.roi
+    # the region's bounding box grown by 3 px (the 5 x 5 ring lies within 2 px), inside the ROI
+    bx, by, bw, bh = cv2.boundingRect(r.mask.view(np.uint8))
+    H, W = r.mask.shape
+    cx0, cy0, cx1, cy1 = max(bx - 3, 0), max(by - 3, 0), min(bx + bw + 3, W), min(by + bh + 3, H)
+    depth = seg.depth_m[y0 + cy0 : y0 + cy1, x0 + cx0 : x0 + cx1]
+    mask = r.mask[cy0:cy1, cx0:cx1].view(np.uint8)  # 0 / 1
     ring = cv2.subtract(cv2.dilate(mask, _K5), mask)  # just outside
     edge = cv2.subtract(mask, cv2.erode(mask, _K5))  # just inside
     inner = depth[edge > 0]
