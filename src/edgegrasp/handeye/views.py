@@ -113,10 +113,9 @@ def read_pose_file(
             raise ValueError(f"{path} line {n}: pose contains NaN or inf")
         if ncol == 7:
             q = vals[3:] if order == "xyzw" else np.roll(vals[3:], -1)
-            if abs(np.linalg.norm(q) - 1.0) > 1e-3:
-                raise ValueError(
-                    f"{path} line {n}: quaternion norm {np.linalg.norm(q):.4f} is not 1 (not a rigid pose)"
-                )
+            q_norm = math.hypot(*q)  # no overflow on absurd values (a fuzzed file's 1e300)
+            if abs(q_norm - 1.0) > 1e-3:
+                raise ValueError(f"{path} line {n}: quaternion norm {q_norm:.4f} is not 1 (not a rigid pose)")
             X = make_X(quat_xyzw_to_R(q), vals[:3] * scale)
         else:
             X = vals.reshape(4, 4).copy()
@@ -126,7 +125,7 @@ def read_pose_file(
                 raise ValueError(f"{path} line {n}: a pose matrix's last row must be 0 0 0 1")
             if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
                 raise ValueError(f"{path} line {n}: the matrix's rotation is not a proper rotation (row-major?)")
-        t = float(np.linalg.norm(X[:3, 3]))
+        t = math.hypot(*X[:3, 3])
         if t > MAX_TRANSLATION_M:
             hint = "--pose-units mm" if u == "m" else "check the file"
             raise ValueError(f"{path} line {n}: a {t:,.1f} m translation is not a robot pose; millimetres? ({hint})")
