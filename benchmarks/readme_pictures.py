@@ -2,8 +2,8 @@
 
 Writes small PNGs into recordings/readme/: the right arm's workspace layers with their fitted
 boundaries, the cooperative area of both arms (the paper's Figure 3), a camera frame with the
-detections' contours, a trial's joint curves (Figure 6), and a camera frame of the cell with the arm at
-a grasp. Everything is seeded: the same code gives the same pictures.
+detections' contours, a trial's joint curves (Figure 6), a camera frame of the cell with the arm at
+a grasp, and the carry cell's camera with both arms pressing a box's ends halfway along its carry. Everything is seeded: the same code gives the same pictures.
 """
 
 from __future__ import annotations
@@ -62,6 +62,43 @@ def _arm_grasping(dst: Path) -> None:
     _small(dst, dst)
 
 
+def _two_arms_carrying(dst: Path) -> None:
+    """The carry cell's camera frame halfway along a seeded box's planned carry: both arms at the closed
+    chain's middle waypoint, pressing the box's ends (squeezed: wider than the stroke), the box where
+    the plan holds it (the plan's pose, set kinematically)."""
+    import pybullet as pb
+
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.planning.carry import plan_carry
+    from edgegrasp.planning.grasp import ready_configuration
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.frames import X_to_pybullet
+    from edgegrasp.stages.carry import carry_scenario, draw_trials
+
+    sc = carry_scenario()
+    (t,) = draw_trials(0, 1, "box")
+    right, left = ArmModel(default_arm("right")), ArmModel(default_arm("left"))
+    q0 = ready_configuration(right)
+    top = sc.table.top_z_B_m
+    plan = plan_carry(right, left, t.obj, t.X_TO("start", top), t.X_TO("goal", top), (q0, q0.copy()))
+    if not plan.ok or plan.X_TO_path is None or plan.carry_q is None:
+        raise SystemExit(f"readme pictures: the box's carry was not planned ({plan.reason})")
+    k = len(plan.X_TO_path) // 2
+    with Cell(sc) as cell:
+        body = cell.add_carry_object("box", t.obj, sc.X_WT @ plan.X_TO_path[k])
+        pb.resetBasePositionAndOrientation(body, *X_to_pybullet(sc.X_WT @ plan.X_TO_path[k]),
+                                           physicsClientId=cell.client)  # fmt: skip
+        for side, q in zip(("right", "left"), plan.carry_q, strict=True):
+            cell.set_arm(side, q[k])
+            cell.set_torso_joints({f"{side}_finger_{f}_joint": 0.0 for f in ("left", "right")})
+        rgb = cell.render().rgb
+    from edgegrasp.atomic import atomic_write_bytes
+
+    atomic_write_bytes(dst, cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes())
+    _small(dst, dst)
+
+
 def main() -> int:
     from edgegrasp.stages.online import OnlineConfig, run_online
     from edgegrasp.workspace.run import run_workspace
@@ -81,6 +118,8 @@ def main() -> int:
         _small(trial / "joint_curves.png", OUT / "joint_curves.png")
         print("the arm at a grasp:")
         _arm_grasping(OUT / "arm_grasping.png")
+        print("two arms carrying a box:")
+        _two_arms_carrying(OUT / "two_arms_carrying.png")
     return 0
 
 
