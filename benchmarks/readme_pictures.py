@@ -3,7 +3,8 @@
 Writes small PNGs into recordings/readme/: the right arm's workspace layers with their fitted
 boundaries, the cooperative area of both arms (the paper's Figure 3), a camera frame with the
 detections' contours, a trial's joint curves (Figure 6), a camera frame of the cell with the arm at
-a grasp, and the carry cell's camera with both arms pressing a box's ends halfway along its carry. Everything is seeded: the same code gives the same pictures.
+a grasp, and the carry cell's camera with both arms pressing a box's ends halfway along its carry.
+Everything is seeded: the same code gives the same pictures.
 """
 
 from __future__ import annotations
@@ -70,10 +71,10 @@ def _two_arms_carrying(dst: Path) -> None:
 
     from edgegrasp.arm.model import ArmModel
     from edgegrasp.arm.spec import default_arm
+    from edgegrasp.frames import X_to_pybullet
     from edgegrasp.planning.carry import plan_carry
     from edgegrasp.planning.grasp import ready_configuration
     from edgegrasp.sim.cell import Cell
-    from edgegrasp.frames import X_to_pybullet
     from edgegrasp.stages.carry import carry_scenario, draw_trials
 
     sc = carry_scenario()
