@@ -92,6 +92,7 @@ class CarryConfig:
     max_squeeze_roll_rad: float = math.radians(40.0)  # a squeezing hand leaning in over the box
     squeeze_below_top_m: float = 0.02  # ... its fingertip touching the end face this far below the top
     release_m: float = 0.03  # ... and letting go: this far away from the other hand while rising approach_m
+    squeeze_plan_depth_m: float = 0.003  # ... its held path planned this far inside the contact (1 mm measured)
     stroke_margin_m: float = 0.01  # what each hand closes across must be this much narrower than its stroke
     max_joint_step_rad: float = 0.25
     speed_fraction: float = 0.3  # free motion to the pre-grasps
@@ -405,7 +406,12 @@ def plan_carry(
             if out is not None:
                 failed("workspace", out)
                 continue
-        held = closed_chain(right, left, path, ends, X_OG, (q_grasp[0], q_grasp[1]), cfg, squeeze=squeeze)
+        # a squeeze holds the object a few millimetres inside the contact: the held path is planned there,
+        # so a plan with no room for it (a joint at its limit) is refused before anything moves
+        X_OG_held = X_OG if not squeeze else (
+            make_X(np.eye(3), np.array([0.0, cfg.squeeze_plan_depth_m, 0.0])) @ X_OG[0],
+            make_X(np.eye(3), np.array([0.0, -cfg.squeeze_plan_depth_m, 0.0])) @ X_OG[1])  # fmt: skip
+        held = closed_chain(right, left, path, ends, X_OG_held, (q_grasp[0], q_grasp[1]), cfg, squeeze=squeeze)
         if isinstance(held[0], str):
             failed(held[0], str(held[1]))
             continue
@@ -416,7 +422,7 @@ def plan_carry(
             continue
         approach = _timed([np.vstack([q0, q1]) for q0, q1 in zip(q_start, q_pre, strict=True)], v, cfg)
         segments = {"approach": approach, "descend": _timed([descend[0], descend[1]], v, cfg), **carry}
-        hit = _collision(segments, X_OG[0], check)
+        hit = _collision(segments, X_OG_held[0], check)  # the held legs hold it by X_OG_held
         if hit is not None:
             failed("collision", hit)
             continue

@@ -241,6 +241,29 @@ def _contact_force_W(client: int, robot: int, body: int, links: set[int]) -> np.
     return f
 
 
+HELD_LEGS = ("lift", "move", "lower", "retreat")
+
+
+def _shifted_legs(segments: dict[str, tuple[JointTrajectory, JointTrajectory]], q_cmd: tuple[np.ndarray, np.ndarray],
+                  models) -> dict[str, tuple[JointTrajectory, JointTrajectory]] | None:  # type: ignore[no-untyped-def]  # fmt: skip
+    """The planned held legs with each arm's joints moved by q_cmd - the lift's first sample (the squeeze's
+    joint change), or None when that exceeds 0.05 rad or takes a joint past its limits."""
+    out = {}
+    dq = [q - segments["lift"][i].q_rad[0] for i, q in enumerate(q_cmd)]
+    if max(float(np.max(np.abs(d))) for d in dq) > 0.05:
+        return None
+    for name in HELD_LEGS:
+        legs = []
+        for i, traj in enumerate(segments[name]):
+            q = traj.q_rad + dq[i]
+            lim = models[i].spec.limits_rad
+            if np.any(q < lim[:, 0]) or np.any(q > lim[:, 1]):
+                return None
+            legs.append(JointTrajectory(traj.t_s, q, traj.qd_rad_s))
+        out[name] = (legs[0], legs[1])
+    return out
+
+
 def _body_X_W(client: int, body: int) -> np.ndarray:
     """(4, 4) a body's base pose in W."""
     import pybullet as pb
@@ -514,9 +537,15 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
                 path_now, ends_now = object_path(X_TO_now, X1_seen, cfg.lift_m, cfg.step_m, cfg.step_rad)
                 held = closed_chain(right, left, path_now, ends_now, X_OG_cmd, q_cmd, cfg, squeeze=True)  # type: ignore[arg-type]
                 if isinstance(held[0], str):
-                    failure = f"squeeze: the held path from the pressed grasp failed ({held[0]}: {held[1]})"
-                    break
-                segments.update(held[0])  # type: ignore[arg-type]
+                    # the planned held legs, each arm's joints shifted by what the squeeze moved them (a
+                    # few mrad: the hands keep pressing, the relative pose to within the Jacobian's change)
+                    shifted = _shifted_legs(segments, q_cmd, (right, left))
+                    if shifted is None:
+                        failure = f"squeeze: the held path from the pressed grasp failed ({held[0]}: {held[1]})"
+                        break
+                    segments.update(shifted)
+                else:
+                    segments.update(held[0])  # type: ignore[arg-type]
                 X_rel0.append(inv_X(dual.X_WG()[0]) @ dual.X_WG()[1])
             elif name == "lift":
                 phase[0] = "close"
