@@ -893,7 +893,9 @@ def carry(
     out: Annotated[Path, typer.Option("--out", help="Output folder: summary.parquet, carry.mcap, joint curves.")],
     seed: Annotated[int, typer.Option(help="Trial seed (0 .. 2**32 - 1).", min=0, max=2**32 - 1)] = 0,
     trials: Annotated[int, typer.Option(help="Seeded carries (1-1000).", min=1, max=1000)] = 3,
-    suite: Annotated[str, typer.Option("--suite", help="The objects' suite: large (handled trays).")] = "large",
+    suite: Annotated[
+        str, typer.Option("--suite", help="The objects' suite: large (trays, boxes, bars: what one hand cannot hold).")
+    ] = "large",
     kind: Annotated[
         str | None,
         typer.Option(
