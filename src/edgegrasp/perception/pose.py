@@ -272,11 +272,17 @@ def _at_heights(seg: Segmentation, idx: np.ndarray, h_m: np.ndarray | float,
     """(m, 3) in C: each pixel idx's (flat index) undistorted ray met with the plane parallel to the
     table at height h_m above it (one height, or one per pixel: a flying pixel's depth then does not
     move it along its ray); gain: the pixels' TableModel.gain as float64, when already at hand."""
+    return _table_rays_at_heights(seg.table, idx, h_m, gain)
+
+
+def _table_rays_at_heights(table: TableModel, idx: np.ndarray, h_m: np.ndarray | float,
+                           gain: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """_at_heights on the table model alone: (m, 3) in C, pixel idx's rays met with the planes at h_m."""
     if gain is None:
-        gain = seg.table.gain.ravel()[idx].astype(np.float64)
-    t = (h_m - float(seg.plane_C[3])) / gain
+        gain = table.gain.ravel()[idx].astype(np.float64)
+    t = (h_m - float(table.plane_C[3])) / gain
     P = np.empty((len(t), 3))
-    np.multiply(seg.table.rays.reshape(-1, 2)[idx], t[:, None], out=P[:, :2])
+    np.multiply(table.rays.reshape(-1, 2)[idx], t[:, None], out=P[:, :2])
     P[:, 2] = t
     return P
 
@@ -348,11 +354,8 @@ def blob_footprints(depth_m: np.ndarray, intr: CameraIntrinsics, table: TableMod
             continue
         ys, xs, zz = ys[ok], xs[ok], zz[ok]
         hh = h_img[ys, xs].astype(np.float64)
-        rays = table.rays[ys, xs].astype(np.float64)
-        gain = table.gain[ys, xs].astype(np.float64)
-        t = (hh - d) / gain  # each ray met with the plane at its pixel's height
-        P = np.column_stack([rays * t[:, None], t])
-        uv = P @ E.T
+        # each ray met with the plane at its pixel's height
+        uv = _table_rays_at_heights(table, ys * h_img.shape[1] + xs, hh) @ E.T
         _, outline_uv = _footprint(uv, pixel_m=median(zz) / float(intr.K[0, 0]))
         rect = cv2.minAreaRect(outline_uv.astype(np.float32))
         (cu, cv), corners_uv = rect[0], cv2.boxPoints(rect).astype(np.float64)

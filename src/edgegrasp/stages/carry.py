@@ -488,8 +488,7 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
             log["q_right"].append(qr)
             log["q_left"].append(ql)
             log["phase"].append(phase[0])
-            pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-            X_WO = make_X(np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3), np.array(pos))
+            X_WO = _body_X_W(c, body)
             if phase[0] in ("lift", "move", "lower") and X_rel0:
                 E = inv_X(X_rel0[0]) @ inv_X(Xr) @ Xl
                 rel.append((float(np.linalg.norm(E[:3, 3])) * 1e3, math.degrees(rotation_angle_rad(E[:3, :3]))))
@@ -558,8 +557,7 @@ def run_trial(sc: Scenario, t: CarryTrial, cfg: CarryConfig, rec=None, t0_ns: in
             dual.move(*segments[name])
         phase[0] = "done"
         dual.wait(0.5)
-        pos, quat = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-        X_TO = X_TW @ make_X(np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3), np.array(pos))
+        X_TO = X_TW @ _body_X_W(c, body)
         execute_s = time.perf_counter() - t_exec
     lifted = (X_WT @ X0)[2, 3] + cfg.lift_m
     dropped = low[0] < lifted - DROP_M or X_TO[2, 3] < top - 0.01
