@@ -1193,7 +1193,8 @@ def bench_clear(quick: bool) -> dict[str, object]:
                 objects = sum(res["summary"]["objects"] for res in mine_s)
                 removed = sum(res["summary"]["removed"] for res in mine_s)
                 attempts = sum(res["summary"]["attempts"] for res in mine_s)
-                grasps = sum(r["outcome"] != "refused" for r in mine)  # the attempts that moved the arm
+                grasps = sum(r["outcome"] in ("removed", "missed", "dropped") for r in mine)  # closed on an object
+                pushes = sum(r["outcome"] == "pushed" for r in mine)
                 ompl = [r["motion_ms"] for r in mine if r["planner"] == "ompl" and r["motion_ms"] is not None]
                 work = [(r["perceive_ms"] or 0.0) + (r["plan_ms"] or 0.0) - (r["motion_ms"] or 0.0)
                         for r in mine if r["plan_ms"] is not None]  # fmt: skip
@@ -1201,10 +1202,10 @@ def bench_clear(quick: bool) -> dict[str, object]:
                     "objects": objects, "removed": removed,
                     "removed_fraction": removed / objects if objects else math.nan,
                     "attempts": attempts, "attempts_per_removed": attempts / removed if removed else math.nan,
-                    "grasps": grasps,
+                    "grasps": grasps, "pushes": pushes,
                     "grasps_per_removed": grasps / removed if removed else math.nan,
                     "attempts_on_unreachable_or_too_wide": sum(
-                        r["outcome"] != "refused" and (r["too_wide"] or r["outside"]) for r in mine),
+                        r["outcome"] not in ("refused", "pushed") and (r["too_wide"] or r["outside"]) for r in mine),
                     "refusals_of_unreachable_or_too_wide": sum(
                         r["outcome"] == "refused" and (r["too_wide"] or r["outside"]) for r in mine),
                     "arm_contact_samples": sum(res["summary"]["arm_contacts_with_others"] for res in mine_s),
@@ -1227,7 +1228,7 @@ def bench_clear(quick: bool) -> dict[str, object]:
             ratio = per["pipeline_over_oracle"]
             print(f"  {suite}: pipeline {p['removed']}/{p['objects']} in {p['attempts']} attempts, oracle "
                   f"{o['removed']}/{o['objects']} in {o['attempts']}; grasps per removed {p['grasps_per_removed']:.2f} "
-                  f"(oracle {o['grasps_per_removed']:.2f}); ratio {ratio['removed']:.3f} "
+                  f"(oracle {o['grasps_per_removed']:.2f}), pushes {p['pushes']} (oracle {o['pushes']}); ratio {ratio['removed']:.3f} "
                   f"(of the oracle's {ratio['of_oracle_removed']:.3f}); wrong attempts "
                   f"{p['attempts_on_unreachable_or_too_wide']}, contacts {p['arm_contact_samples']} "
                   f"(carry {p['carry_contact_samples']}); perceive+plan {p['perceive_plan_ms_median']:.0f} ms, "

@@ -32,7 +32,7 @@ def test_objects_end_in_the_bin_and_every_attempt_is_a_row(cleared):
     assert units_of(t)["pos_err_mm"] == "mm" and units_of(t)["execute_s"] == "s"
     rows = [Attempt.from_row(r) for r in t.to_pylist()]
     assert [r.attempt for r in rows] == list(range(len(rows)))
-    assert all(r.outcome in ("removed", "dropped", "missed", "refused") and r.reason for r in rows)
+    assert all(r.outcome in ("removed", "dropped", "missed", "refused", "pushed") and r.reason for r in rows)
     assert sum(r.outcome == "removed" for r in rows) >= summary.removed
     saved = json.loads((folder / "a" / "summary.json").read_text())
     assert saved["removed"] == summary.removed and saved["stopped"] == summary.stopped
@@ -42,7 +42,7 @@ def test_objects_end_in_the_bin_and_every_attempt_is_a_row(cleared):
     assert summary.arm_contacts_with_others == sum(r.arm_contacts for r in rows)
     assert summary.carry_contacts_with_others == sum(r.carry_contacts for r in rows)
     # every executed attempt ends with a planned return to the ready pose, not a reset of the joints
-    executed = [r for r in rows if r.outcome != "refused"]
+    executed = [r for r in rows if r.outcome in ("removed", "dropped", "missed")]
     for r in executed:  # each executed attempt's joint curves (the paper's Figure 6)
         assert (folder / "a" / f"attempt_{r.attempt:03d}_joints.png").is_file()
         assert pq.read_table(folder / "a" / f"attempt_{r.attempt:03d}_joints.parquet").num_rows > 10
@@ -163,7 +163,7 @@ def test_a_recorded_clear_run_replans_to_the_same_choices_and_paths(cleared):
     run, folder, _, _ = cleared
     rows = [Attempt.from_row(r) for r in pq.read_table(folder / "a" / "attempts.parquet").to_pylist()]
     plans = [m for _, _, m in read_topics(folder / "a" / "execution.mcap", ["/plan/approach"])[0]]
-    executed = [r for r in rows if r.outcome != "refused"]
+    executed = [r for r in rows if r.outcome in ("removed", "dropped", "missed")]
     assert [p["attempt"] for p in plans] == [r.attempt for r in executed]  # each executed plan, recorded
     for p in plans:  # the free motion's waypoints start the timed path and end at its pre-grasp
         assert np.allclose(p["waypoints_rad"][0], p["q_rad"][0]) and len(p["waypoints_rad"]) >= 2

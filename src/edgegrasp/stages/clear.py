@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -83,12 +84,21 @@ class ClearConfig:
     # the pipeline's approaches also clear what depth shows on the table and no detection explains
     # (unexplained_occupancy); recordings made before it: off
     depth_occupancy: bool = True
+    # when no grasp plans because neighbours are in the fingers' way, push one of the blocked objects
+    # clear of them (planning.push) and look again: at most this many pushes per task (0: never push;
+    # recordings made before pushing: 0), each push_m long
+    pushes: int = 4
+    push_m: float = 0.05
 
     def __post_init__(self) -> None:
         if self.max_attempts < 0:
             raise ValueError(f"max_attempts must be >= 0, got {self.max_attempts}")
         if self.retries < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if self.pushes < 0:
+            raise ValueError(f"pushes must be >= 0, got {self.pushes}")
+        if not (0 < self.push_m <= 0.2):
+            raise ValueError(f"push_m must be within (0, 0.2] m, got {self.push_m}")
         if not all(math.isfinite(v) for v in (*self.bin_xy_B_m, *self.bin_size_m, self.drop_above_table_m)):
             raise ValueError("the bin's position and size must be finite numbers")
         if min(self.bin_size_m) <= 0.02 or max(self.bin_size_m) > 0.5:
@@ -107,7 +117,9 @@ class ClearConfig:
 class Attempt:
     """One attempt's row (attempts.parquet). target: the true object nearest the chosen detection;
     outcome: removed (in the bin), dropped (lifted, not in the bin), missed (not lifted), refused (no
-    plan: every candidate detection, with the last reason)."""
+    plan: every candidate detection, with the last reason), pushed (no grasp planned, neighbours in
+    the fingers' way: one of the blocked objects pushed clear of them, planning.push; target: the
+    pushed object, planner "push (free motion's planner)", motion_ms the push's planning time)."""
 
     attempt: int
     detections: int = 0
@@ -453,6 +465,10 @@ class AttemptPlan:
     refused_at: list[np.ndarray]
     obstacles: dict  # type: ignore[type-arg]
     target_shape: ShapeAt | None = None  # the chosen target's own primitive (perceived; the oracle's: true)
+    # what was placed as obstacles ({key: primitive}: "detection i", or the oracle's object names), and
+    # the refused detections whose last refusal named a neighbour in the fingers' way: (index, its key, name)
+    placed: dict = field(default_factory=dict)  # type: ignore[type-arg]
+    blocked: list[tuple[int, str, str]] = field(default_factory=list)
 
 
 def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, site: Site, dets: list,  # type: ignore[no-untyped-def,type-arg]
@@ -481,7 +497,7 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
         placed = {n: b for n, b in scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)[0].items() if n in remaining}
     else:  # the planner knows what perception saw, on the table's top, out of the bin
         placed = {f"detection {i}": detection_shape(d, sc.X_WB) for i, d in enumerate(dets) if site.usable(d)}
-    out = AttemptPlan(targets, None, "", None, 0, [], [], {})
+    out = AttemptPlan(targets, None, "", None, 0, [], [], {}, placed=placed)
     for i in targets:
         det = dets[i]
         name = nearest(truth, det.p_BO_m) if truth else ""
@@ -497,7 +513,46 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
             return replace(out, chosen=i)
         out.refused_at.append(np.asarray(det.p_BO_m, float))
         out.refusals.append(f"{name}: {plan.reason}")
+        if any(re.search(rf"(with|touch) {re.escape(n)}(?![\w])", plan.reason) for n in placed if n != own):
+            out.blocked.append((i, own, name))
     return out
+
+
+def plan_push_attempt(inp, cfg: ClearConfig, sc: Scenario, site: Site, dets: list, choice: AttemptPlan,  # type: ignore[no-untyped-def,type-arg]
+                      q_start_rad: np.ndarray, collision, body: dict[str, ShapeAt] | None,
+                      unexplained: dict[str, ShapeAt] | None, pushed_at: Sequence[np.ndarray]):  # fmt: skip
+    """A push (planning.push) of one of a refused attempt's blocked detections (``choice.blocked``, in the
+    order they were tried), none pushed before at its place (``pushed_at``, 2 cm): its footprint pushed
+    ``cfg.push_m`` clear of the other usable detections' footprints, on the table, away from the bin,
+    ending in the arm's workspace; the pusher clear of the table, the bin, the body, the other
+    detections and ``unexplained``. (PushPlan, the detection's index or None, its obstacle key, its
+    name, the obstacles the push was planned against). The same inputs give the same answer."""
+    from edgegrasp.planning.push import PushConfig, PushPlan, footprint_B_m, plan_push, push_directions
+
+    pcfg = PushConfig(distance_m=cfg.push_m)
+    top = sc.table.top_z_B_m
+    feet = {i: footprint_B_m(d) for i, d in enumerate(dets) if site.usable(d)}
+    whys: list[str] = []
+    for i, own, name in choice.blocked:
+        if i not in feet or _failures_near(dets[i].p_BO_m, list(pushed_at)) > 0:
+            continue
+        h = float(dets[i].size_m[2])
+
+        def reachable(xy: np.ndarray, h: float = h) -> bool:
+            return bool(inp.workspace.in_workspace(np.array([*xy, top + h / 2]))[0])
+
+        others = [f for j, f in feet.items() if j != i]
+        dirs = push_directions(feet[i], others, site.table_lo, site.table_hi, site.bin_lo, site.bin_hi, pcfg, reachable)
+        if not dirs:
+            whys.append(f"{name}: no push direction keeps it clear of the others, on the table and in reach")
+            continue
+        obstacles = {"table": site.table_shape, "bin": site.bin_shape, **(body or {}),
+                     **{n: b for n, b in choice.placed.items() if n != own}, **(unexplained or {})}  # fmt: skip
+        plan = plan_push(inp.arm, feet[i], dirs, top, q_start_rad, collision, obstacles, choice.placed.get(own), pcfg)
+        if plan.ok:
+            return plan, i, own, name, obstacles
+        whys.append(f"{name}: {plan.reason}")
+    return PushPlan(False, "; ".join(whys) or "no refused object was blocked by a neighbour"), None, "", "", {}
 
 
 def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: int = 0,  # type: ignore[no-untyped-def]
@@ -533,6 +588,8 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     # where plans were refused since the arm last moved an object (a neighbour in the way may be gone then)
     refused_at: list[np.ndarray] = []
     missed: list[np.ndarray] = []  # the grasps (X_BG) that closed on an object and did not lift it
+    pushed_at: list[np.ndarray] = []  # where objects were pushed from (p_BO): not pushed from there again
+    pushes_left = [cfg.pushes]
     stopped = f"attempt budget ({budget}) used"
     with output_dir(Path(out)) as tmp, Cell(sc) as cell, Recorder(tmp / "execution.mcap") as rec:
         cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
@@ -589,6 +646,46 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             robot.wait(cfg.settle_s)
             return path.planner
 
+        def push_instead(k: int, row: Attempt, choice: AttemptPlan, dets: list, q_start: np.ndarray,  # type: ignore[type-arg]
+                         unexplained: dict[str, ShapeAt], X_WO: dict[str, np.ndarray], remaining: set[str],
+                         refusals: str) -> str:  # fmt: skip
+            """Push one of the refused attempt's blocked objects clear of its neighbours (plan_push_attempt)
+            and record the attempt as "pushed": "" when it pushed, else why not."""
+            t0 = time.perf_counter()
+            push, i, own, name, around = plan_push_attempt(inp, cfg, sc, site, dets, choice, q_start, collision, body,
+                                                           unexplained, pushed_at)  # fmt: skip
+            row = replace(row, plan_ms=(row.plan_ms or 0.0) + (time.perf_counter() - t0) * 1e3)
+            if not push.ok or i is None or push.direction is None:
+                return push.reason
+            pushes_left[0] -= 1
+            pushed_at.append(np.asarray(dets[i].p_BO_m, float))
+            _record_push(rec, k, push, robot.t_s)
+            p0 = (X_BW @ X_WO[name])[:3, 3] if name else np.asarray(dets[i].p_BO_m, float)
+            watch[:] = [b for n, b in cell.objects.items() if n != name and n in remaining]
+            robot.open_gripper(0.0)  # the closed fingers push
+            robot.move_joints(push.approach)
+            robot.move_joints(push.push)
+            phase[0] = "carry"
+            # back to the ready pose around the pushed object where the push left it (as planned)
+            yaw = push.direction.yaw_rad
+            moved_W = sc.X_WB[:3, :3] @ (cfg.push_m * np.array([math.cos(yaw), math.sin(yaw), 0.0]))
+            was = choice.placed.get(own)
+            there = {}
+            if was is not None:
+                at_W = tuple(map(float, np.asarray(was.position_W_m) + moved_W))
+                there = {"the pushed object": replace(was, position_W_m=at_W)}
+            row = replace(row, target=name, planner=f"push ({push.planner})", motion_ms=push.planning_ms,
+                          candidates_tried=push.directions_tried,
+                          pos_err_mm=1000 * float(np.linalg.norm(dets[i].p_BO_m - p0)),
+                          return_planner=go_ready({**around, **there}))  # fmt: skip
+            p1 = (X_BW @ cell.object_poses_W()[name])[:3, 3] if name else p0
+            refused_at.clear()  # the scene changed: what was refused may plan now
+            gap = push.direction
+            done(row, "pushed", f"pushed {name} {100 * cfg.push_m:.0f} cm towards {math.degrees(yaw):.0f} deg "
+                 f"(clearance {1000 * gap.clearance_before_m:.0f} -> {1000 * gap.clearance_after_m:.0f} mm as "
+                 f"planned; it moved {100 * float(np.linalg.norm((p1 - p0)[:2])):.1f} cm) | {refusals}")  # fmt: skip
+            return ""
+
         for k in range(budget):
             watch.clear()
             phase[0] = "approach"
@@ -622,7 +719,8 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             if not oracle:  # what the replay re-plans from (the oracle's inputs are X_WO alone)
                 meta = {"attempt": k, "remaining": sorted(remaining), "history_B_m": [h.tolist() for h in history],
                         "clear": asdict(cfg), "chosen": choice.chosen, "target": choice.name,
-                        "avoid_X_BG": [X.tolist() for X in missed]}  # fmt: skip
+                        "avoid_X_BG": [X.tolist() for X in missed],
+                        "pushed_at_B_m": [p.tolist() for p in pushed_at], "pushes_left": pushes_left[0]}  # fmt: skip
                 write_trial_capture(tmp / f"attempt_{k:03d}.mcap", sc, frame, X_WO, cell, robot.joint_state(),
                                     settings.online.trial_capture_compression, {"/clear/attempt": meta})  # fmt: skip
             refused_at.extend(choice.refused_at)
@@ -634,7 +732,13 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
                           pos_err_mm=1000 * float(np.linalg.norm(det.p_BO_m - p_true)),
                           planner=plan.planner, motion_ms=plan.motion_ms)  # fmt: skip
             if not plan.ok:
-                done(row, "refused", " | ".join(choice.refusals))
+                refusals = " | ".join(choice.refusals)
+                if pushes_left[0] > 0 and choice.blocked:
+                    why = push_instead(k, row, choice, dets, q_start, unexplained, X_WO, set(remaining), refusals)
+                    if not why:
+                        continue
+                    refusals += f" | push: {why}"
+                done(row, "refused", refusals)
                 continue
             _record_plan(rec, k, plan, robot.t_s)
             write_joint_curves(tmp, plan, f"attempt_{k:03d}_joints")
@@ -755,6 +859,23 @@ def _record_plan(rec, attempt: int, plan, t_s: float) -> None:  # type: ignore[n
     rec.record("/plan/approach", msg, round(t_s * 1e9), PLAN_SCHEMA)
 
 
+PUSH_SCHEMA = {
+    "title": "edgegrasp.PlannedPush",
+    "type": "object",
+    "description": "an attempt's planned push: direction (rad about z_B), TCP start and end (m in B), the timed path",
+}
+
+
+def _record_push(rec, attempt: int, push, t_s: float) -> None:  # type: ignore[no-untyped-def]
+    """The attempt's planned push into the execution recording at the sim time it starts (t_s)."""
+    q = np.vstack([push.approach.q_rad, push.push.q_rad[1:]])
+    t = np.concatenate([push.approach.t_s, push.approach.t_s[-1] + push.push.t_s[1:]])
+    msg = {"attempt": attempt, "planner": push.planner, "yaw_rad": push.direction.yaw_rad,
+           "start_B_m": push.start_B_m.tolist(), "end_B_m": push.end_B_m.tolist(),
+           "waypoints_rad": push.free_waypoints_rad.tolist(), "t_s": t.tolist(), "q_rad": q.tolist()}  # fmt: skip
+    rec.record("/plan/push", msg, round(t_s * 1e9), PUSH_SCHEMA)
+
+
 def _in_bin(det, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.01) -> bool:  # type: ignore[no-untyped-def]
     """Whether a detection lies over the bin's footprint (grown by margin_m): the bin, or what it holds."""
     return _inside(np.asarray(det.p_BO_m[:2], float), lo - margin_m, hi + margin_m)
@@ -831,8 +952,9 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
     files = sorted(folder.glob("attempt_*.mcap"))
     if not files:
         raise ValueError(f"{folder} holds no attempt recordings (attempt_NNN.mcap) of a clear run")
-    plans = read_topics(folder / "execution.mcap", ["/plan/approach"])[0]
-    recorded = {m["attempt"]: m for _, _, m in plans if isinstance(m, dict)}
+    plans = read_topics(folder / "execution.mcap", ["/plan/approach", "/plan/push"])[0]
+    recorded = {m["attempt"]: m for t, _, m in plans if isinstance(m, dict) and t == "/plan/approach"}
+    recorded_push = {m["attempt"]: m for t, _, m in plans if isinstance(m, dict) and t == "/plan/push"}
     settings, inp = run.settings(), TrialInputs.load(run)
     out: list[dict] = []  # type: ignore[type-arg]
     cell = None
@@ -844,6 +966,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
                 raise ValueError(f"{path} is not a clear attempt's recording (frame, joints and /clear/attempt)")
             fields = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["clear"].items()}
             fields.setdefault("depth_occupancy", False)  # recorded before there was one
+            fields.setdefault("pushes", 0)  # recorded before pushing
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
@@ -853,10 +976,11 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             X_WO = {o["name"]: np.array(o["X_WO"]) for o in cap.frame["objects"]}
             dets, _ = perceive(inp, cap.rgb, cap.depth_m, settings.perceive)
             site = Site.of(sc, cfg)
+            unexplained = seen_unexplained(inp, cfg, site, sc, cap.depth_m, dets)
             choice = plan_attempt(inp, settings, cfg, sc, site, dets, X_WO, set(meta["remaining"]), False,
                                   [np.array(h) for h in meta["history_B_m"]], np.array(cap.joint_state["q_rad"]),
                                   collision, body, [np.array(X) for X in meta.get("avoid_X_BG", [])],
-                                  seen_unexplained(inp, cfg, site, sc, cap.depth_m, dets))  # fmt: skip
+                                  unexplained)  # fmt: skip
             k = int(meta["attempt"])
             was = recorded.get(k)
             plan = choice.plan
@@ -865,6 +989,19 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             both = q_new is not None and q_old is not None and q_new.shape == q_old.shape
             same = (q_new is None and q_old is None) or (both and np.array_equal(q_new, q_old))  # type: ignore[arg-type]
             dq = float(np.max(np.abs(q_new - q_old))) if both else None  # type: ignore[operator]
+            if k in recorded_push or (choice.chosen is None and choice.blocked and meta.get("pushes_left", 0) > 0):
+                # a refused attempt that pushed (or could have): the push planned again from the same inputs
+                pushed_at = [np.array(p) for p in meta.get("pushed_at_B_m", [])]
+                q_at = np.array(cap.joint_state["q_rad"])
+                push = plan_push_attempt(
+                    inp, cfg, sc, site, dets, choice, q_at, collision, body, unexplained, pushed_at
+                )[0]
+                was_push = recorded_push.get(k)
+                q_push = np.vstack([push.approach.q_rad, push.push.q_rad[1:]]) if push.ok else None  # type: ignore[union-attr]
+                q_was = np.array(was_push["q_rad"]) if was_push is not None else None
+                same = same and ((q_push is None and q_was is None) or (
+                    q_push is not None and q_was is not None and q_push.shape == q_was.shape
+                    and bool(np.array_equal(q_push, q_was))))  # fmt: skip
             out.append({"attempt": k, "recorded_target": meta["target"], "target": choice.name,
                         "recorded_chosen": meta["chosen"], "chosen": choice.chosen,
                         "same_choice": meta["chosen"] == choice.chosen and meta["target"] == choice.name,
