@@ -1138,8 +1138,10 @@ def bench_clear(quick: bool) -> dict[str, object]:
     """Clearing the table (edgegrasp.stages.clear) on seeded scenes of each suite, and the same scenes by
     an oracle that plans from the true poses and shapes (no perception, no calibration error), in the
     same run: objects in the bin (pipeline, oracle, their ratio; and of the objects the oracle removed,
-    the share the pipeline removed too), attempts per object removed, how many attempts went to objects
-    outside the arm's workspace or wider than the stroke (each must be a refusal), samples with the arm
+    the share the pipeline removed too), attempts per object removed (pushes among them), how many
+    attempts went to objects outside the arm's workspace or wider than the stroke (their narrowest width
+    over the stroke: each must be a refusal) and how many to objects within the planner's stroke margin
+    (they fit, with less room than it keeps), samples with the arm
     touching an object on the table other than the target (approach and lift; carry and return),
     returns that needed a reset, perception + planning milliseconds per attempt (median) and OMPL's
     share and planning time (median, p95). Scenes per suite: 10 (EDGEGRASP_CLEAR_SCENES overrides;
@@ -1206,6 +1208,8 @@ def bench_clear(quick: bool) -> dict[str, object]:
                     "grasps_per_removed": grasps / removed if removed else math.nan,
                     "attempts_on_unreachable_or_too_wide": sum(
                         r["outcome"] not in ("refused", "pushed") and (r["too_wide"] or r["outside"]) for r in mine),
+                    "attempts_within_the_stroke_margin": sum(
+                        r["outcome"] not in ("refused", "pushed") and r["within_margin"] for r in mine),
                     "refusals_of_unreachable_or_too_wide": sum(
                         r["outcome"] == "refused" and (r["too_wide"] or r["outside"]) for r in mine),
                     "arm_contact_samples": sum(res["summary"]["arm_contacts_with_others"] for res in mine_s),
@@ -1228,7 +1232,8 @@ def bench_clear(quick: bool) -> dict[str, object]:
             ratio = per["pipeline_over_oracle"]
             print(f"  {suite}: pipeline {p['removed']}/{p['objects']} in {p['attempts']} attempts, oracle "
                   f"{o['removed']}/{o['objects']} in {o['attempts']}; grasps per removed {p['grasps_per_removed']:.2f} "
-                  f"(oracle {o['grasps_per_removed']:.2f}), pushes {p['pushes']} (oracle {o['pushes']}); ratio {ratio['removed']:.3f} "
+                  f"(oracle {o['grasps_per_removed']:.2f}), pushes {p['pushes']} (oracle {o['pushes']}); "
+                  f"ratio {ratio['removed']:.3f} "
                   f"(of the oracle's {ratio['of_oracle_removed']:.3f}); wrong attempts "
                   f"{p['attempts_on_unreachable_or_too_wide']}, contacts {p['arm_contact_samples']} "
                   f"(carry {p['carry_contact_samples']}); perceive+plan {p['perceive_plan_ms_median']:.0f} ms, "
@@ -1240,6 +1245,21 @@ def bench_clear(quick: bool) -> dict[str, object]:
     tables.write(out_dir / "attempts.parquet", tables.table({k: [r[k] for r in rows] for k in rows[0]}, {}))
     atomic_write_text(out_dir / "report.json", json.dumps(report, indent=2) + "\n")
     return report
+
+
+def _narrowest_m(o) -> float:  # type: ignore[no-untyped-def]
+    """An object's narrowest horizontal width (m): a cylinder's diameter, a box's width, a URDF object's
+    footprint (a convex hull) across its narrowest direction (the least of its widths normal to each
+    edge: rotating calipers, Toussaint 1983)."""
+    if o.kind == "cylinder":
+        return float(o.size_m[0])
+    if o.kind != "urdf":
+        return float(min(o.size_m[:2]))
+    hull = np.asarray(o.geometry().footprint_O_m, float)
+    e = np.roll(hull, -1, axis=0) - hull
+    n = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.maximum(np.linalg.norm(e, axis=1), 1e-12)[:, None]
+    proj = hull @ n.T
+    return float(np.min(proj.max(axis=0) - proj.min(axis=0)))
 
 
 def _clear_job(job: tuple[str, str, str, int]) -> dict:  # type: ignore[type-arg]
@@ -1264,10 +1284,15 @@ def _clear_job(job: tuple[str, str, str, int]) -> dict:  # type: ignore[type-arg
     rows = []
     for r in pq.read_table(Path(out) / "attempts.parquet").to_pylist():
         o = next((x for x in sc.objects if x.name == r["target"]), None)
-        too_wide = o is not None and min(o.size_m[:2]) > stroke - margin
+        # wider than the stroke: its narrowest width (a URDF object's footprint across its narrowest
+        # direction, not its box) does not fit between the open fingers; within the margin: it fits, but
+        # with less room than the planner keeps (stroke less stroke_margin_m)
+        width = _narrowest_m(o) if o is not None else math.nan
+        too_wide = width > stroke
+        in_margin = stroke - margin < width <= stroke
         p_B = np.array([*o.xy_B_m, top + o.size_m[2] / 2]) if o is not None else None
         outside = p_B is not None and not bool(inp.workspace.in_workspace(p_B)[0])
-        rows.append({"scene": scene, **r, "too_wide": too_wide, "outside": outside})
+        rows.append({"scene": scene, **r, "too_wide": too_wide, "within_margin": in_margin, "outside": outside})
     removed = sorted({o.name for o in sc.objects} - set(summary.left))
     shutil.rmtree(out, ignore_errors=True)
     return {"summary": dataclasses.asdict(summary), "removed": removed, "rows": rows}

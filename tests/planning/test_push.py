@@ -29,19 +29,22 @@ def test_polygon_distance_is_zero_on_overlap_and_the_gap_otherwise():
 
 def test_pushes_leave_a_touching_neighbour_and_stay_on_the_table():
     """A 4 cm box with a neighbour flush against its +x face and the table's edge 6 cm to its -y side:
-    no push goes into the neighbour or slides along it, none ends off the table's usable region, and
-    the best leaves the object the capped clearance from it."""
+    no push goes into the neighbour or slides along it, none needs the fingers where the neighbour
+    stands (straight away from it), none ends off the table's usable region, and each leaves the
+    object farther from the neighbour."""
     cfg = PushConfig()
     target, other = _square(0.30, 0.0), _square(0.3405, 0.0)
     lo, hi = np.array([0.10, -0.08]), np.array([0.60, 0.30])
     dirs = push_directions(target, [other], lo, hi, np.array([0.5, 0.2]), np.array([0.55, 0.25]), cfg)
     assert dirs, "a free side exists"
     for d in dirs:
-        assert math.cos(d.yaw_rad) < 0.3 + 1e-9  # away from (or across, leaving) the neighbour
+        assert -0.95 < math.cos(d.yaw_rad) < 0.3 + 1e-9  # leaving the neighbour, the fingers beside it
         end = target + cfg.distance_m * np.array([math.cos(d.yaw_rad), math.sin(d.yaw_rad)])
         assert end[:, 1].min() >= lo[1] + cfg.region_inset_m - 1e-9
-    assert dirs[0].clearance_before_m == pytest.approx(0.0005, abs=1e-6)
-    assert dirs[0].clearance_after_m == pytest.approx(cfg.clearance_goal_m)
+        assert d.clearance_before_m == pytest.approx(0.0005, abs=1e-6)
+        assert d.clearance_after_m >= d.clearance_before_m + cfg.min_gain_m
+    assert [d.clearance_after_m for d in dirs] == sorted((d.clearance_after_m for d in dirs), reverse=True)
+    assert math.cos(dirs[0].yaw_rad) < 0  # the best is more away from it than across
     # boxed in on three sides and by the table's edge: nowhere to go
     walls = [other, _square(0.2595, 0.0), _square(0.30, 0.0405)]
     assert push_directions(target, walls, lo, hi, np.array([0.5, 0.2]), np.array([0.55, 0.25]), cfg) == []

@@ -58,15 +58,17 @@ class PushConfig:
     clearance_goal_m: float = 0.04  # a direction's score: the clearance it leaves, capped here
     min_gain_m: float = 0.008  # a push must leave the object at least this much farther from its neighbours
     standoff_m: float = 0.012  # the closed fingers start this far behind the footprint
+    pusher_clearance_m: float = 0.005  # ... and this far from every other footprint (2D, before the 3D checks)
     finger_half_m: float = 0.010  # the closed fingers: a block 2 x this about the TCP, across and along
     tcp_above_table_m: float = 0.015  # the fingertips 10 mm above the table (below most objects' middle)
     above_m: float = 0.06  # the pusher comes down from this high above its push height
     step_m: float = 0.01  # the push's Cartesian waypoints
-    max_joint_step_rad: float = 0.25  # between consecutive waypoints (a jump: another IK branch)
+    max_joint_step_rad: float = 0.5  # between consecutive waypoints (a jump: another IK branch)
     region_inset_m: float = 0.03  # the pushed object ends this far inside the table's edges
     bin_margin_m: float = 0.03  # ... and this far from the bin's footprint
-    tried_directions: int = 6  # directions planned (IK and collisions) per object before the next one
-    gripper_yaws: int = 16  # the closed gripper's yaws tried per direction (the first that solves)
+    tried_directions: int = 8  # directions planned (IK and collisions) per object before the next one
+    tilts_rad: tuple[float, ...] = (0.0, 0.4, 0.7)  # the pusher's tilts from straight down, tried in turn
+    gripper_yaws: int = 16  # the closed gripper's yaws tried at each waypoint (nearest the previous first)
     speed_fraction: float = 0.08  # of the joint velocity limits, for the descent, the push and the rise
     free_speed_fraction: float = 0.5
     accel_per_velocity_s: float = 2.0
@@ -154,6 +156,13 @@ def _edges_cross(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.any((orient(A0, A1, B0) * orient(A0, A1, B1) < 0) & (orient(B0, B1, A0) * orient(B0, B1, A1) < 0)))
 
 
+def _point_polygon_distance(p: np.ndarray, poly: np.ndarray) -> float:
+    """The distance (m) of point p (2,) from polygon poly (k, 2); 0 inside it."""
+    if _inside(p[None], poly)[0]:
+        return 0.0
+    return float(_point_segment_distances(p[None], poly, np.roll(poly, -1, axis=0)).min())
+
+
 def polygon_distance(a: np.ndarray, b: np.ndarray) -> float:
     """The least distance (m) between polygons a (k, 2) and b (l, 2); 0 when they overlap."""
     if _inside(a, b).any() or _inside(b, a).any() or _edges_cross(a, b):
@@ -199,6 +208,11 @@ def push_directions(target: np.ndarray, others: Sequence[np.ndarray], region_lo:
             continue
         if reachable is not None and not reachable(c + cfg.distance_m * d):
             continue
+        # the closed fingers come down behind it (any yaw: within finger_half sqrt 2 of the TCP)
+        pusher = c - d * (float(np.max((target - c) @ -d)) + math.sqrt(2) * cfg.finger_half_m + cfg.standoff_m)
+        if any(_point_polygon_distance(pusher, o) < math.sqrt(2) * cfg.finger_half_m + cfg.pusher_clearance_m
+               for o in near):  # fmt: skip
+            continue
         sweep = _swept(target, d, 0.0, cfg.distance_m)
         step = target + cfg.start_sweep_m * d
         if not all(polygon_distance(sweep, o) >= cfg.sweep_clearance_m or polygon_distance(step, o) - d0
@@ -209,6 +223,30 @@ def push_directions(target: np.ndarray, others: Sequence[np.ndarray], region_lo:
             out.append(PushDirection(yaw, before, after))
     # the most clearance first; among equals (capped) the shortest way back to the base's side (-x_B)
     return sorted(out, key=lambda p: (-round(p.clearance_after_m, 4), -math.cos(p.yaw_rad + math.pi)))
+
+
+def _yawed_path(arm: ArmModel, points: Sequence[np.ndarray], yaw0_rad: float, q_start_rad: np.ndarray, ik: IkConfig,
+                cfg: PushConfig, tilt_rad: float = 0.0, azimuth_rad: float = 0.0) -> list[np.ndarray]:  # fmt: skip
+    """Joint positions of the TCP at each point (3,) in B, its approach z_G tilted by tilt_rad from
+    straight down towards azimuth_rad: the first point at the first of gripper_yaws yaws from yaw0
+    that solves, each next at the solving yaw nearest the previous one's, within max_joint_step_rad of
+    the previous joints; as many as solved in order."""
+    step = 2 * math.pi / cfg.gripper_yaws
+    offsets = sorted(range(-(cfg.gripper_yaws // 2), cfg.gripper_yaws // 2 + 1), key=lambda j: (abs(j), j))
+    qs: list[np.ndarray] = []
+    yaw, seed = yaw0_rad, q_start_rad
+    rng = np.random.default_rng(0)
+    for i, p in enumerate(points):
+        for j in range(cfg.gripper_yaws) if i == 0 else offsets:
+            y = yaw + j * step
+            r = solve_ik(arm, grasp_pose(p, y, tilt_rad, azimuth_rad), seed, ik, rng)
+            if r.success and (not qs or np.max(np.abs(r.q_rad - qs[-1])) <= cfg.max_joint_step_rad):
+                qs.append(r.q_rad)
+                yaw, seed = y, r.q_rad
+                break
+        else:
+            return qs
+    return qs
 
 
 def plan_push(arm: ArmModel, target: np.ndarray, directions: Sequence[PushDirection], table_z_B_m: float,
@@ -234,58 +272,47 @@ def plan_push(arm: ArmModel, target: np.ndarray, directions: Sequence[PushDirect
         back = float(np.max((target - c) @ -d))
         n = max(2, math.ceil((cfg.standoff_m + cfg.distance_m) / cfg.step_m))
         n_v = max(2, math.ceil(cfg.above_m / cfg.step_m))
-        qs: list[np.ndarray] = []
-        points: list[np.ndarray] = []
-        # this wrist reaches straight down at few yaws (about 4 of 16 at a place): the closed fingers
-        # (a square block) push at any yaw, reaching back along d by finger_half (|cos| + |sin|)
-        for j in range(cfg.gripper_yaws):
-            yaw_g = pd.yaw_rad + 2 * math.pi * j / cfg.gripper_yaws
-            reach = cfg.finger_half_m * (abs(math.cos(yaw_g - pd.yaw_rad)) + abs(math.sin(yaw_g - pd.yaw_rad)))
-            start = c - d * (back + reach + cfg.standoff_m)
-            travel = cfg.standoff_m + cfg.distance_m
-            end = start + d * travel
-            line = [np.array([*(start + d * travel * i / n), z]) for i in range(n + 1)]
-            down = [np.array([*start, z + cfg.above_m * (1 - i / n_v)]) for i in range(n_v)]
-            up = [np.array([*end, z + cfg.above_m * i / n_v]) for i in range(1, n_v + 1)]
-            points = [*down, *line, *up]  # above the start, down, along, up above the end
-            rng = np.random.default_rng(0)
-            qs, seed = [], q_start_rad
-            for p in points:
-                r = solve_ik(arm, grasp_pose(p, yaw_g, 0.0, 0.0), seed, ik, rng)
-                if not r.success or (qs and np.max(np.abs(r.q_rad - qs[-1])) > cfg.max_joint_step_rad):
-                    break
-                qs.append(r.q_rad)
-                seed = r.q_rad
-            if len(qs) == len(points):
-                break
-            if qs:
-                why = (f"direction {math.degrees(pd.yaw_rad):.0f} deg: no IK along the push "
-                       f"({1000 * (points[len(qs)][2] - z):.0f} mm above the push height)")  # fmt: skip
-            elif not why.startswith(f"direction {math.degrees(pd.yaw_rad):.0f}"):
-                why = f"direction {math.degrees(pd.yaw_rad):.0f} deg: no IK straight down above the start"
-        if len(qs) < len(points):
-            continue
-        q_above = qs[0]
-        descent_qs, push_qs = qs[: n_v + 1], qs[n_v:]
-        with checker.fingers_open(0.0):
-            free = plan_motion(q_start_rad, q_above, spec.lower_rad, spec.upper_rad, checker, with_target, cfg.motion)
-            if not free.ok:
-                why = f"direction {math.degrees(pd.yaw_rad):.0f} deg: no free path above the push: {free.reason}"
+        # the closed fingers (a square block) push at any yaw, reaching back along d at most
+        # finger_half sqrt 2; this wrist reaches straight down at few yaws (about 4 of 16 at a place,
+        # and not the same ones along a 6 cm line), so each waypoint takes the solving yaw nearest the
+        # previous one's
+        start = c - d * (back + math.sqrt(2) * cfg.finger_half_m + cfg.standoff_m)
+        travel = cfg.standoff_m + cfg.distance_m
+        end = start + d * travel
+        line = [np.array([*(start + d * travel * i / n), z]) for i in range(n + 1)]
+        down = [np.array([*start, z + cfg.above_m * (1 - i / n_v)]) for i in range(n_v)]
+        up = [np.array([*end, z + cfg.above_m * i / n_v]) for i in range(1, n_v + 1)]
+        points = [*down, *line, *up]  # above the start, down, along, up above the end
+        # straight down, else leaning (where straight down has no IK): the fingertips ahead along the
+        # push (the hand behind them, clear of the object), or out along the arm's reach
+        tilts = [(0.0, 0.0)] + [(t, az) for t in cfg.tilts_rad if t > 0
+                                for az in (pd.yaw_rad, math.atan2(start[1], start[0]))]  # fmt: skip
+        for tilt, azimuth in tilts:
+            qs = _yawed_path(arm, points, pd.yaw_rad, q_start_rad, ik, cfg, tilt, azimuth)
+            where = f"direction {math.degrees(pd.yaw_rad):.0f} deg, tilt {math.degrees(tilt):.0f} deg"
+            if len(qs) < len(points):
+                at = "above the start" if not qs else f"{1000 * (points[len(qs)][2] - z):.0f} mm above the push height"
+                why = why if "meets" in why or "free path" in why else f"{where}: no IK along the push ({at})"
                 continue
-            descent, _ = quintic(descent_qs, v_slow, cfg.accel_per_velocity_s * v_slow)
-            hit = checker.first_collision(descent.q_rad, with_target)
-            if hit is not None:
-                why = f"direction {math.degrees(pd.yaw_rad):.0f} deg: the descent meets {hit[1]}"
-                continue
-            push, _ = quintic(push_qs, v_slow, cfg.accel_per_velocity_s * v_slow)
-            hit = checker.first_collision(push.q_rad, obstacles)
-            if hit is not None:
-                why = f"direction {math.degrees(pd.yaw_rad):.0f} deg: the push meets {hit[1]}"
-                continue
-        freet, _ = quintic(list(free.waypoints_rad), v_free, cfg.accel_per_velocity_s * v_free)
-        approach = JointTrajectory(np.concatenate([freet.t_s, freet.t_s[-1] + descent.t_s[1:]]),
-                                   np.vstack([freet.q_rad, descent.q_rad[1:]]),
-                                   np.vstack([freet.qd_rad_s, descent.qd_rad_s[1:]]))  # fmt: skip
-        return PushPlan(True, "planned", pd, start, end, approach, push, free.waypoints_rad,
-                        free.planner, tried, (time.perf_counter() - t0) * 1e3)  # fmt: skip
+            with checker.fingers_open(0.0):
+                free = plan_motion(q_start_rad, qs[0], spec.lower_rad, spec.upper_rad, checker, with_target, cfg.motion)
+                if not free.ok:
+                    why = f"{where}: no free path above the push: {free.reason}"
+                    continue
+                descent, _ = quintic(qs[: n_v + 1], v_slow, cfg.accel_per_velocity_s * v_slow)
+                hit = checker.first_collision(descent.q_rad, with_target)
+                if hit is not None:
+                    why = f"{where}: the descent meets {hit[1]}"
+                    continue
+                push, _ = quintic(qs[n_v:], v_slow, cfg.accel_per_velocity_s * v_slow)
+                hit = checker.first_collision(push.q_rad, obstacles)
+                if hit is not None:
+                    why = f"{where}: the push meets {hit[1]}"
+                    continue
+            freet, _ = quintic(list(free.waypoints_rad), v_free, cfg.accel_per_velocity_s * v_free)
+            approach = JointTrajectory(np.concatenate([freet.t_s, freet.t_s[-1] + descent.t_s[1:]]),
+                                       np.vstack([freet.q_rad, descent.q_rad[1:]]),
+                                       np.vstack([freet.qd_rad_s, descent.qd_rad_s[1:]]))  # fmt: skip
+            return PushPlan(True, "planned", pd, start, end, approach, push, free.waypoints_rad,
+                            free.planner, tried, (time.perf_counter() - t0) * 1e3)  # fmt: skip
     return PushPlan(False, why, directions_tried=tried, planning_ms=(time.perf_counter() - t0) * 1e3)

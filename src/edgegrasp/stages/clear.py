@@ -89,12 +89,18 @@ class ClearConfig:
     # recordings made before pushing: 0), each push_m long
     pushes: int = 4
     push_m: float = 0.05
+    # the pipeline's obstacles: each detection's primitive grown by this many of its position's
+    # 1-sigma (Detection.position_std_m), at most neighbour_pad_max_m a side (recordings before: 0)
+    neighbour_pad_sigma: float = 2.0
+    neighbour_pad_max_m: float = 0.005
 
     def __post_init__(self) -> None:
         if self.max_attempts < 0:
             raise ValueError(f"max_attempts must be >= 0, got {self.max_attempts}")
         if self.retries < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if not (self.neighbour_pad_sigma >= 0 and 0 <= self.neighbour_pad_max_m <= 0.05):
+            raise ValueError("neighbour_pad_sigma must be >= 0 and neighbour_pad_max_m within [0, 0.05] m")
         if self.pushes < 0:
             raise ValueError(f"pushes must be >= 0, got {self.pushes}")
         if not (0 < self.push_m <= 0.2):
@@ -496,7 +502,8 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
     if oracle:
         placed = {n: b for n, b in scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)[0].items() if n in remaining}
     else:  # the planner knows what perception saw, on the table's top, out of the bin
-        placed = {f"detection {i}": detection_shape(d, sc.X_WB) for i, d in enumerate(dets) if site.usable(d)}
+        placed = {f"detection {i}": detection_shape(d, sc.X_WB, _pad_m(d, cfg)) for i, d in enumerate(dets)
+                  if site.usable(d)}  # fmt: skip
     out = AttemptPlan(targets, None, "", None, 0, [], [], {}, placed=placed)
     for i in targets:
         det = dets[i]
@@ -876,6 +883,14 @@ def _record_push(rec, attempt: int, push, t_s: float) -> None:  # type: ignore[n
     rec.record("/plan/push", msg, round(t_s * 1e9), PUSH_SCHEMA)
 
 
+def _pad_m(det, cfg: ClearConfig) -> float:  # type: ignore[no-untyped-def]
+    """How much a detection's obstacle grows a side (m): neighbour_pad_sigma x its position's 1-sigma,
+    at most neighbour_pad_max_m (a detection without one: the cap)."""
+    s = float(det.position_std_m)
+    sigma = s if math.isfinite(s) else math.inf
+    return min(cfg.neighbour_pad_max_m, cfg.neighbour_pad_sigma * sigma) if cfg.neighbour_pad_sigma > 0 else 0.0
+
+
 def _in_bin(det, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.01) -> bool:  # type: ignore[no-untyped-def]
     """Whether a detection lies over the bin's footprint (grown by margin_m): the bin, or what it holds."""
     return _inside(np.asarray(det.p_BO_m[:2], float), lo - margin_m, hi + margin_m)
@@ -967,6 +982,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             fields = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["clear"].items()}
             fields.setdefault("depth_occupancy", False)  # recorded before there was one
             fields.setdefault("pushes", 0)  # recorded before pushing
+            fields.setdefault("neighbour_pad_sigma", 0.0)  # ... and before the obstacles' padding
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
