@@ -69,9 +69,10 @@ def test_a_planned_push_moves_the_object_clear_and_leaves_its_neighbours(tmp_pat
     from edgegrasp.sim.collision import arm_collision_world, body_obstacles
     from edgegrasp.stages.clear import oracle_detections
 
-    boxes = (ObjectSpec("red_box_2", "box", (0.046, 0.079, 0.057), (0.8, 0.1, 0.1, 1), (0.309, -0.061), 1.116),
-             ObjectSpec("yellow_box_6", "box", (0.031, 0.020, 0.048), (0.9, 0.8, 0.1, 1), (0.341, -0.013), 1.007),
-             ObjectSpec("wood_box_4", "box", (0.049, 0.074, 0.041), (0.6, 0.4, 0.2, 1), (0.393, -0.028), 0.838))  # fmt: skip
+    red, yellow, wood = (0.8, 0.1, 0.1, 1), (0.9, 0.8, 0.1, 1), (0.6, 0.4, 0.2, 1)
+    boxes = (ObjectSpec("red_box_2", "box", (0.046, 0.079, 0.057), red, (0.309, -0.061), 1.116),
+             ObjectSpec("yellow_box_6", "box", (0.031, 0.020, 0.048), yellow, (0.341, -0.013), 1.007),
+             ObjectSpec("wood_box_4", "box", (0.049, 0.074, 0.041), wood, (0.393, -0.028), 0.838))  # fmt: skip
     sc = replace(default_scenario(0, 0), objects=boxes)
     arm = ArmModel()
     q0 = ready_configuration(arm)

@@ -46,8 +46,9 @@ def test_format_1_settings_are_todays_defaults_written_down():
     legacy = {k: f(FORMAT_1_SETTINGS["perceive"]) for k, f in LEGACY_PERCEIVE.items()}
     then = dataclasses.replace(now.perceive, **legacy, **changed_since)
     # 24 candidates from the clear task (more before a refusal); a straight-down grasp's TCP 12 mm above
-    # the table (was 22: the fingers reached over objects lower than 17 mm)
-    plan_changed_since = {"max_candidates": 12, "tcp_above_table_m": 0.022}
+    # the table (was 22: the fingers reached over objects lower than 17 mm); a 5 mm stroke margin (was 10:
+    # the clutter suite's 75-80 mm cylinders fit the 85 mm stroke)
+    plan_changed_since = {"max_candidates": 12, "tcp_above_table_m": 0.022, "stroke_margin_m": 0.01}
     plan_legacy = {k: f(FORMAT_1_SETTINGS["plan"]) for k, f in LEGACY_PLAN.items()}
     plan_then = dataclasses.replace(now.plan, **plan_legacy, **plan_changed_since)
     assert old == dataclasses.replace(now, perceive=then, plan=plan_then)

@@ -40,7 +40,9 @@ class PlanConfig:
     approach_m: float = 0.08  # pre-grasp: this far back along -z_G
     lift_m: float = 0.10
     grip_force_N: float = 20.0
-    stroke_margin_m: float = 0.010  # the closing width must be this much below the gripper's stroke
+    # the closing width must be this much below the gripper's stroke (2.5 mm a side: 6 sigma of the
+    # perceived position; 10 mm refused the clutter suite's 75-80 mm cylinders, which fit the 85 mm)
+    stroke_margin_m: float = 0.005
     speed_fraction: float = 0.5  # of the joint velocity limits, for free motion
     approach_speed_fraction: float = 0.15  # for the last approach and the lift
     accel_per_velocity_s: float = 2.0  # a_max = this x v_max (rad/s^2)
@@ -75,6 +77,9 @@ class PlanConfig:
     # the fingers this much a side from the object (0: none); smaller than the perception's errors at
     # their worst (10 mm in clutter), so only a fallback
     tight_preshape_clearance_m: float = 0.006
+    # a candidate whose own closing width (a tilted grasp closes across width / cos) is over the stroke
+    # less stroke_margin_m is not tried (off: only the object's width was checked; recordings before)
+    closing_width_limit: bool = True
 
 
 @dataclass(frozen=True)
@@ -202,6 +207,17 @@ def plan_grasp(
             # the stroke; the pads' edges touch first, so the closing itself fits the stroke)
             fresh = fresh[:per_closing]
             widths = [min(stroke, _closing_width(g.X_BG, det, symmetry, yaw, width)) for g in fresh]  # type: ignore[arg-type]
+            if cfg.closing_width_limit:
+                fits = [w <= stroke - cfg.stroke_margin_m + 1e-9 for w in widths]
+                if not any(fits):
+                    last_reason = (
+                        f"every candidate of this closing closes over {1000 * (stroke - cfg.stroke_margin_m):.0f} mm"
+                    )
+                    continue
+                fresh, widths = (
+                    [g for g, f in zip(fresh, fits, strict=True) if f],
+                    [w for w, f in zip(widths, fits, strict=True) if f],
+                )
             # the pre-shape; where its fingers (or the arm) meet a neighbour or the table, a tighter one
             clearances = [cfg.preshape_clearance_m]
             if checker is not None and 0 < cfg.tight_preshape_clearance_m < cfg.preshape_clearance_m:
