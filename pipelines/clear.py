@@ -1,8 +1,8 @@
 """Prefect flow ``clear``: calibrate the cell (the grasp flow's stages, reused when the run holds them),
 then clear the table of a scene suite into the bin (edgegrasp.stages.clear), one task for the task.
 
-Parameters are validated before any stage runs (an unknown suite, negative retries, a bin the arm cannot
-reach); the run directory is held for the whole flow. The flow ends with ``clear/attempts.parquet``,
+Parameters are validated before any stage runs (an unknown suite, negative retries or pushes, a bin the
+arm cannot reach); the run directory is held for the whole flow. The flow ends with ``clear/attempts.parquet``,
 ``clear/summary.json`` and a markdown artifact (outcome and every attempt).
 """
 
@@ -36,11 +36,12 @@ def clear_flow(
     retries: int = 1,
     max_attempts: int = 0,
     bin_xy_B_m: tuple[float, float] = ClearConfig().bin_xy_B_m,
+    pushes: int = ClearConfig().pushes,
     force: bool = False,
 ) -> dict:
     """Calibrate (capture, calibrate, table, hand-eye, workspace), then clear the suite's scene; returns
     the task's summary."""
-    cfg = ClearConfig(max_attempts=max_attempts, retries=retries, bin_xy_B_m=tuple(bin_xy_B_m))  # type: ignore[arg-type]
+    cfg = ClearConfig(max_attempts=max_attempts, retries=retries, bin_xy_B_m=tuple(bin_xy_B_m), pushes=pushes)  # type: ignore[arg-type]
     online_cfg = online.OnlineConfig(trials=0, objects_per_trial=objects)
     sc = online.scenario_for(seed, online_cfg, None, suite)
     drop_configuration(cfg, sc.table.top_z_B_m)

@@ -829,6 +829,9 @@ def clear(
         str | None,
         typer.Option("--bin", help="The bin's centre 'x,y' m in the right arm's base B (default 0.52,-0.08)."),
     ] = None,
+    pushes: Annotated[
+        int, typer.Option("--pushes", help="Pushes in all of objects whose neighbours block every grasp (0: never).")
+    ] = 4,
     force: Annotated[
         bool, typer.Option("--force", help="If --out holds a run of another scenario, move it aside (never deleted).")
     ] = False,
@@ -844,9 +847,10 @@ def clear(
     from edgegrasp.stages.online import OnlineConfig, claim_run, scenario_for
 
     try:
-        cfg = ClearConfig(max_attempts=max_attempts, retries=retries)
+        cfg = ClearConfig(max_attempts=max_attempts, retries=retries, pushes=pushes)
     except ValueError as exc:
-        raise InputError(str(exc).replace("max_attempts", "--max-attempts").replace("retries", "--retries")) from None
+        msg = str(exc).replace("max_attempts", "--max-attempts").replace("retries", "--retries")
+        raise InputError(msg.replace("pushes must", "--pushes must")) from None
     if bin_xy is not None:
         cfg = _replace(cfg, bin_xy_B_m=tuple(float(v) for v in _floats(bin_xy, 2, "--bin")))  # type: ignore[arg-type]
     online = OnlineConfig(trials=0, objects_per_trial=objects)
@@ -874,7 +878,8 @@ def clear(
 
                     with api.ready():
                         d = clear_flow(suite=suite, seed=seed, out=str(out), objects=objects, retries=retries,
-                                       max_attempts=max_attempts, bin_xy_B_m=cfg.bin_xy_B_m, force=force)  # fmt: skip
+                                       max_attempts=max_attempts, bin_xy_B_m=cfg.bin_xy_B_m, pushes=pushes,
+                                       force=force)  # fmt: skip
                 run, summary = Run.open(out), ClearSummary(**d)
             else:
                 with claim_run(out, sc, RunSettings(online=online), force, typer.echo) as run:

@@ -71,6 +71,10 @@ def test_a_bin_out_of_reach_and_bad_counts_are_refused():
         drop_configuration(ClearConfig(bin_xy_B_m=(0.60, 0.25)), -0.33)
     with pytest.raises(ValueError, match="retries must be >= 0"):
         ClearConfig(retries=-1)
+    with pytest.raises(ValueError, match="pushes must be >= 0"):
+        ClearConfig(pushes=-1)
+    with pytest.raises(ValueError, match="push_m"):
+        ClearConfig(push_m=0.5)
 
 
 def test_cli_refuses_bad_input_with_one_line_and_writes_nothing(tmp_path, capsys):
@@ -80,6 +84,7 @@ def test_cli_refuses_bad_input_with_one_line_and_writes_nothing(tmp_path, capsys
     for args, needle in (
         (["--suite", "kitchen"], "unknown suite 'kitchen'"),
         (["--retries", "-2"], "--retries must be >= 0"),
+        (["--pushes", "-1"], "--pushes must be >= 0"),
         (["--bin", "0.60,0.25"], "--bin: the bin's drop point"),
         (["--bin", "0.5"], "--bin: expected 2 numbers"),
     ):
