@@ -291,3 +291,30 @@ def test_what_depth_shows_and_no_detection_explains_stays_an_obstacle(online_run
             assert np.all(c[:2] + np.array(box.size_m[:2]) / 2 <= hi + 1e-9), (o.name, c, hi)
         highest = max((X_BW @ np.array([*b.position_W_m, 1.0]))[2] + b.size_m[2] / 2 for b in left.values())
         assert abs(highest - (top + o.size_m[2])) < 0.01, (o.name, highest - top, o.size_m)
+
+
+def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(online_run, tmp_path):
+    """Clutter scene 4 (three touching boxes among seven objects) in the calibrated cell (the clutter
+    suite shares its camera and table): once the free objects are gone no grasp of the three plans,
+    one is pushed clear, and the table is cleared; the replay re-plans the push from the recording,
+    bit for bit."""
+    import shutil
+
+    from edgegrasp.stages.clear import replan_clear
+    from edgegrasp.stages.run import Run
+    from edgegrasp.suites import suite_scenario
+
+    root = tmp_path / "run"
+    shutil.copytree(online_run["run"].root, root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info["scenario"] = suite_scenario("clutter", 0, 3).to_json_dict()
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    run = Run.open(root)
+    summary = clear_table(run, tmp_path / "clear", ClearConfig(), echo=lambda s: None, scene=4)
+    rows = [Attempt.from_row(r) for r in pq.read_table(tmp_path / "clear" / "attempts.parquet").to_pylist()]
+    pushed = [r for r in rows if r.outcome == "pushed"]
+    assert len(pushed) == 1 and pushed[0].planner.startswith("push") and "moved" in pushed[0].reason
+    assert summary.removed == summary.objects == 7, [(r.target, r.outcome, r.reason[:60]) for r in rows]
+    assert summary.arm_contacts_with_others == 0
+    replanned = replan_clear(tmp_path / "clear", run)
+    assert replanned.identical and [a["pushed"] for a in replanned.attempts].count(True) == 1

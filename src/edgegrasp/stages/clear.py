@@ -1021,7 +1021,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             out.append({"attempt": k, "recorded_target": meta["target"], "target": choice.name,
                         "recorded_chosen": meta["chosen"], "chosen": choice.chosen,
                         "same_choice": meta["chosen"] == choice.chosen and meta["target"] == choice.name,
-                        "planner": getattr(plan, "planner", ""), "same_plan": bool(same),
+                        "planner": getattr(plan, "planner", ""), "same_plan": bool(same), "pushed": k in recorded_push,
                         "max_dq_rad": dq})  # fmt: skip
     finally:
         if cell is not None:
