@@ -93,6 +93,11 @@ class ClearConfig:
     # 1-sigma (Detection.position_std_m), at most neighbour_pad_max_m a side (recordings before: 0)
     neighbour_pad_sigma: float = 2.0
     neighbour_pad_max_m: float = 0.005
+    # a detection flagged for low confidence alone is planned after every unflagged one, not refused: its
+    # confidence is its top face's rectangularity x size x depth coverage, low for any top that is not a
+    # rectangle; of 29 such detections on 60 shapes_tune and 40 clutter frames 26 were objects within
+    # 2 cm (a phantom's grasp closes on nothing and is not retried there). Recordings before: False
+    low_confidence_last: bool = True
 
     def __post_init__(self) -> None:
         if self.max_attempts < 0:
@@ -507,6 +512,8 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
     out = AttemptPlan(targets, None, "", None, 0, [], [], {}, placed=placed)
     for i in targets:
         det = dets[i]
+        if cfg.low_confidence_last and det.flags and all(f.startswith("low confidence") for f in det.flags):
+            det = replace(det, flags=())  # planned after every confident detection (target_order): see ClearConfig
         name = nearest(truth, det.p_BO_m) if truth else ""
         own = name if oracle else f"detection {i}"
         obstacles = {"table": site.table_shape, "bin": site.bin_shape, **(body or {})}
@@ -983,6 +990,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             fields.setdefault("depth_occupancy", False)  # recorded before there was one
             fields.setdefault("pushes", 0)  # recorded before pushing
             fields.setdefault("neighbour_pad_sigma", 0.0)  # ... and before the obstacles' padding
+            fields.setdefault("low_confidence_last", False)  # ... and before low-confidence detections were tried
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
