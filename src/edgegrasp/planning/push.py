@@ -9,15 +9,20 @@ push is planned geometrically from the table's footprints seen from above:
 
 - directions: ``directions`` yaws about z_B; the object's footprint (its convex hull) swept
   ``distance_m`` along the direction must stay ``sweep_clearance_m`` from every other footprint or move
-  away from it from the start (it pushes nothing and slides along nothing), end inside the table's usable region and
-  the arm's workspace, away from the bin; the best direction leaves the object farthest from its
-  nearest neighbour (capped at ``clearance_goal_m``), and must gain ``min_gain_m`` over where it stands.
+  away from it from the start (it pushes nothing and slides along nothing), end inside the table's
+  usable region and the arm's workspace, away from the bin, and leave room behind the object for the
+  closed fingers; the best direction leaves the object farthest from its nearest neighbour (capped at
+  ``clearance_goal_m``), and each must gain ``min_gain_m`` over where it stands.
 - the pusher: the two closed fingers, a 20 x 20 mm block about the TCP G (fingertips 5 mm below it),
-  pointing straight down (z_G = -z_B) at ``tcp_above_table_m`` above the table, starting ``standoff_m``
-  behind the footprint's back along the direction; it travels standoff + distance.
+  at ``tcp_above_table_m`` above the table, starting ``standoff_m`` behind the footprint's back along
+  the direction (the block's reach at any yaw, finger_half sqrt 2, included); it travels standoff +
+  distance. Straight down (z_G = -z_B) at each waypoint's solving yaw nearest the previous one's (this
+  wrist reaches straight down at few yaws near the table), else tilted by ``tilts_rad``, the fingertips
+  ahead along the push or out along the arm's reach.
 - motion: the free path to ``above_m`` over the start (straight or OMPL, clear of everything, the target
-  too), straight down (clear of everything), the push through Cartesian waypoints ``step_m`` apart
-  (IK seeded from the previous one; clear of everything but the target), straight up (the same).
+  too), down (clear of everything), along, and up, through Cartesian waypoints ``step_m`` apart (IK
+  seeded from the previous one, joints within ``max_joint_step_rad``); the push and the rise clear of
+  everything but the target.
 
 Everything in B's x, y (m) but the collision checks (the CollisionWorld's, in W). Pure: the same inputs
 give the same plan (IK and OMPL seeded).
