@@ -3,7 +3,8 @@
 Writes small PNGs into recordings/readme/: the right arm's workspace layers with their fitted
 boundaries, the cooperative area of both arms (the paper's Figure 3), a camera frame with the
 detections' contours, a trial's joint curves (Figure 6), a camera frame of the cell with the arm at
-a grasp, and the carry cell's camera with both arms pressing a box's ends halfway along its carry.
+a grasp, the carry cell's camera with both arms pressing a box's ends halfway along its carry, and a
+push parting a cluster of touching boxes (before, halfway, after).
 Everything is seeded: the same code gives the same pictures.
 """
 
@@ -100,6 +101,71 @@ def _two_arms_carrying(dst: Path) -> None:
     _small(dst, dst)
 
 
+def _pushing_apart(dst: Path) -> None:
+    """Clutter scene 4's cluster of three touching boxes (no grasp of any of them plans: each one's
+    fingers meet another), the push planned for one of them (planning.push) run in PyBullet: the scene
+    camera's frames as the closed fingers reach the box, halfway along the push and after it, side by
+    side."""
+    from dataclasses import replace
+
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.planning.grasp import ready_configuration
+    from edgegrasp.planning.push import PushConfig, footprint_B_m, plan_push, push_directions
+    from edgegrasp.planning.world import scene_obstacles
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.arm import PyBulletArm
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world, body_obstacles
+    from edgegrasp.stages.clear import ClearConfig, Site, clear_scenario, oracle_detections
+    from edgegrasp.suites import suite_scenario
+
+    cluster = ("red_box_2", "yellow_box_6", "wood_box_4")
+    sc = clear_scenario(suite_scenario("clutter", 0, 3), ClearConfig(), 4)[0]
+    sc = replace(sc, objects=tuple(o for o in sc.objects if o.name in cluster), sensor=default_scenario(0, 0).sensor)
+    arm, cfg = ArmModel(), PushConfig()
+    q0 = ready_configuration(arm)
+    with Cell(sc) as cell:
+        X_WO = cell.object_poses_W()
+        dets = {o.name: d for o in sc.objects for d in oracle_detections(sc, X_WO, {o.name})}
+        feet = {n: footprint_B_m(d) for n, d in dets.items()}
+        site = Site.of(sc, ClearConfig())
+        target = cluster[0]
+        others = [f for n, f in feet.items() if n != target]
+        dirs = push_directions(feet[target], others, site.table_lo, site.table_hi, site.bin_lo, site.bin_hi, cfg)
+        placed = scene_obstacles(sc.objects, X_WO, sc.table, sc.X_WB)[0]
+        obstacles = {"table": site.table_shape, **body_obstacles(cell, "right"),
+                     **{n: b for n, b in placed.items() if n != target}}  # fmt: skip
+        world = arm_collision_world(cell, "right", 0.003)
+        plan = plan_push(arm, feet[target], dirs, sc.table.top_z_B_m, q0, world, obstacles, placed[target], cfg)
+        if not plan.ok or plan.push is None or plan.approach is None:
+            raise SystemExit(f"readme pictures: the cluster's push was not planned ({plan.reason})")
+        robot = PyBulletArm(cell, "right", None, 4, q0)
+        robot.connect()
+        robot.enable()
+        robot.reset()
+        robot.open_gripper(0.0)
+        robot.move_joints(plan.approach)
+        frames = [cell.render().rgb]
+        half = len(plan.push.t_s) // 2
+        from edgegrasp.robot.interface import JointTrajectory
+
+        first = JointTrajectory(plan.push.t_s[:half], plan.push.q_rad[:half], plan.push.qd_rad_s[:half])
+        rest = JointTrajectory(plan.push.t_s[half - 1:] - plan.push.t_s[half - 1], plan.push.q_rad[half - 1:],
+                               plan.push.qd_rad_s[half - 1:])  # fmt: skip
+        robot.move_joints(first)
+        frames.append(cell.render().rgb)
+        robot.move_joints(rest)
+        robot.wait(0.3)
+        frames.append(cell.render().rgb)
+    h, w = frames[0].shape[:2]
+    crop = [f[h // 4 : round(0.7 * h), round(0.28 * w) : round(0.66 * w)] for f in frames]  # around the cluster
+    img = cv2.cvtColor(np.hstack(crop), cv2.COLOR_RGB2BGR)
+    from edgegrasp.atomic import atomic_write_bytes
+
+    atomic_write_bytes(dst, cv2.imencode(".png", img)[1].tobytes())
+    _small(dst, dst, 900)
+
+
 def main() -> int:
     from edgegrasp.stages.online import OnlineConfig, run_online
     from edgegrasp.workspace.run import run_workspace
@@ -121,6 +187,8 @@ def main() -> int:
         _arm_grasping(OUT / "arm_grasping.png")
         print("two arms carrying a box:")
         _two_arms_carrying(OUT / "two_arms_carrying.png")
+        print("a push parting a cluster:")
+        _pushing_apart(OUT / "pushing_apart.png")
     return 0
 
 
