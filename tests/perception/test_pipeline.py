@@ -179,3 +179,41 @@ def test_a_wide_box_s_centre_does_not_lean_towards_the_camera():
     new, old = np.array(err[True]) * 1e3, np.array(err[False]) * 1e3
     assert np.all(np.hypot(new[:, 0], new[:, 1]) < 2.0) and np.median(np.hypot(new[:, 0], new[:, 1])) < 1.6, new
     assert np.median(old[:, 0]) > 2.5 and np.median(old[:, 0]) > np.median(new[:, 0]) + 1.5, old
+
+
+def test_an_open_container_is_found_by_its_rim_around_its_floor():
+    """A small open container (an 8 x 6 cm tray 4 cm high, 3 mm walls and floor: a cup's or a bowl's
+    case) seen from above: its floor stands below the fine threshold, a hole in mask A inside the raised
+    rim. The hole ringed by a rim of its own colour, as high all around, is the container's: its floor
+    and walls are one region (the cut along its inner walls once left a real cup's rim a sliver, dropped:
+    GraspNet's example frame), found and centred within 4 mm. The table seen through a gap between the
+    default scene's objects is no container."""
+    from dataclasses import replace
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.frames import make_X, rot_z
+    from edgegrasp.perception.segment import table_model
+    from edgegrasp.planning.carry import CarryObject
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell, add_noise
+
+    base = default_scenario(0, 3)
+    sc = replace(base, objects=())
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    cup = CarryObject("tray", (0.06, 0.08, 0.04), wall_m=0.003, handle_out_m=0.0)
+    p_B = np.array([0.30, -0.10, sc.table.top_z_B_m + 0.02])
+    with Cell(sc) as cell:
+        empty = add_noise(cell.render(), sc, np.random.default_rng(1))
+        table = table_model(empty.rgb, empty.depth_m, intr)
+        cell.add_carry_object("cup", cup, sc.X_WB @ make_X(rot_z(0.4), p_B), rgba=(0.2, 0.5, 0.9, 1.0))
+        frame = add_noise(cell.render(), sc, np.random.default_rng(2))
+    with Cell(base) as cell:
+        others = add_noise(cell.render(), base, np.random.default_rng(3))
+    seg = segment(frame.rgb, frame.depth_m, intr, table, debug=True)
+    floor_B = np.array([*p_B[:2], sc.table.top_z_B_m + 0.003])  # the floor's centre, in view past the near wall
+    p_C = inv_X(sc.X_BC) @ np.array([*floor_B, 1.0])
+    u, v = (intr.K @ (p_C[:3] / p_C[2]))[:2]
+    assert seg.debug["4_containers"][round(v), round(u)] == 255
+    dets = [d for d in locate(seg, intr, sc.X_BC) if np.hypot(*(d.p_BO_m[:2] - p_B[:2])) < 0.02]
+    assert len(dets) == 1 and np.hypot(*(dets[0].p_BO_m[:2] - p_B[:2])) < 0.004
+    assert not segment(others.rgb, others.depth_m, intr, table, debug=True).debug["4_containers"].any()

@@ -62,6 +62,11 @@ class SegmentConfig:
     merge_facets: bool = True  # a facet without a level top joins a touching region of its colour (_merge_facets)
     facet_hue: int = 10  # ... of its colour: mean hues within this (OpenCV units), or values within 3x it
     whole_blob_max_rest: float = 0.15  # ... or none, when nothing else was cut from its blob (_whole_blob; 0: off)
+    # an open container (a cup, a bowl) seen from above: its floor at the table's level is a hole in mask
+    # A inside its rim; a hole ringed by a raised rim of its own colour is the container's, carved out
+    # with its rim as one region (_containers; False: recordings before)
+    containers: bool = True
+    rim_tol_m: float = 0.015  # ... whose rim is as high all around, within this
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     sat_edge: tuple[int, int, int] = (110, 45, 60)  # (high, low, min value): a saturated | grey step, both lit (0: off)
     roi_margin_px: int = 8
@@ -402,7 +407,7 @@ class _FrameState:
     height: np.ndarray | None  # the filtered heights (noisy depth) or None (computed per window)
     robot: np.ndarray | None = None  # the robot's pixels beyond the table region, found by the flood
     flood: _Flood | None = None
-    debug: dict[str, np.ndarray] | None = None  # "fine", "a", "b" accumulators when debugging
+    debug: dict[str, np.ndarray] | None = None  # "fine", "a", "b", "containers" accumulators when debugging
 
     def height_window(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         if self.height is not None:
@@ -499,6 +504,17 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     if cfg.sat_edge[0] > 0:
         # only between raised pixels: at the outline, the table and the shadows are grey too
         cut = cv2.bitwise_or(cut, cv2.bitwise_and(_sat_edges(hsv, *cfg.sat_edge), cv2.erode(fine_h, _K3)))
+    container = None
+    if cfg.containers:
+        container = _containers(mask_a, hsv, hroi, level, cfg)
+        if f.debug is not None:
+            np.bitwise_or(f.debug["containers"][y0:y1, x0:x1], container, out=f.debug["containers"][y0:y1, x0:x1])
+        if cv2.countNonZero(container):  # the container whole, apart from what touches it
+            mask_a = cv2.bitwise_or(mask_a, container)
+            around = cv2.bitwise_and(cv2.subtract(cv2.dilate(container, _K3), container), mask_a)
+            cut = cv2.bitwise_or(cv2.subtract(cut, container), around)
+        else:
+            container = None
     mask_c = cv2.subtract(mask_a, cut)  # 0/255 masks: a AND NOT b
     # ... and where one region still holds two top faces (flush side faces), a watershed on the
     # height map grown from the tops draws the line between them
@@ -517,7 +533,7 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
         if len(c) < 16:  # a speck: its area is below min_area_px anyway
             continue
         reg = _region(c, roi, mask_a, cut_a, tops, f.missing[y0:y1, x0:x1], hroi, level, hsv, f.rgb, f.robot,
-                      f.table, cfg, f.rough.shape)  # fmt: skip
+                      f.table, cfg, f.rough.shape, container)  # fmt: skip
         if reg is not None:
             regions.append(reg)
     if cfg.merge_facets:
@@ -623,7 +639,7 @@ def segment(
         hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         dbg |= {"1_undistorted": intr.undistort(rgb), "1_hsv_saturation": hsv_full[..., 1]}
         dbg |= {"2_colour_unlike_table": unlike_table(hsv_full, table), "2_above_table": f.above, "2_rough": f.rough}
-        f.debug = {name: np.zeros_like(f.rough) for name in ("fine", "a", "b")}
+        f.debug = {name: np.zeros_like(f.rough) for name in ("fine", "a", "b", "containers")}
     regions: list[Region] = []
     for blob in cv2.findContours(f.rough, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]:
         if cv2.contourArea(blob) < cfg.min_area_px // 2:
@@ -633,7 +649,13 @@ def segment(
             regions += _fine_regions(f, *roi)
     if f.debug is not None:
         a, b = f.debug["a"], f.debug["b"]
-        dbg |= {"3_fine": f.debug["fine"], "4_mask_a": a, "5_mask_b": b, "6_mask_c": cv2.bitwise_and(a, b)}
+        dbg |= {
+            "3_fine": f.debug["fine"],
+            "4_mask_a": a,
+            "4_containers": f.debug["containers"],
+            "5_mask_b": b,
+            "6_mask_c": cv2.bitwise_and(a, b),
+        }
     return Segmentation(tuple(regions), table, f.depth, f.height, table.smooth_px(cfg), dbg)
 
 
@@ -670,6 +692,7 @@ def _region(
     table: TableModel,
     cfg: SegmentConfig,
     shape: tuple[int, int],
+    container: np.ndarray | None = None,  # the ROI's open containers (_containers), uint8 0/255
 ) -> Region | None:
     """5. region features -> is it an object? 6. its mask (holes filled, the cut edge given back)."""
     x0, y0, x1, y1 = roi
@@ -687,6 +710,8 @@ def _region(
         has_top = cv2.countNonZero(sloped) >= cfg.min_area_px // 4
     if not has_top and cfg.whole_blob_max_rest > 0:  # a small irregular object with a curved or ragged top
         has_top = _whole_blob(filled, mask_a, hroi, missing, level, cfg)
+    if not has_top and container is not None:  # an open container: its rim is its top
+        has_top = 2 * cv2.countNonZero(cv2.bitwise_and(container, filled)) > cv2.countNonZero(filled)
     if not has_top and rect < cfg.min_rectangularity:
         return None  # a sliver without a top face of its own (an irregular object has one)
     if not has_top:
@@ -713,6 +738,65 @@ def _region(
     hsv_mean = tuple(float(v) for v in cv2.mean(hsv, mask=mask8)[:3])
     contour = _image_contour(c, (x0, y0), rgb, table, cfg)
     return Region(roi, mask8 > 0, contour, n, rect, hsv_mean, bool(border), route, level_top)  # type: ignore[arg-type]
+
+
+def _containers(mask_a: np.ndarray, hsv: np.ndarray, hroi: np.ndarray, level: float, cfg: SegmentConfig,
+                rim_px: int = 4) -> np.ndarray:  # fmt: skip
+    """uint8 255 on open containers (a cup, a bowl) in the ROI: a hole of mask A (uint8 0/255) of
+    min_area_px / 2 .. max_area_px (the floor, at the table's level) whose ring rim_px wide around it lies
+    in mask A (90 %) and has the hole's colour (mean hues within facet_hue, saturations within 4 x that:
+    the floor is the container's inside, not the table seen through a gap several objects enclose), with the mask-A
+    pixels around it out to its wall's thickness (the median distance from the floor of mask A's outer
+    edge within 16 x rim_px of it); the floor convex (90 % of its hull: a gap between objects is
+    ragged), the rim's highest point in each of 16 sectors about the floor's centre within rim_tol_m of
+    the others and at least top_min_height_m above the table's local level. hsv, hroi: the ROI's HSV
+    and heights (m)."""
+    out = np.zeros_like(mask_a)
+    contours, hierarchy = cv2.findContours(mask_a, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return out
+    k = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
+    outer_edge = cv2.subtract(mask_a, cv2.erode(mask_a, _K3))
+    for c, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True):
+        if parent < 0 or not (cfg.min_area_px // 2 <= cv2.contourArea(c) <= cfg.max_area_px):
+            continue  # an outer boundary, or a hole too small or too large
+        hole = np.zeros_like(mask_a)
+        cv2.drawContours(hole, [c], -1, 255, thickness=cv2.FILLED)
+        grown = cv2.dilate(hole, k)
+        ring = cv2.bitwise_and(cv2.subtract(grown, hole), mask_a)
+        if cv2.countNonZero(ring) < 0.9 * (cv2.countNonZero(grown) - cv2.countNonZero(hole)):
+            continue
+        if cv2.contourArea(c) < 0.9 * cv2.contourArea(cv2.convexHull(c)):
+            continue  # a floor is round or square: a gap between objects is ragged
+        (h_in, s_in), (h_rim, s_rim) = (_mean_hue_sat(hsv, m) for m in (hole, ring))
+        d_hue = abs(h_in - h_rim) % 180
+        if min(d_hue, 180 - d_hue) > cfg.facet_hue or abs(s_in - s_rim) > 4 * cfg.facet_hue:
+            continue
+        dist = cv2.distanceTransform(cv2.bitwise_not(hole), cv2.DIST_L2, 3)
+        wall = dist[(outer_edge > 0) & (hole == 0) & (dist <= 4 * rim_px * 4)]
+        reach = float(np.median(wall)) if len(wall) else float(rim_px)
+        body = cv2.bitwise_and(cv2.compare(dist, reach, cv2.CMP_LE), mask_a)  # type: ignore[call-overload]
+        # the rim: as high all around (the highest point of each of 16 sectors about the floor's centre)
+        ys, xs = np.nonzero(body)
+        m = cv2.moments(hole, binaryImage=True)
+        sector = ((np.arctan2(ys - m["m01"] / m["m00"], xs - m["m10"] / m["m00"]) + math.pi) * (8 / math.pi)).astype(
+            int
+        ) % 16
+        tops = [float(hroi[ys[sector == j], xs[sector == j]].max()) for j in range(16) if np.any(sector == j)]
+        if len(tops) < 16 or max(tops) - min(tops) > cfg.rim_tol_m or min(tops) < level + cfg.top_min_height_m:
+            continue
+        out |= cv2.bitwise_or(hole, body)
+    return out
+
+
+def _mean_hue_sat(hsv: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
+    """The circular mean hue (OpenCV units, 0..180) and the mean saturation of hsv's pixels in mask."""
+    hue = hsv[..., 0][mask > 0].astype(np.float64) * (math.pi / 90)
+    sat = hsv[..., 1][mask > 0].astype(np.float64)
+    if not len(hue):
+        return 0.0, 0.0
+    mean = math.atan2(float(np.sin(hue).mean()), float(np.cos(hue).mean()))
+    return (math.degrees(mean) / 2) % 180, float(sat.mean())
 
 
 def _whole_blob(filled: np.ndarray, mask_a: np.ndarray, hroi: np.ndarray, missing: np.ndarray, level: float,

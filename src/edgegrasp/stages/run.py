@@ -113,6 +113,7 @@ LEGACY_PERCEIVE: dict[str, Any] = {
     "band_own_height": lambda p: False,
     "irregular_height_quantile": lambda p: 0.0,
     "calibration_in_std": lambda p: False,
+    "containers": lambda p: False,
 }
 
 # plan parameters newer than some recordings, likewise
@@ -146,7 +147,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
                  "merge_facets": False, "facet_hue": 10, "reference_mm_per_px": 0.0, "flood_colour_edge": 0,
                  "max_occluded_border": 0.0, "occluder_step_m": 0.02, "table_open_px": 9,
                  "sat_edge": [0, 0, 0], "area_weighted_centre": False, "band_own_height": False,
-                 "irregular_height_quantile": 0.0, "calibration_in_std": False},
+                 "irregular_height_quantile": 0.0, "calibration_in_std": False, "containers": False,
+                 "rim_tol_m": 0.015},
     "plan": {"approach_m": 0.08, "lift_m": 0.1, "stroke_margin_m": 0.01, "speed_fraction": 0.5,
              "approach_speed_fraction": 0.15, "accel_per_velocity_s": 2.0, "collision_margin_m": 0.003,
              "max_candidates": 12, "tcp_above_table_m": 0.022,
