@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AntipodalConfig", "Closing", "antipodal_closings", "chord", "preshape_opening_m"]
+__all__ = ["AntipodalConfig", "Closing", "antipodal_closings", "chord", "point_polygon_distance", "preshape_opening_m"]
 
 
 def preshape_opening_m(width_m: float, stroke_m: float, clearance_m: float) -> float:
@@ -107,7 +107,7 @@ def chord(outline: np.ndarray, point: np.ndarray, n: np.ndarray) -> Chord | None
     return point + t[i0] * n, point + t[i1] * n, normals[i0], normals[i1]
 
 
-def _polygon_distance(p: np.ndarray, poly: np.ndarray) -> float:
+def point_polygon_distance(p: np.ndarray, poly: np.ndarray) -> float:
     """Distance (m) from point p (2,) to the polygon's boundary, 0 inside it."""
     import cv2
 
@@ -160,7 +160,7 @@ def antipodal_closings(
             clearance = cfg.clearance_cap_m
             for other in neighbours_B_m:
                 if len(other) >= 3:
-                    clearance = min(clearance, *(_polygon_distance(f, np.asarray(other, float)) for f in fingers))
+                    clearance = min(clearance, *(point_polygon_distance(f, np.asarray(other, float)) for f in fingers))
             score = (cfg.weight_alignment * align + cfg.weight_margin * (width_limit_m - width) / width_limit_m
                      - cfg.weight_offset * offset / max(size / 2, 1e-3)
                      + cfg.weight_clearance * clearance / cfg.clearance_cap_m)  # fmt: skip

@@ -30,7 +30,7 @@ from edgegrasp.frames import make_X
 from edgegrasp.perception.pose import Detection
 from edgegrasp.planning.antipodal import AntipodalConfig, antipodal_closings, chord, preshape_opening_m
 from edgegrasp.planning.motion import MotionConfig, plan_motion
-from edgegrasp.planning.trajectory import quintic
+from edgegrasp.planning.trajectory import joined, quintic
 from edgegrasp.planning.world import CollisionWorld, Obstacle
 from edgegrasp.robot.interface import JointTrajectory
 
@@ -301,7 +301,7 @@ def _first_complete(
         slow_v = cfg.approach_speed_fraction * v
         last, _ = quintic([pre.q_rad, g.q_rad], slow_v, cfg.accel_per_velocity_s * slow_v)
         up, _ = quintic([g.q_rad, lift.q_rad], slow_v, cfg.accel_per_velocity_s * slow_v)
-        approach = _joined(free, last)
+        approach = joined(free, last)
         planner = "straight"
         waypoints = np.stack([q_start_rad, pre.q_rad])
         width = widths_m[k - 1]
@@ -316,7 +316,7 @@ def _first_complete(
                 continue
             if replanned is not None:
                 free, _ = quintic(list(replanned.waypoints_rad), cfg.speed_fraction * v, cfg.accel_per_velocity_s * v)
-                approach, planner, waypoints = _joined(free, last), replanned.planner, replanned.waypoints_rad
+                approach, planner, waypoints = joined(free, last), replanned.planner, replanned.waypoints_rad
             if cfg.closed_fingers_check:
                 with checker.fingers_open(width):
                     hit = checker.first_collision(g.q_rad[None], obstacles)
@@ -399,9 +399,3 @@ def _retreats(arm: ArmModel, g: GraspIkResult, cfg: PlanConfig, ik: IkConfig,
         if lift.success:
             break
     return pre, lift
-
-
-def _joined(a: JointTrajectory, b: JointTrajectory) -> JointTrajectory:
-    """Trajectory a, then b (which starts where a ends, at rest)."""
-    return JointTrajectory(np.concatenate([a.t_s, a.t_s[-1] + b.t_s[1:]]), np.vstack([a.q_rad, b.q_rad[1:]]),
-                           np.vstack([a.qd_rad_s, b.qd_rad_s[1:]]))  # fmt: skip

@@ -40,8 +40,9 @@ import numpy as np
 from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
 from edgegrasp.arm.model import ArmModel
 from edgegrasp.perception.pose import Detection
+from edgegrasp.planning.antipodal import point_polygon_distance
 from edgegrasp.planning.motion import MotionConfig, plan_motion
-from edgegrasp.planning.trajectory import quintic
+from edgegrasp.planning.trajectory import joined, quintic
 from edgegrasp.planning.world import CollisionWorld, Obstacle
 from edgegrasp.robot.interface import JointTrajectory
 
@@ -161,13 +162,6 @@ def _edges_cross(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.any((orient(A0, A1, B0) * orient(A0, A1, B1) < 0) & (orient(B0, B1, A0) * orient(B0, B1, A1) < 0)))
 
 
-def _point_polygon_distance(p: np.ndarray, poly: np.ndarray) -> float:
-    """The distance (m) of point p (2,) from polygon poly (k, 2); 0 inside it."""
-    if _inside(p[None], poly)[0]:
-        return 0.0
-    return float(_point_segment_distances(p[None], poly, np.roll(poly, -1, axis=0)).min())
-
-
 def polygon_distance(a: np.ndarray, b: np.ndarray) -> float:
     """The least distance (m) between polygons a (k, 2) and b (l, 2); 0 when they overlap."""
     if _inside(a, b).any() or _inside(b, a).any() or _edges_cross(a, b):
@@ -215,7 +209,7 @@ def push_directions(target: np.ndarray, others: Sequence[np.ndarray], region_lo:
             continue
         # the closed fingers come down behind it (any yaw: within finger_half sqrt 2 of the TCP)
         pusher = c - d * (float(np.max((target - c) @ -d)) + math.sqrt(2) * cfg.finger_half_m + cfg.standoff_m)
-        if any(_point_polygon_distance(pusher, o) < math.sqrt(2) * cfg.finger_half_m + cfg.pusher_clearance_m
+        if any(point_polygon_distance(pusher, o) < math.sqrt(2) * cfg.finger_half_m + cfg.pusher_clearance_m
                for o in near):  # fmt: skip
             continue
         sweep = _swept(target, d, 0.0, cfg.distance_m)
@@ -315,9 +309,7 @@ def plan_push(arm: ArmModel, target: np.ndarray, directions: Sequence[PushDirect
                     why = f"{where}: the push meets {hit[1]}"
                     continue
             freet, _ = quintic(list(free.waypoints_rad), v_free, cfg.accel_per_velocity_s * v_free)
-            approach = JointTrajectory(np.concatenate([freet.t_s, freet.t_s[-1] + descent.t_s[1:]]),
-                                       np.vstack([freet.q_rad, descent.q_rad[1:]]),
-                                       np.vstack([freet.qd_rad_s, descent.qd_rad_s[1:]]))  # fmt: skip
+            approach = joined(freet, descent)
             return PushPlan(True, "planned", pd, start, end, approach, push, free.waypoints_rad,
                             free.planner, tried, (time.perf_counter() - t0) * 1e3)  # fmt: skip
     return PushPlan(False, why, directions_tried=tried, planning_ms=(time.perf_counter() - t0) * 1e3)

@@ -24,6 +24,13 @@ def segment_duration_s(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max:
     return float(max(np.max(PEAK_VEL * dq / v_max), np.max(np.sqrt(PEAK_ACC * dq / a_max)), 1e-3))
 
 
+def joined(a: JointTrajectory, b: JointTrajectory) -> JointTrajectory:
+    """Trajectory a, then b (which starts where a ends, at rest): b's samples after its first, its times
+    shifted to a's end."""
+    return JointTrajectory(np.concatenate([a.t_s, a.t_s[-1] + b.t_s[1:]]), np.vstack([a.q_rad, b.q_rad[1:]]),
+                           np.vstack([a.qd_rad_s, b.qd_rad_s[1:]]))  # fmt: skip
+
+
 def quintic(
     waypoints: Sequence[np.ndarray], v_max: np.ndarray, a_max: np.ndarray, rate_hz: float = 240.0,
     min_segment_s: float = 0.2,

@@ -49,7 +49,7 @@ from edgegrasp.arm.ik import IkConfig, grasp_pose, solve_ik
 from edgegrasp.atomic import atomic_write_text, output_dir
 from edgegrasp.frames import make_X
 from edgegrasp.planning.motion import plan_motion
-from edgegrasp.planning.trajectory import quintic
+from edgegrasp.planning.trajectory import joined, quintic
 from edgegrasp.planning.world import ShapeAt
 from edgegrasp.recording import tables
 from edgegrasp.records import from_row, to_row
@@ -882,11 +882,11 @@ PUSH_SCHEMA = {
 
 def _record_push(rec, attempt: int, push, t_s: float) -> None:  # type: ignore[no-untyped-def]
     """The attempt's planned push into the execution recording at the sim time it starts (t_s)."""
-    q = np.vstack([push.approach.q_rad, push.push.q_rad[1:]])
-    t = np.concatenate([push.approach.t_s, push.approach.t_s[-1] + push.push.t_s[1:]])
+    path = joined(push.approach, push.push)
     msg = {"attempt": attempt, "planner": push.planner, "yaw_rad": push.direction.yaw_rad,
            "start_B_m": push.start_B_m.tolist(), "end_B_m": push.end_B_m.tolist(),
-           "waypoints_rad": push.free_waypoints_rad.tolist(), "t_s": t.tolist(), "q_rad": q.tolist()}  # fmt: skip
+           "waypoints_rad": push.free_waypoints_rad.tolist(),
+           "t_s": path.t_s.tolist(), "q_rad": path.q_rad.tolist()}  # fmt: skip
     rec.record("/plan/push", msg, round(t_s * 1e9), PUSH_SCHEMA)
 
 
@@ -1021,7 +1021,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
                     inp, cfg, sc, site, dets, choice, q_at, collision, body, unexplained, pushed_at
                 )[0]
                 was_push = recorded_push.get(k)
-                q_push = np.vstack([push.approach.q_rad, push.push.q_rad[1:]]) if push.ok else None  # type: ignore[union-attr]
+                q_push = joined(push.approach, push.push).q_rad if push.ok else None  # type: ignore[arg-type]
                 q_was = np.array(was_push["q_rad"]) if was_push is not None else None
                 same = same and ((q_push is None and q_was is None) or (
                     q_push is not None and q_was is not None and q_push.shape == q_was.shape

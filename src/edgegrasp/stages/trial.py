@@ -25,6 +25,7 @@ from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.perception.pose import Detection
 from edgegrasp.perception.segment import SegmentConfig, TableModel
 from edgegrasp.planning.grasp import GraspPlan
+from edgegrasp.planning.trajectory import joined
 from edgegrasp.planning.world import CollisionWorld, Obstacle
 from edgegrasp.recording import tables
 from edgegrasp.records import from_row, to_row
@@ -311,8 +312,8 @@ def write_joint_curves(out: Path, plan: GraspPlan, stem: str = "joint_curves") -
     import matplotlib.pyplot as plt
 
     assert plan.approach is not None and plan.lift is not None
-    t = np.concatenate([plan.approach.t_s, plan.approach.t_s[-1] + plan.lift.t_s[1:]])
-    q = np.vstack([plan.approach.q_rad, plan.lift.q_rad[1:]])
+    path = joined(plan.approach, plan.lift)
+    t, q = path.t_s, path.q_rad
     cols = {"t_s": t} | {f"q{i + 1}_rad": q[:, i] for i in range(6)}
     tables.write(out / f"{stem}.parquet", tables.table(cols, {k: ("s" if k == "t_s" else "rad") for k in cols}))
     fig, ax = plt.subplots(figsize=(8, 4))
