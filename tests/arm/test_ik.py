@@ -117,6 +117,19 @@ def test_deterministic(right_arm):
     assert a.q_rad.tobytes() == b.q_rad.tobytes() and a.iterations == b.iterations
 
 
+def test_an_iteration_budget_ignores_the_clock(right_arm):
+    """budget="iterations": a 1 ns wall-clock budget changes nothing (a loaded machine's answer is an
+    idle one's); with the time budget the same search is cut after its first iteration."""
+    X = right_arm.fk(np.array([0.3, 0.4, 0.5, 1.0, -0.2, 0.6]))
+    full = solve_ik(right_arm, X, np.zeros(6), IkConfig(method="dls", timeout_ms=NO_CLOCK, seed=7))
+    tiny = solve_ik(right_arm, X, np.zeros(6), IkConfig(method="dls", timeout_ms=1e-6, seed=7, budget="iterations"))
+    assert full.success and tiny.q_rad.tobytes() == full.q_rad.tobytes() and tiny.iterations == full.iterations
+    cut = solve_ik(right_arm, X, np.zeros(6), IkConfig(method="dls", timeout_ms=1e-6, seed=7))
+    assert cut.iterations == 1 and "time budget" in cut.reason
+    with pytest.raises(ValueError, match="budget"):
+        IkConfig(budget="seconds")  # type: ignore[arg-type]
+
+
 def test_bad_targets_raise_value_errors(right_arm):
     with pytest.raises(ValueError, match="NaN"):
         solve_ik(right_arm, np.full((4, 4), np.nan))

@@ -60,6 +60,9 @@ def test_straight_when_clear_and_ompl_around_a_wall(world):
         assert segment_clear(checker, obstacles, qa, qb)
     again = plan_motion(a, b, spec.lower_rad, spec.upper_rad, checker, obstacles, MotionConfig(timeout_s=2.0))
     assert np.array_equal(again.waypoints_rad, path)  # reseeded: the same path on the same inputs
+    # the search stops after a count of validity checks, not seconds: a budget of 1 finds nothing
+    starved = plan_motion(a, b, spec.lower_rad, spec.upper_rad, checker, obstacles, MotionConfig(max_checks=1))
+    assert not starved.ok and "RRT-Connect in 2 runs of 1 checks" in starved.reason
 
 
 def test_refusals_name_the_reason(world):

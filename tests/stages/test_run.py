@@ -48,7 +48,11 @@ def test_format_1_settings_are_todays_defaults_written_down():
     # 24 candidates from the clear task (more before a refusal); a straight-down grasp's TCP 12 mm above
     # the table (was 22: the fingers reached over objects lower than 17 mm); a 5 mm stroke margin (was 10:
     # the clutter suite's 75-80 mm cylinders fit the 85 mm stroke)
-    plan_changed_since = {"max_candidates": 12, "tcp_above_table_m": 0.022, "stroke_margin_m": 0.01}
+    # IK and OMPL stopped by wall clock (now by iterations and validity checks: deterministic under load)
+    family_then = dataclasses.replace(now.plan.family, ik=dataclasses.replace(now.plan.family.ik, budget="time"))
+    motion_then = dataclasses.replace(now.plan.motion, timeout_s=0.5)
+    plan_changed_since = {"max_candidates": 12, "tcp_above_table_m": 0.022, "stroke_margin_m": 0.01,
+                          "family": family_then, "motion": motion_then}  # fmt: skip
     plan_legacy = {k: f(FORMAT_1_SETTINGS["plan"]) for k, f in LEGACY_PLAN.items()}
     plan_then = dataclasses.replace(now.plan, **plan_legacy, **plan_changed_since)
     assert old == dataclasses.replace(now, perceive=then, plan=plan_then)

@@ -4,7 +4,9 @@ Numerical IK (Levenberg-Marquardt / damped least squares, Sugihara 2011 damping)
 body twist e = log6(X_BG(q)^-1 X_BG*) (Pinocchio ``pin.log6``), its Jacobian -Jlog6 J_local, the step
 dq = (J^T J + lambda I)^-1 J^T e with lambda = damping * |e|^2 + min_damping, applied with
 ``pin.integrate`` and projected onto the joint limits. Random restarts (seeded RNG) when progress
-stalls; a wall-clock budget. Never raises for an unreachable target: the result says why.
+stalls; a wall-clock budget, or only the iteration budget (``budget="iterations"``: the same answer
+on a loaded machine as on an idle one, which planners that must replay bit for bit need). Never
+raises for an unreachable target: the result says why.
 
 The grasp family (design/arm.md): approach z_G tilted up to 45 deg from straight down, yaw from the
 object's symmetries; every candidate is solved and the best feasible one is chosen by joint-limit
@@ -28,6 +30,7 @@ from edgegrasp.frames import make_X, pin_from_X, pose_error
 
 IkMode = Literal["pose", "position"]
 IkMethod = Literal["auto", "dls"]
+IkBudget = Literal["time", "iterations"]
 Symmetry = Literal["parallel", "box", "cylinder"]
 
 
@@ -43,6 +46,9 @@ class IkConfig:
     max_iterations: int = 60  # per attempt
     max_attempts: int = 200  # the seed plus random restarts
     timeout_ms: float = 5.0
+    # "time": stop at timeout_ms of wall clock (the TRAC-IK protocol); "iterations": stop only at
+    # max_attempts x max_iterations, so the answer does not depend on the machine's load (deterministic)
+    budget: IkBudget = "time"
     damping: float = 1e-3
     min_damping: float = 1e-12
     max_step_rad: float = 1.0  # largest joint-space step norm per iteration
@@ -55,6 +61,8 @@ class IkConfig:
             raise ValueError(f"unknown IK mode {self.mode!r}; expected 'pose' or 'position'")
         if self.method not in ("auto", "dls"):
             raise ValueError(f"unknown IK method {self.method!r}; expected 'auto' or 'dls'")
+        if self.budget not in ("time", "iterations"):
+            raise ValueError(f"unknown IK budget {self.budget!r}; expected 'time' or 'iterations'")
         for name in ("tol", "success_tol", "timeout_ms", "max_step_rad"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -192,7 +200,7 @@ def _ik_starts(
 @dataclass
 class _DlsSearch:
     """The state of one IK search across its attempts: the best configuration and error so far, the
-    iterations spent, the deadline (perf_counter seconds)."""
+    iterations spent, the deadline (perf_counter seconds; inf for an iteration budget)."""
 
     arm: ArmModel | ChainModel
     cfg: IkConfig
@@ -267,7 +275,8 @@ def solve_ik(
     random restarts until converged, out of attempts or out of time.
 
     X_target: (4, 4) in B. q_seed_rad: (n,) first guess (clipped into limits; default mid-range).
-    Deterministic for a given seed, config and rng, unless the wall-clock budget cuts the search.
+    Deterministic for a given seed, config and rng with ``budget="iterations"``; with the wall-clock
+    budget, unless it cuts the search (more often on a loaded machine).
     A redundant chain (n > 6 in pose mode) has a self-motion: DLS's damped minimum-norm steps return
     the solution reached from the start that converged, which the result names (``start``).
     """
@@ -284,7 +293,8 @@ def solve_ik(
     if isinstance(starts, str):
         return _ik_result(arm, X_t, q, math.inf, False, 0, 0, starts, t0, "", cfg.mode)
     starts_q, n_branches = starts
-    search = _DlsSearch(arm, cfg, pin_from_X(X_t), X_t[:3, 3].copy(), t0 + cfg.timeout_ms * 1e-3, q.copy())
+    deadline_s = t0 + cfg.timeout_ms * 1e-3 if cfg.budget == "time" else math.inf
+    search = _DlsSearch(arm, cfg, pin_from_X(X_t), X_t[:3, 3].copy(), deadline_s, q.copy())
     rng = rng if rng is not None else np.random.default_rng(cfg.seed)
     attempt = 0
     q = starts_q.pop(0)
@@ -337,7 +347,9 @@ class GraspFamilyConfig:
     weight_manipulability: float = 0.5  # Yoshikawa measure, normalised by the best candidate
     weight_tilt: float = 0.5  # penalty per max_tilt of tilt
     # The closed-form branches are exhaustive, so a candidate without one is infeasible: no DLS search.
-    ik: IkConfig = field(default_factory=lambda: IkConfig(timeout_ms=2.0, max_attempts=4, dls_fallback=False))
+    ik: IkConfig = field(
+        default_factory=lambda: IkConfig(timeout_ms=2.0, max_attempts=4, dls_fallback=False, budget="iterations")
+    )
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.max_tilt_rad <= math.pi / 2):

@@ -103,7 +103,7 @@ class CarryConfig:
     closed_chain: bool = True
     # the grasps' IK: the closed form's branches (exact for arm.md's arm), no DLS search where none is in
     # limits (an unreachable grasp answers in ~0.1 ms, not the timeout)
-    ik: IkConfig = field(default_factory=lambda: IkConfig(timeout_ms=5.0, max_attempts=30, dls_fallback=False))
+    ik: IkConfig = field(default_factory=lambda: IkConfig(max_attempts=30, dls_fallback=False, budget="iterations"))
 
 
 @dataclass(frozen=True)
@@ -229,7 +229,7 @@ def hand_ik(arm: ArmModel, X_BT: np.ndarray, X_TG: np.ndarray, seed: np.ndarray 
     return res.q_rad if res.success else None
 
 
-_NEAR = IkConfig(method="dls", max_attempts=1, max_iterations=20, timeout_ms=2.0, tol=1e-8)
+_NEAR = IkConfig(method="dls", max_attempts=1, max_iterations=20, tol=1e-8, budget="iterations")
 
 
 def chain_ik(arm: ArmModel, X_TO_path: np.ndarray, X_OG: np.ndarray, q0: np.ndarray,

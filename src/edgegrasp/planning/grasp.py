@@ -113,7 +113,7 @@ def ready_configuration(arm: ArmModel) -> np.ndarray:
     the closed form makes it deterministic). The kinematic zero hangs the hand below the table top,
     from where no joint-space motion reaches the table without hitting its edge."""
     X = grasp_pose(np.array(READY_TCP_B_M), 0.0, 0.0, 0.0)
-    res = solve_ik(arm, X, None, IkConfig(timeout_ms=50.0, max_attempts=20), np.random.default_rng(0))
+    res = solve_ik(arm, X, None, IkConfig(max_attempts=20, budget="iterations"), np.random.default_rng(0))
     if not res.success:
         raise RuntimeError(f"the ready pose {READY_TCP_B_M} is not reachable: {res.reason}")
     return res.q_rad
@@ -287,7 +287,7 @@ def _first_complete(
     stroke = arm.spec.gripper.stroke_m
     free_obstacles = {**obstacles, "the target": target} if target is not None else obstacles
     v = arm.spec.velocity_limits_rad_s
-    ik = IkConfig(timeout_ms=5.0, max_attempts=4)
+    ik = IkConfig(max_attempts=4, budget="iterations")
     rng = np.random.default_rng(0)
     why = "no candidate"
     motion_ms = 0.0

@@ -8,10 +8,11 @@ Validity comes from a ``CollisionWorld`` (edgegrasp.planning.world): a configura
 world finds nothing closer than its margin; a segment when every sample ``step_rad`` apart (max-norm
 in joint space) is. OMPL checks its own motions at the same resolution.
 
-Deterministic: OMPL's random numbers are reseeded (``cfg.seed``) before each plan, and the shortcut is
-greedy (from each waypoint, the farthest later one with a clear straight segment), so the same inputs
-give the same path, bit for bit, in any process (the replay of a recorded run relies on it). OMPL's
-own random shortcutting is not used for that reason.
+Deterministic: OMPL's random numbers are reseeded (``cfg.seed``) before each plan, its search stops
+after a number of validity checks, not seconds (a wall-clock stop depends on the machine's load), and
+the shortcut is greedy (from each waypoint, the farthest later one with a clear straight segment), so
+the same inputs give the same path, bit for bit, in any process and under any load (the replay of a
+recorded run relies on it). OMPL's own random shortcutting is not used for that reason.
 """
 
 from __future__ import annotations
@@ -34,7 +35,11 @@ _OMPL_LOCK = threading.Lock()  # OMPL's seed is process-wide: one plan at a time
 
 @dataclass(frozen=True)
 class MotionConfig:
-    timeout_s: float = 0.5  # OMPL's time budget per attempt
+    # OMPL's budget per attempt: max_checks state validity checks (the same stop on a loaded machine as
+    # on an idle one, so the same plans: ~0.4-0.6 s here at 160-250 us a check), timeout_s of wall
+    # clock only as a guard behind it
+    max_checks: int = 2500
+    timeout_s: float = 5.0
     attempts: int = 2  # OMPL runs (each reseeded: seed, seed + 1, ...) before giving up
     range_rad: float = 0.0  # RRT-Connect's extension step in joint space (0: OMPL's choice, 20 % of the extent)
     seed: int = 0
@@ -42,6 +47,8 @@ class MotionConfig:
     def __post_init__(self) -> None:
         if not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
             raise ValueError(f"timeout_s must be positive, got {self.timeout_s}")
+        if self.max_checks < 1:
+            raise ValueError(f"max_checks must be at least 1, got {self.max_checks}")
         if self.attempts < 1:
             raise ValueError(f"attempts must be at least 1, got {self.attempts}")
         if not (self.range_rad >= 0 and math.isfinite(self.range_rad)):
@@ -122,8 +129,8 @@ def plan_motion(
         if raw is not None:
             path = shortcut(raw, lambda a, b: segment_clear(checker, obstacles, a, b))
             return answer(True, "planned", path, "ompl", len(raw))
-    return answer(False, f"no collision-free path found in {cfg.attempts} x {cfg.timeout_s:g} s of RRT-Connect",
-                  none, "ompl")  # fmt: skip
+    why = f"no collision-free path found by RRT-Connect in {cfg.attempts} runs of {cfg.max_checks} checks"
+    return answer(False, why, none, "ompl")
 
 
 @contextmanager
@@ -138,15 +145,18 @@ def _ompl_quiet(ou) -> Iterator[None]:  # type: ignore[no-untyped-def]
 
 def _ompl_path(q0: np.ndarray, q1: np.ndarray, lo: np.ndarray, hi: np.ndarray, checker: CollisionWorld,
                obstacles: Mapping[str, Obstacle], cfg: MotionConfig, seed: int) -> np.ndarray | None:  # fmt: skip
-    """RRT-Connect's path (k, 6) from q0 to q1 (the exact ends), or None when it found none in time."""
+    """RRT-Connect's path (k, 6) from q0 to q1 (the exact ends), or None when it found none within
+    cfg.max_checks validity checks (or the guard cfg.timeout_s)."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
 
     n = len(q0)
+    checks = [0]
 
     class Valid(ob.StateValidityChecker):  # type: ignore[misc]
         def isValid(self, state) -> bool:  # type: ignore[no-untyped-def]  # OMPL's name
+            checks[0] += 1
             q = np.array([state[i] for i in range(n)])
             return checker.first_collision(q[None], obstacles) is None
 
@@ -174,7 +184,10 @@ def _ompl_path(q0: np.ndarray, q1: np.ndarray, lo: np.ndarray, hi: np.ndarray, c
             planner.setRange(cfg.range_rad)
         planner.setProblemDefinition(pdef)
         planner.setup()
-        solved = planner.solve(cfg.timeout_s)
+        spent = ob.PlannerTerminationCondition(lambda: checks[0] >= cfg.max_checks)
+        solved = planner.solve(
+            ob.plannerOrTerminationCondition(spent, ob.timedPlannerTerminationCondition(cfg.timeout_s))
+        )
         if not solved or not pdef.hasExactSolution():
             return None
         path = pdef.getSolutionPath()

@@ -259,7 +259,7 @@ def plan_push(arm: ArmModel, target: np.ndarray, directions: Sequence[PushDirect
     spec = arm.spec
     v = spec.velocity_limits_rad_s
     v_slow, v_free = cfg.speed_fraction * v, cfg.free_speed_fraction * v
-    ik = IkConfig(timeout_ms=5.0, max_attempts=4)
+    ik = IkConfig(max_attempts=4, budget="iterations")
     with_target = {**obstacles, "the target": target_obstacle} if target_obstacle is not None else dict(obstacles)
     z = table_z_B_m + cfg.tcp_above_table_m
     c = target.mean(axis=0)

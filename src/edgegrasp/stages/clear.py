@@ -222,7 +222,7 @@ def drop_configuration(cfg: ClearConfig, table_z_B_m: float, xy_B_m: tuple[float
     arm = ArmModel(default_arm("right"))
     q_ready = ready_configuration(arm)
     p = np.array([*(xy_B_m or cfg.bin_xy_B_m), table_z_B_m + cfg.drop_above_table_m])
-    ik = IkConfig(timeout_ms=20.0, max_attempts=8)
+    ik = IkConfig(max_attempts=8, budget="iterations")
     why = ""
     for tilt in DROP_TILTS_DEG:
         for azimuth in np.arange(8) * math.pi / 4 if tilt else [0.0]:
