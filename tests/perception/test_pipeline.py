@@ -217,3 +217,41 @@ def test_an_open_container_is_found_by_its_rim_around_its_floor():
     dets = [d for d in locate(seg, intr, sc.X_BC) if np.hypot(*(d.p_BO_m[:2] - p_B[:2])) < 0.02]
     assert len(dets) == 1 and np.hypot(*(dets[0].p_BO_m[:2] - p_B[:2])) < 0.004
     assert not segment(others.rgb, others.depth_m, intr, table, debug=True).debug["4_containers"].any()
+
+
+def test_touching_objects_of_one_colour_and_height_are_told_apart():
+    """Two yellow boxes side by side 1 mm apart and 1 mm different in height, and a yellow cylinder
+    against a yellow box's end (48 and 50 mm high): no depth step nor hue edge between them, so one top
+    face spans each pair (the clear task's clutter scenes 58 and 98 planned a grasp on such a pair and
+    brushed the neighbour). The shadowed gap's dark crease cuts the boxes, the neck cuts the cylinder
+    from the box: four detections, each within 4 mm of its object; with both cuts off, two."""
+    from dataclasses import replace
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import SegmentConfig, table_model
+    from edgegrasp.scenario import ObjectSpec
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell, add_noise
+
+    base = default_scenario(0, 3)
+    yellow = (0.85, 0.75, 0.1, 1.0)
+    objects = (
+        ObjectSpec("box_a", "box", (0.05, 0.030, 0.040), yellow, (0.32, -0.160), 0.0),
+        ObjectSpec("box_b", "box", (0.05, 0.036, 0.041), yellow, (0.32, -0.126), 0.0),
+        ObjectSpec("cylinder", "cylinder", (0.038, 0.038, 0.048), yellow, (0.24, 0.03), 0.0),
+        ObjectSpec("box_c", "box", (0.06, 0.020, 0.050), yellow, (0.29, 0.03), 0.0),
+    )
+    empty_sc, sc = replace(base, objects=()), replace(base, objects=objects)
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    with Cell(empty_sc) as cell:
+        empty = add_noise(cell.render(), empty_sc, np.random.default_rng(1))
+    table = table_model(empty.rgb, empty.depth_m, intr)
+    with Cell(sc) as cell:
+        frame = add_noise(cell.render(), sc, np.random.default_rng(2))
+    cfg = SegmentConfig()
+    dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+    assert len(dets) == 4, [d.p_BO_m for d in dets]
+    for o in objects:
+        assert min(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m))) for d in dets) < 0.004, o.name
+    off = replace(cfg, seam_value=0, neck_depth_px=0.0)
+    assert len(locate(segment(frame.rgb, frame.depth_m, intr, table, off), intr, sc.X_BC, cfg=off)) == 2

@@ -67,6 +67,12 @@ class SegmentConfig:
     # with its rim as one region (_containers; False: recordings before)
     containers: bool = True
     rim_tol_m: float = 0.015  # ... whose rim is as high all around, within this
+    # touching objects of one colour and height share one top face; it is cut where a thin dark crease
+    # crosses it (the shadowed gap between two flush boxes: brightness's 3 x 3 black-hat above seam_value;
+    # 0: off) or at a neck (two concavities at least neck_depth_px deep facing each other: a cylinder
+    # against a box; 0: off), when the cut leaves two convex pieces (_cut_tops)
+    seam_value: int = 12
+    neck_depth_px: float = 3.0
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     sat_edge: tuple[int, int, int] = (110, 45, 60)  # (high, low, min value): a saturated | grey step, both lit (0: off)
     roi_margin_px: int = 8
@@ -519,6 +525,8 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     # ... and where one region still holds two top faces (flush side faces), a watershed on the
     # height map grown from the tops draws the line between them
     tops = _top_faces(hroi, mask_c, level, cfg)
+    if cfg.seam_value > 0 or cfg.neck_depth_px > 0:
+        tops = _cut_tops(tops, hsv, cfg)
     split = _split_by_tops(hroi, mask_c, tops, cfg)
     if split is not None:
         cut = cv2.bitwise_or(cut, split)
@@ -526,6 +534,7 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     if f.debug is not None:
         np.bitwise_or(f.debug["fine"][y0:y1, x0:x1], fine, out=f.debug["fine"][y0:y1, x0:x1])
         np.bitwise_or(f.debug["a"][y0:y1, x0:x1], mask_a, out=f.debug["a"][y0:y1, x0:x1])
+        np.bitwise_or(f.debug["tops"][y0:y1, x0:x1], tops, out=f.debug["tops"][y0:y1, x0:x1])
     parts, _ = cv2.findContours(mask_c, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cut_a = cv2.bitwise_and(mask_a, cut)
     regions = []
@@ -639,7 +648,7 @@ def segment(
         hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         dbg |= {"1_undistorted": intr.undistort(rgb), "1_hsv_saturation": hsv_full[..., 1]}
         dbg |= {"2_colour_unlike_table": unlike_table(hsv_full, table), "2_above_table": f.above, "2_rough": f.rough}
-        f.debug = {name: np.zeros_like(f.rough) for name in ("fine", "a", "b", "containers")}
+        f.debug = {name: np.zeros_like(f.rough) for name in ("fine", "a", "b", "containers", "tops")}
     regions: list[Region] = []
     for blob in cv2.findContours(f.rough, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]:
         if cv2.contourArea(blob) < cfg.min_area_px // 2:
@@ -653,6 +662,7 @@ def segment(
             "3_fine": f.debug["fine"],
             "4_mask_a": a,
             "4_containers": f.debug["containers"],
+            "4_top_faces": f.debug["tops"],
             "5_mask_b": b,
             "6_mask_c": cv2.bitwise_and(a, b),
         }
@@ -908,6 +918,105 @@ def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentC
     rng = cv2.subtract(cv2.dilate(fl, _K5), cv2.erode(fl, _K5))
     flat = cv2.compare(rng, cfg.flat_tol_m if tol_m is None else tol_m, cv2.CMP_LT)  # type: ignore[call-overload]
     return cv2.bitwise_and(cv2.bitwise_and(flat, _gt(fl, level + cfg.top_min_height_m)), cv2.erode(mask_c, _K3))
+
+
+NECK_REGULAR = 0.8  # a neck's pieces are a box's top and a cylinder's, not an irregular shape's lobes
+
+
+def _cut_tops(tops: np.ndarray, hsv: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    """tops (uint8 0/255) with each top face that spans two touching objects of one colour and height
+    cut in two: along a dark crease (the gap between two flush boxes, shadowed: brightness's 3 x 3
+    black-hat above cfg.seam_value, in runs of at least 6 px, grown 2 px) or at a neck (a segment
+    between two convexity defects, each at least cfg.neck_depth_px deep, mostly inside the face: the
+    shortest that passes). A cut is kept only when it leaves two pieces of min_area_px / 4 or more, each
+    convex (solidity >= 0.85): a single object's top is convex, two of them joined are not, or are split
+    by their gap. Touching-object splitting at concavities: as in cell and coin segmentation (e.g. Farhan
+    et al., Pattern Recognition 2013)."""
+    min_px = cfg.min_area_px // 4
+    seam = None
+    if cfg.seam_value > 0:
+        crease = _gt(cv2.morphologyEx(hsv[..., 2], cv2.MORPH_BLACKHAT, _K3), cfg.seam_value)
+        crease = cv2.bitwise_and(crease, tops)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(crease, connectivity=8)
+        runs = [i for i in range(1, n) if max(stats[i, cv2.CC_STAT_WIDTH], stats[i, cv2.CC_STAT_HEIGHT]) >= 6]
+        if runs:
+            seam = cv2.dilate(np.isin(labels, runs).astype(np.uint8) * 255, _K5)
+    out = tops
+    for c in cv2.findContours(tops, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0]:
+        if len(c) < 16 or cv2.contourArea(c) < 2 * min_px:
+            continue
+        x, y, w, h = cv2.boundingRect(c)
+        box = (slice(y, y + h), slice(x, x + w))
+        creased = seam is not None and cv2.countNonZero(seam[box]) > 0
+        deep = _deep_defects(c, cfg.neck_depth_px) - (x, y) if cfg.neck_depth_px > 0 else np.zeros((0, 2))
+        if not creased and len(deep) < 2:
+            continue  # most faces: convex, uncreased
+        filled = np.zeros((h, w), np.uint8)
+        cv2.drawContours(filled, [c], -1, 255, cv2.FILLED, offset=(-x, -y))
+        face = cv2.bitwise_and(filled, tops[box])
+        cut = _two_convex(cv2.subtract(face, seam[box]), min_px) if creased else None  # type: ignore[index]
+        for line in _necks(face, deep) if cut is None else []:
+            cut = _two_convex(cv2.subtract(face, line), min_px, NECK_REGULAR)
+            if cut is not None:
+                break
+        if cut is not None:
+            out = out.copy() if out is tops else out
+            out[box] = cv2.bitwise_or(cv2.subtract(out[box], face), cut)
+    return out
+
+
+def _deep_defects(c: np.ndarray, depth_px: float) -> np.ndarray:
+    """(k, 2) int pixels of contour c's convexity defects at least depth_px deep (their farthest points)."""
+    try:
+        defects = cv2.convexityDefects(c, cv2.convexHull(c, returnPoints=False))
+    except cv2.error:  # a self-intersecting hull order on a ragged contour
+        return np.zeros((0, 2), np.int64)
+    if defects is None:
+        return np.zeros((0, 2), np.int64)
+    d = defects.reshape(-1, 4)
+    return c[d[d[:, 3] >= depth_px * 256, 2], 0].astype(np.int64)  # type: ignore[no-any-return]
+
+
+def _necks(face: np.ndarray, deep: np.ndarray, most: int = 12) -> list[np.ndarray]:
+    """uint8 255 masks of 3 px lines across the face's necks, shortest first (at most ``most``): each
+    between two of the deep convexity defects ``deep`` (k, 2) px whose joining segment lies mostly
+    inside the face."""
+    pairs = []
+    t = np.linspace(0.15, 0.85, 8)[:, None]
+    for a in range(len(deep)):
+        for b in range(a + 1, len(deep)):
+            p, q = deep[a], deep[b]
+            pts = np.round(p + t * (q - p)).astype(int)
+            if np.count_nonzero(face[pts[:, 1], pts[:, 0]]) >= 4:  # mostly inside (a ragged neck: not all)
+                pairs.append((float(np.hypot(*(q - p))), a, b))
+    out = []
+    for _, a, b in sorted(pairs)[:most]:
+        line = np.zeros_like(face)
+        cv2.line(line, (int(deep[a][0]), int(deep[a][1])), (int(deep[b][0]), int(deep[b][1])), 255, 3)
+        out.append(line)
+    return out
+
+
+def _two_convex(pieces: np.ndarray, min_px: int, regular: float = 0.0) -> np.ndarray | None:
+    """pieces (uint8 0/255) when it holds two or more pieces of min_px or more and every such piece is
+    convex (area over its hull's >= 0.85; specks are dropped) and, with ``regular`` > 0, a rectangle or
+    a disc (its area over its minimum-area rectangle's or its enclosing circle's >= regular); else None."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(pieces, connectivity=8)
+    big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_px]
+    if len(big) < 2:
+        return None
+    for i in big:
+        cs, _ = cv2.findContours((labels == i).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        c = max(cs, key=cv2.contourArea)
+        area = float(stats[i, cv2.CC_STAT_AREA])
+        hull_area = cv2.contourArea(cv2.convexHull(c))
+        if hull_area <= 0 or area < 0.85 * hull_area:
+            return None
+        if regular > 0:
+            (_, (w, h), _), (_, r) = cv2.minAreaRect(c), cv2.minEnclosingCircle(c)
+            if max(area / max(w * h, 1.0), area / max(math.pi * r * r, 1.0)) < regular:
+                return None
+    return np.isin(labels, big).astype(np.uint8) * 255
 
 
 def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: SegmentConfig) -> np.ndarray | None:
