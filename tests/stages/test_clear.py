@@ -2,6 +2,7 @@
 one row per attempt with units, the same attempts on the same inputs, bad input refused before anything
 is written."""
 
+import itertools
 import json
 
 import numpy as np
@@ -259,9 +260,10 @@ def test_what_the_bin_holds_is_seen_in_the_depth_over_it(online_run):
 
 def test_what_depth_shows_and_no_detection_explains_stays_an_obstacle(online_run):
     """unexplained_occupancy on a frame of the run's scene, through its estimated calibration: with
-    every detection, nothing is left over (no phantom boxes from flying pixels or object edges); with
-    one detection dropped (an object segmentation missed), boxes cover that object's footprint (each
-    within a cell of it) up to its top (within 1 cm), and nothing stands anywhere else."""
+    every detection, nothing is left over (no phantom boxes from flying pixels or object edges: with the
+    3 x 3 range surface test and with the 8-neighbour one); with one detection dropped (an object
+    segmentation missed), boxes cover that object's footprint (each within a cell of it) up to its top
+    (within 1 cm), and nothing stands anywhere else."""
     from edgegrasp import streams
     from edgegrasp.sim.cell import Cell, add_noise
     from edgegrasp.stages.clear import Site, clear_scenario, unexplained_occupancy
@@ -277,11 +279,13 @@ def test_what_depth_shows_and_no_detection_explains_stays_an_obstacle(online_run
         frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 1))
     dets, _ = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
     assert len(dets) == len(sc.objects) >= 2
-    assert unexplained_occupancy(frame.depth_m, inp.table, inp.X_BC, site, top, sc.X_WB, dets) == {}
     X_BW = np.linalg.inv(sc.X_WB)
-    for o in sc.objects:
+    for o, nb in itertools.product(sc.objects, (0, cfg.occupancy_surface_neighbours)):  # both surface tests
+        kw = {"surface_neighbours": nb}
+        assert unexplained_occupancy(frame.depth_m, inp.table, inp.X_BC, site, top, sc.X_WB, dets, **kw) == {}
         d = min(range(len(dets)), key=lambda i, o=o: float(np.hypot(*(dets[i].p_BO_m[:2] - o.xy_B_m))))
-        left = unexplained_occupancy(frame.depth_m, inp.table, inp.X_BC, site, top, sc.X_WB, dets[:d] + dets[d + 1 :])
+        others = dets[:d] + dets[d + 1 :]
+        left = unexplained_occupancy(frame.depth_m, inp.table, inp.X_BC, site, top, sc.X_WB, others, **kw)
         assert left, o.name
         fp = footprint_xy(o)
         lo, hi = fp.min(axis=0) - 0.012, fp.max(axis=0) + 0.012
@@ -291,6 +295,37 @@ def test_what_depth_shows_and_no_detection_explains_stays_an_obstacle(online_run
             assert np.all(c[:2] + np.array(box.size_m[:2]) / 2 <= hi + 1e-9), (o.name, c, hi)
         highest = max((X_BW @ np.array([*b.position_W_m, 1.0]))[2] + b.size_m[2] / 2 for b in left.values())
         assert abs(highest - (top + o.size_m[2])) < 0.01, (o.name, highest - top, o.size_m)
+
+
+def test_a_strip_of_surface_beside_a_depth_edge_is_an_obstacle(online_run):
+    """What is left in view of an object mostly hidden behind a taller one is a strip along the
+    taller one's depth edge (clutter scene 19: a grey box perception missed, brushed by the fingers).
+    On a depth frame of the table with a 7 cm block and a 3.3 cm strip 6 px wide against its side, the
+    8-neighbour surface test keeps the strip (boxes up to 3.3 cm stand there); the 3 x 3 range test,
+    whose window straddles the edge at every strip pixel, kept nothing of it."""
+    from edgegrasp.stages.clear import Site, clear_scenario, unexplained_occupancy
+    from edgegrasp.stages.trial import TrialInputs
+
+    run = online_run["run"]
+    inp, cfg = TrialInputs.load(run), ClearConfig()
+    sc, _ = clear_scenario(run.scenario(), cfg, 0)
+    site, top = Site.of(sc, cfg), sc.table.top_z_B_m
+    table = inp.table
+    level = table.height_m(np.ones(table.gain.shape, np.float32))  # the height of depth 1 m: h = z g + d
+    d = float(table.plane_C[3])
+    height = np.zeros(table.gain.shape, np.float32)
+    height[200:240, 300:340] = 0.070  # the block
+    height[200:240, 340:346] = 0.033  # the strip against its side
+    depth = ((height - d) / (level - d)).astype(np.float32)  # each pixel's depth at that height
+    X_BW = np.linalg.inv(sc.X_WB)
+
+    def strip_tops(nb: int) -> list[float]:
+        boxes = unexplained_occupancy(depth, table, inp.X_BC, site, top, sc.X_WB, [], surface_neighbours=nb)
+        tops = [float((X_BW @ np.array([*b.position_W_m, 1.0]))[2] + b.size_m[2] / 2 - top) for b in boxes.values()]
+        return [t for t in tops if 0.025 < t < 0.04]
+
+    assert strip_tops(cfg.occupancy_surface_neighbours)
+    assert not strip_tops(0)
 
 
 def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(online_run, tmp_path):

@@ -84,6 +84,11 @@ class ClearConfig:
     # the pipeline's approaches also clear what depth shows on the table and no detection explains
     # (unexplained_occupancy); recordings made before it: off
     depth_occupancy: bool = True
+    # ... where a depth point counts as a surface when this many of its 8 neighbours (every other pixel)
+    # lie within 1 cm of it: the flying pixels along depth edges have fewer (0: the 3 x 3 range test of
+    # recordings before, which also dropped every surface strip next to a depth edge: the visible rim of
+    # an object hidden behind a taller one, which perception misses too)
+    occupancy_surface_neighbours: int = 4
     # when no grasp plans because neighbours are in the fingers' way, push one of the blocked objects
     # clear of them (planning.push) and look again: at most this many pushes per task (0: never push;
     # recordings made before pushing: 0), each push_m long
@@ -108,6 +113,10 @@ class ClearConfig:
             raise ValueError("neighbour_pad_sigma must be >= 0 and neighbour_pad_max_m within [0, 0.05] m")
         if self.pushes < 0:
             raise ValueError(f"pushes must be >= 0, got {self.pushes}")
+        if not (0 <= self.occupancy_surface_neighbours <= 8):
+            raise ValueError(
+                f"occupancy_surface_neighbours must be within 0..8, got {self.occupancy_surface_neighbours}"
+            )
         if not (0 < self.push_m <= 0.2):
             raise ValueError(f"push_m must be within (0, 0.2] m, got {self.push_m}")
         if not all(math.isfinite(v) for v in (*self.bin_xy_B_m, *self.bin_size_m, self.drop_above_table_m)):
@@ -313,12 +322,13 @@ def bin_content(depth_m: np.ndarray, intr, X_BC: np.ndarray, site: Site, top_z_B
 def unexplained_occupancy(depth_m: np.ndarray, table, X_BC: np.ndarray, site: Site, top_z_B_m: float,  # type: ignore[no-untyped-def]
                           X_WB: np.ndarray, dets: Sequence, cell_m: float = 0.012, floor_m: float = 0.010,  # type: ignore[type-arg]
                           ceiling_m: float = 0.15, margin_m: float = 0.010, edge_m: float = 0.01,
-                          min_points: int = 5) -> dict[str, ShapeAt]:  # fmt: skip
+                          min_points: int = 5, surface_neighbours: int = 0) -> dict[str, ShapeAt]:  # fmt: skip
     """What the camera sees standing on the table that no detection explains, as boxes (an occupancy
     grid from depth, as MoveIt's octomap layer keeps one): the depth points over the table's top, away
     from the bin (1 cm), between floor_m and ceiling_m above the table top (the arm above), outside
-    every detection's primitive grown by margin_m (planning.world.detection_shape), on a surface (the
-    depth's 3 x 3 range below edge_m: not a flying pixel at a depth edge), binned into
+    every detection's primitive grown by margin_m (planning.world.detection_shape), on a surface (with
+    surface_neighbours > 0: that many of its 8 neighbours within edge_m of it; else the depth's 3 x 3
+    range below edge_m: not a flying pixel at a depth edge), binned into
     cell_m squares in B's x, y (every other pixel's point: 16 per fully seen 12 mm square at the
     reference 1.5 mm per pixel); a square holding min_points or more (not a stray speck) is a
     box in W from the table top up to its points' 95th-percentile height. Objects segmentation merged
@@ -332,7 +342,14 @@ def unexplained_occupancy(depth_m: np.ndarray, table, X_BC: np.ndarray, site: Si
     # depth edges, mixtures of the near and the far surface, stand alone; missing depth reads as a step)
     z = np.ascontiguousarray(depth_m[::2, ::2], dtype=np.float32)  # every other pixel
     cv2.patchNaNs(z, 0.0)
-    surface = cv2.subtract(cv2.dilate(z, _K3), cv2.erode(z, _K3)) < edge_m
+    if surface_neighbours > 0:  # on a surface: this many of its 8 neighbours within edge_m of it
+        zp = np.pad(z, 1, mode="edge")
+        H, W = z.shape
+        near = sum((np.abs(zp[1 + dy : 1 + dy + H, 1 + dx : 1 + dx + W] - z) < edge_m).astype(np.uint8)
+                   for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx)  # fmt: skip
+        surface = (near >= surface_neighbours) & (z > 0)
+    else:
+        surface = cv2.subtract(cv2.dilate(z, _K3), cv2.erode(z, _K3)) < edge_m
     h = z * table.gain[::2, ::2] + np.float32(table.plane_C[3])
     vs, us = np.nonzero((h > floor_m) & (h < ceiling_m) & surface)
     r = table.rays[::2, ::2][vs, us].astype(np.float64)
@@ -390,7 +407,8 @@ def seen_unexplained(
     nothing when cfg.depth_occupancy is off."""
     if not cfg.depth_occupancy:
         return {}
-    return unexplained_occupancy(depth_m, inp.table, inp.X_BC, site, sc.table.top_z_B_m, sc.X_WB, dets)
+    return unexplained_occupancy(depth_m, inp.table, inp.X_BC, site, sc.table.top_z_B_m, sc.X_WB, dets,
+                                 surface_neighbours=cfg.occupancy_surface_neighbours)  # fmt: skip
 
 
 def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]) -> list:  # type: ignore[type-arg]
@@ -991,6 +1009,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             fields.setdefault("pushes", 0)  # recorded before pushing
             fields.setdefault("neighbour_pad_sigma", 0.0)  # ... and before the obstacles' padding
             fields.setdefault("low_confidence_last", False)  # ... and before low-confidence detections were tried
+            fields.setdefault("occupancy_surface_neighbours", 0)  # ... and before the neighbour surface test
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
