@@ -73,6 +73,9 @@ class SegmentConfig:
     # against a box; 0: off), when the cut leaves two convex pieces (_cut_tops)
     seam_value: int = 12
     neck_depth_px: float = 3.0
+    # ... and a neck's two pieces stand at two levels this far apart (their median heights): one
+    # object's lobes share one top (a T-shaped flat shape: two rectangles, one level); 0: any
+    neck_step_m: float = 0.0006
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     sat_edge: tuple[int, int, int] = (110, 45, 60)  # (high, low, min value): a saturated | grey step, both lit (0: off)
     roi_margin_px: int = 8
@@ -526,7 +529,7 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     # height map grown from the tops draws the line between them
     tops = _top_faces(hroi, mask_c, level, cfg)
     if cfg.seam_value > 0 or cfg.neck_depth_px > 0:
-        tops = _cut_tops(tops, hsv, cfg)
+        tops = _cut_tops(tops, hsv, hroi, cfg)
     split = _split_by_tops(hroi, mask_c, tops, cfg)
     if split is not None:
         cut = cv2.bitwise_or(cut, split)
@@ -923,15 +926,16 @@ def _top_faces(hroi: np.ndarray, mask_c: np.ndarray, level: float, cfg: SegmentC
 NECK_REGULAR = 0.8  # a neck's pieces are a box's top and a cylinder's, not an irregular shape's lobes
 
 
-def _cut_tops(tops: np.ndarray, hsv: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+def _cut_tops(tops: np.ndarray, hsv: np.ndarray, hroi: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     """tops (uint8 0/255) with each top face that spans two touching objects of one colour and height
     cut in two: along a dark crease (the gap between two flush boxes, shadowed: brightness's 3 x 3
     black-hat above cfg.seam_value, in runs of at least 6 px, grown 2 px) or at a neck (a segment
     between two convexity defects, each at least cfg.neck_depth_px deep, mostly inside the face: the
     shortest that passes). A cut is kept only when it leaves two pieces of min_area_px / 4 or more, each
     convex (solidity >= 0.85): a single object's top is convex, two of them joined are not, or are split
-    by their gap. Touching-object splitting at concavities: as in cell and coin segmentation (e.g. Farhan
-    et al., Pattern Recognition 2013)."""
+    by their gap; a neck's pieces must also be a rectangle or a disc each, at levels cfg.neck_step_m
+    apart (a T-shaped flat shape is two rectangles at one level). Touching-object splitting at
+    concavities: as in cell and coin segmentation (e.g. Farhan et al., Pattern Recognition 2013)."""
     min_px = cfg.min_area_px // 4
     seam = None
     if cfg.seam_value > 0:
@@ -957,6 +961,8 @@ def _cut_tops(tops: np.ndarray, hsv: np.ndarray, cfg: SegmentConfig) -> np.ndarr
         cut = _two_convex(cv2.subtract(face, seam[box]), min_px) if creased else None  # type: ignore[index]
         for line in _necks(face, deep) if cut is None else []:
             cut = _two_convex(cv2.subtract(face, line), min_px, NECK_REGULAR)
+            if cut is not None and not _heights_differ(cut, hroi[box], min_px, cfg.neck_step_m):
+                cut = None
             if cut is not None:
                 break
         if cut is not None:
@@ -975,6 +981,14 @@ def _deep_defects(c: np.ndarray, depth_px: float) -> np.ndarray:
         return np.zeros((0, 2), np.int64)
     d = defects.reshape(-1, 4)
     return c[d[d[:, 3] >= depth_px * 256, 2], 0].astype(np.int64)  # type: ignore[no-any-return]
+
+
+def _heights_differ(pieces: np.ndarray, hroi: np.ndarray, min_px: int, step_m: float) -> bool:
+    """Whether the median heights (m) of the pieces (uint8 0/255) of min_px or more span step_m or more:
+    two objects' tops stand at two levels, the lobes of one object's top at one."""
+    n, labels = cv2.connectedComponents(pieces, connectivity=8)
+    levels = [float(np.median(hroi[labels == j])) for j in range(1, n) if np.count_nonzero(labels == j) >= min_px]
+    return len(levels) >= 2 and max(levels) - min(levels) >= step_m
 
 
 def _necks(face: np.ndarray, deep: np.ndarray, most: int = 12) -> list[np.ndarray]:
