@@ -15,6 +15,13 @@ from typing import Any
 from edgegrasp.stages.replay import ROUNDING_REL
 
 STD_REL = 1e-6
+# OpenCV's closed-form hand-eye methods (cv2.calibrateHandEye: Tsai, Park, ... Daniilidis) move in
+# their 8th digit between OpenCV builds (5.1.0.95 against the sample's: X_BC 2e-8, their reprojection
+# RMS 5e-6 relative), and with them the diagnostics that start from them (each method's consistency,
+# the leave-one-out spread); the hand-eye answer itself (X_BC, X_GK, its RMS) stays within rounding.
+# Those keys of handeye.json are compared within LIBRARY_REL.
+LIBRARY_REL = 1e-5
+LIBRARY_KEYS = frozenset({"methods", "loo_spread_deg", "loo_spread_m"})
 
 
 def differences(a: Any, b: Any, at: str = "", rel: float = ROUNDING_REL) -> list[str]:
@@ -22,7 +29,7 @@ def differences(a: Any, b: Any, at: str = "", rel: float = ROUNDING_REL) -> list
     if isinstance(a, dict) and isinstance(b, dict):
         if set(a) != set(b):
             return [f"{at}: keys {sorted(set(a) ^ set(b))}"]
-        return [d for k in a for d in differences(a[k], b[k], f"{at}.{k}", STD_REL if k.startswith("std_") else rel)]
+        return [d for k in a for d in differences(a[k], b[k], f"{at}.{k}", _rel(k, at, rel))]
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             return [f"{at}: {len(a)} against {len(b)} items"]
@@ -39,3 +46,10 @@ def differences(a: Any, b: Any, at: str = "", rel: float = ROUNDING_REL) -> list
 def same_json(path_a: Path, path_b: Path) -> list[str]:
     """differences() of two JSON files."""
     return differences(json.loads(path_a.read_text()), json.loads(path_b.read_text()))
+
+
+def _rel(key: str, at: str, rel: float) -> float:
+    """The tolerance under a dict key: STD_REL for std_*, LIBRARY_REL for the top level's LIBRARY_KEYS."""
+    if key.startswith("std_"):
+        return STD_REL
+    return LIBRARY_REL if not at and key in LIBRARY_KEYS else rel

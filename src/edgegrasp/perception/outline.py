@@ -58,7 +58,7 @@ def _basis(plane_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _hull(p: np.ndarray) -> np.ndarray:
     """(k, 2) float64 convex hull of (m, 2) points, the points themselves (cv2.convexHull picks them)."""
-    idx = cv2.convexHull(p.astype(np.float32), returnPoints=False, clockwise=False).ravel()
+    idx = cv2.convexHull(p.astype(np.float32), returnPoints=False, clockwise=False).ravel().astype(np.intp)
     return p[idx]
 
 

@@ -980,7 +980,8 @@ def _deep_defects(c: np.ndarray, depth_px: float) -> np.ndarray:
     if defects is None:
         return np.zeros((0, 2), np.int64)
     d = defects.reshape(-1, 4)
-    return c[d[d[:, 3] >= depth_px * 256, 2], 0].astype(np.int64)  # type: ignore[no-any-return]
+    far = d[d[:, 3] >= depth_px * 256, 2].astype(np.intp)
+    return c[far, 0].astype(np.int64)  # type: ignore[no-any-return]
 
 
 def _heights_differ(pieces: np.ndarray, hroi: np.ndarray, min_px: int, step_m: float) -> bool:

@@ -141,7 +141,10 @@ class PyBulletCollisionWorld:
             screen.append(self._union(shapes))
         elif shapes:
             screen.append(self._query(shapes[0]))
-        boxes = [(*(v.tolist() for v in _aabb_W(o, margin)), q) for o, q in on_body]
+        boxes: list[tuple[list[float], list[float], dict[str, Any]]] = []
+        for o, q in on_body:
+            lo_W, hi_W = _aabb_W(o, margin)
+            boxes.append((lo_W.tolist(), hi_W.tolist(), q))
         moving = sorted(links)
 
         def near(query: dict[str, Any]) -> bool:
