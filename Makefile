@@ -5,13 +5,24 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-services bench pictures lint typecheck clean
+.PHONY: demo test test-slow test-services bench pictures lint typecheck clean lock
 
-$(STAMP): pyproject.toml
+# constraints.txt pins every package to the versions the suite last passed with (pyproject.toml keeps the
+# ranges a user's install may take): a new release on the registry changes nothing until `make lock`
+$(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24"
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev]' -c constraints.txt
 	@touch $(STAMP)
+
+# constraints.txt from today's registry (the newest versions pyproject.toml allows), in a scratch venv;
+# then `make clean test` with them before committing the new file
+lock:
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet --upgrade "pip>=24"
+	.venv-lock/bin/python -m pip install --quiet -e '.[dev]'
+	.venv-lock/bin/python -m pip freeze --exclude-editable > constraints.txt.tmp
+	mv constraints.txt.tmp constraints.txt && rm -rf .venv-lock
 
 # --force: a demo run made by an older version (another scenario format) is moved aside, never deleted
 demo: $(STAMP)
