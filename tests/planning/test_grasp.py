@@ -336,7 +336,8 @@ def test_closing_fingers_must_clear_a_neighbour_touching_the_target(arm):
 
 
 def test_a_tighter_pre_shape_passes_a_neighbour_the_full_one_meets(arm):
-    """An 80 mm box closes only across its 30 mm width; a plate 20-26 mm beside a long face meets the
+    """An 82 mm box closes only across its 30 mm width (its length is over the 80 mm a closing may take:
+    stroke less margin); a plate 20-26 mm beside a long face meets the
     finger pre-shaped 15 mm from the face, not one 6 mm from it: the fallback plans with the tight
     opening (0: refused)."""
     from edgegrasp.frames import make_X
@@ -348,7 +349,7 @@ def test_a_tighter_pre_shape_passes_a_neighbour_the_full_one_meets(arm):
     sc = default_scenario(0, 0)
     q0 = ready_configuration(arm)
     top = sc.table.top_z_B_m
-    det = _det((0.25, -0.10, top + 0.025), size=(0.08, 0.03, 0.05), yaw=0.0)
+    det = _det((0.25, -0.10, top + 0.025), size=(0.082, 0.03, 0.05), yaw=0.0)
     X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
     plate = _plate(X_WO, 0.015 + 0.023, 0.006, long_m=0.06)
     obstacles = {"table": 0, "plate": plate}
@@ -360,3 +361,21 @@ def test_a_tighter_pre_shape_passes_a_neighbour_the_full_one_meets(arm):
     assert tight.ok, tight.reason
     assert tight.open_width_m == pytest.approx(0.03 + 2 * PlanConfig().tight_preshape_clearance_m)
     assert not none.ok and "plate" in none.reason
+
+
+def test_a_tilted_grasp_of_a_box_keeps_its_closing_axis_level(arm):
+    """A 70 mm wide, 60 mm tall box near the reach's edge (no straight-down grasp): tried level-first,
+    the tilted grasp keeps its closing axis y_G horizontal (the pads parallel to the box's vertical
+    sides, closing across its 70 mm); ranked by score alone, the best one's axis rises 19 deg (the pads
+    would meet the sides on their edges, 74 mm apart)."""
+    from edgegrasp.planning.grasp import PlanConfig
+    from edgegrasp.scenes import default_scenario
+
+    sc = default_scenario(0, 0)
+    q0 = ready_configuration(arm)
+    det = _det((0.40, 0.10, sc.table.top_z_B_m + 0.03), size=(0.095, 0.07, 0.06), yaw=0.8)
+    level, ranked = (plan_grasp(arm, det, q0, None, {}, PlanConfig(level_closing_deg=d)) for d in (6.0, 0.0))
+    assert level.ok and ranked.ok and level.grasp is not None and ranked.grasp is not None
+    assert level.grasp.X_BG[2, 2] > -0.99 and abs(level.grasp.X_BG[2, 1]) < math.sin(math.radians(6))
+    assert level.closing_width_m == pytest.approx(0.07, abs=1e-6)
+    assert abs(ranked.grasp.X_BG[2, 1]) > math.sin(math.radians(15)) and ranked.closing_width_m > 0.073

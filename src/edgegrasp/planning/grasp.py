@@ -80,6 +80,12 @@ class PlanConfig:
     # a candidate whose own closing width (a tilted grasp closes across width / cos) is over the stroke
     # less stroke_margin_m is not tried (off: only the object's width was checked; recordings before)
     closing_width_limit: bool = True
+    # a box's or cylinder's tilted candidates that tilt about their closing axis (y_G within
+    # level_closing_deg of horizontal: the pads stay parallel to the vertical sides) are tried before
+    # those whose closing axis rises (the pads meet the sides on their edges: width cos + height sin
+    # between them, a line contact the object turns about; clutter scene 12's grey box slipped out
+    # mid-carry, scene 56's 73 mm box held the fingers open); 0: ranked by score alone (recordings before)
+    level_closing_deg: float = 6.0
 
 
 @dataclass(frozen=True)
@@ -202,6 +208,8 @@ def plan_grasp(
             if not fresh:
                 last_reason = f"every grasp of this closing missed before ({len(ranked)} candidates)"
                 continue
+            if cfg.level_closing_deg > 0 and not det.irregular:
+                fresh = _level_first(fresh, symmetry, yaw, math.sin(math.radians(cfg.level_closing_deg)))
             # each candidate closes across the side its y_G lies along ("box": width or length), farther
             # when y_G is tilted (the pre-shape and the closed fingers' check use that width, at most
             # the stroke; the pads' edges touch first, so the closing itself fits the stroke)
@@ -357,6 +365,26 @@ def _check(arm: ArmModel, checker: CollisionWorld, q_start_rad: np.ndarray, q_pr
     if hit is not None:
         return f"candidate {k}: lift collides with {hit[1]} at t = {up.t_s[hit[0]]:.2f} s", ms, None
     return None, ms, motion
+
+
+def _level_first(ranked: list[GraspIkResult], symmetry: str, yaw_rad: float, level: float) -> list[GraspIkResult]:
+    """ranked with, among the candidates closing across one side (a "box": its width or its length, as
+    _closing_width tells them), those whose closing axis y_G rises less than asin(level) first (in score
+    order), then the rest: each side keeps its places in the ranking."""
+    c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+
+    def side(g: GraspIkResult) -> bool:
+        y = np.asarray(g.X_BG, float)[:3, 1]
+        return symmetry == "box" and abs(float(y @ np.array([c[1], -c[0], 0.0]))) > abs(float(y @ c))
+
+    out = list(ranked)
+    sides = [side(g) for g in ranked]
+    for s in set(sides):
+        places = [i for i, x in enumerate(sides) if x == s]
+        mine = sorted((ranked[i] for i in places), key=lambda g: abs(float(np.asarray(g.X_BG)[2, 1])) > level)
+        for i, g in zip(places, mine, strict=True):
+            out[i] = g
+    return out
 
 
 def _closing_width(X_BG: np.ndarray, det: Detection, symmetry: str, yaw_rad: float, width_m: float) -> float:

@@ -128,6 +128,7 @@ LEGACY_PLAN: dict[str, Any] = {
     "closed_fingers_check": lambda p: False,
     "tight_preshape_clearance_m": lambda p: 0.0,
     "closing_width_limit": lambda p: False,
+    "level_closing_deg": lambda p: 0.0,
 }
 
 # What format-1 recordings were made with (edgegrasp 0.1 before settings were recorded), in format 2's
@@ -164,7 +165,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
              "replan": False, "motion": {"timeout_s": 0.5, "attempts": 2, "range_rad": 0.0, "seed": 0},
              "antipodal": False, "preshape_clearance_m": 0.0,
              "short_approach_m": 0.0, "lift_inward_m": 0.0, "closed_fingers_check": False,
-             "tight_preshape_clearance_m": 0.0, "closing_width_limit": False},
+             "tight_preshape_clearance_m": 0.0, "closing_width_limit": False,
+             "level_closing_deg": 0.0},
     "execute": {"grip_force_N": 20.0, "settle_s": 0.3, "hold_s": 1.0, "success_lift_m": 0.08},
     "online": {"trials": 3, "objects_per_trial": 3, "workspace_samples": 500000, "record_hz": 30.0,
                "trial_capture_compression": "none"},
