@@ -208,12 +208,12 @@ def plan_grasp(
             if not fresh:
                 last_reason = f"every grasp of this closing missed before ({len(ranked)} candidates)"
                 continue
-            if cfg.level_closing_deg > 0 and not det.irregular:
-                fresh = _level_first(fresh, symmetry, yaw, math.sin(math.radians(cfg.level_closing_deg)))
             # each candidate closes across the side its y_G lies along ("box": width or length), farther
             # when y_G is tilted (the pre-shape and the closed fingers' check use that width, at most
             # the stroke; the pads' edges touch first, so the closing itself fits the stroke)
             fresh = fresh[:per_closing]
+            if cfg.level_closing_deg > 0 and not det.irregular:  # the same candidates, level ones first
+                fresh = _level_first(fresh, symmetry, yaw, math.sin(math.radians(cfg.level_closing_deg)))
             widths = [min(stroke, _closing_width(g.X_BG, det, symmetry, yaw, width)) for g in fresh]  # type: ignore[arg-type]
             if cfg.closing_width_limit:
                 fits = [w <= stroke - cfg.stroke_margin_m + 1e-9 for w in widths]
