@@ -371,14 +371,8 @@ def _level_first(ranked: list[GraspIkResult], symmetry: str, yaw_rad: float, lev
     """ranked with, among the candidates closing across one side (a "box": its width or its length, as
     _closing_width tells them), those whose closing axis y_G rises less than asin(level) first (in score
     order), then the rest: each side keeps its places in the ranking."""
-    c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-
-    def side(g: GraspIkResult) -> bool:
-        y = np.asarray(g.X_BG, float)[:3, 1]
-        return symmetry == "box" and abs(float(y @ np.array([c[1], -c[0], 0.0]))) > abs(float(y @ c))
-
     out = list(ranked)
-    sides = [side(g) for g in ranked]
+    sides = [symmetry == "box" and _closes_along(np.asarray(g.X_BG, float)[:3, 1], yaw_rad) for g in ranked]
     for s in set(sides):
         places = [i for i, x in enumerate(sides) if x == s]
         mine = sorted((ranked[i] for i in places), key=lambda g: abs(float(np.asarray(g.X_BG)[2, 1])) > level)
@@ -396,12 +390,17 @@ def _closing_width(X_BG: np.ndarray, det: Detection, symmetry: str, yaw_rad: flo
     if symmetry == "cylinder":
         return width_m / max(float(np.hypot(y[0], y[1])), 1e-9)
     c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    across, width = abs(float(y @ c)), width_m
-    if symmetry == "box":
-        along = abs(float(y @ np.array([c[1], -c[0], 0.0])))
-        if along > across:
-            across, width = along, float(det.size_m[0])
-    return width / max(across, 1e-9)
+    if symmetry == "box" and _closes_along(y, yaw_rad):
+        return float(det.size_m[0]) / max(abs(float(y[0] * c[1] - y[1] * c[0])), 1e-9)
+    return width_m / max(abs(float(y @ c)), 1e-9)
+
+
+def _closes_along(y_B: np.ndarray, yaw_rad: float) -> bool:
+    """Whether a closing axis y_G (3,) in B is nearer a box's length direction a = R_z(yaw) e_x than its
+    width direction c = R_z(yaw) e_y (horizontal components compared)."""
+    along = abs(float(y_B[0] * math.cos(yaw_rad) + y_B[1] * math.sin(yaw_rad)))
+    across = abs(float(-y_B[0] * math.sin(yaw_rad) + y_B[1] * math.cos(yaw_rad)))
+    return along > across
 
 
 def _retreats(arm: ArmModel, g: GraspIkResult, cfg: PlanConfig, ik: IkConfig,
