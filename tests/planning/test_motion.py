@@ -116,7 +116,7 @@ def test_a_grasp_behind_a_wall_is_planned_around_it_not_given_up(world):
     again = plan_grasp(arm, det, q0, checker, obstacles, PlanConfig())
     assert np.array_equal(again.approach.q_rad, plan.approach.q_rad)
     straight_only = plan_grasp(arm, det, q0, checker, obstacles, dataclasses.replace(PlanConfig(), replan=False))
-    assert not straight_only.ok and "approach collides with wall" in straight_only.reason
+    assert not straight_only.ok and "collides with wall" in straight_only.reason
 
 
 def test_the_free_motion_clears_the_target_but_the_last_approach_may_touch_it(world):
@@ -138,6 +138,35 @@ def test_the_free_motion_clears_the_target_but_the_last_approach_may_touch_it(wo
     assert plan.ok, plan.reason
     big = plan_grasp(arm, det, q0, checker, obstacles, cfg, target=detection_shape(det, sc.X_WB, pad_m=0.06))
     assert not big.ok and "collides with the target" in big.reason
+
+
+def test_a_grasp_pose_whose_open_fingers_meet_a_neighbour_is_refused_before_its_approach(world):
+    """Four walls 6 mm around a 50 x 40 mm box, as tall as it: every candidate's open fingers land on
+    one, so each is refused at its grasp pose (one check, before its pre-grasp's IK and its approach),
+    naming the wall; with the walls 60 mm out the same detection plans."""
+    from edgegrasp.perception.pose import Detection
+    from edgegrasp.planning.grasp import PlanConfig, plan_grasp
+
+    arm, sc, cell, checker = world
+    top = sc.table.top_z_B_m
+    x, y = 0.27, -0.12
+    det = Detection((0.0, 0.0), 1000, np.array([x, y, top + 0.025]), 0.0, 0.0, (0.05, 0.04, 0.05), False,
+                    0.9, (), np.zeros((0, 2)))  # fmt: skip
+
+    def walls(gap_m: float) -> dict:
+        a, b = 0.025 + gap_m + 0.005, 0.02 + gap_m + 0.005  # wall centres, 1 cm thick
+        return {"table": cell.table} | {
+            name: _wall(sc, arm, (x + dx, y + dy, top + 0.025), size)
+            for name, dx, dy, size in (("wall +x", a, 0.0, (0.01, 0.2, 0.05)), ("wall -x", -a, 0.0, (0.01, 0.2, 0.05)),
+                                       ("wall +y", 0.0, b, (0.2, 0.01, 0.05)), ("wall -y", 0.0, -b, (0.2, 0.01, 0.05)))
+        }  # fmt: skip
+
+    q0 = ready_configuration(arm)
+    boxed = plan_grasp(arm, det, q0, checker, walls(0.006), PlanConfig(replan=False))
+    assert not boxed.ok and "grasp pose collides with wall" in boxed.reason, boxed.reason
+    assert boxed.candidates_tried > 1
+    free = plan_grasp(arm, det, q0, checker, walls(0.06), PlanConfig(replan=False))
+    assert free.ok, free.reason
 
 
 def test_a_detection_becomes_its_primitive_in_the_world():

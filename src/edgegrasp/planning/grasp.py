@@ -287,7 +287,9 @@ def _first_complete(
     clearance_m: float,
 ) -> tuple[GraspPlan | None, str, int]:
     """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
-    (plan or None, why the last one failed, candidates tried). The free motion is checked against the
+    (plan or None, why the last one failed, candidates tried). The grasp pose itself (where the last
+    approach ends) is checked first, one sample with the fingers at the pre-shape: in clutter most
+    candidates fail there, before their retreats' IK and their paths. The free motion is checked against the
     target too (``target``), the last approach and the lift against the others only, with the fingers
     at the pre-shape (each candidate's closing width ``widths_m`` + ``clearance_m`` a side); with
     ``cfg.closed_fingers_check`` the fingers closed to that width at the grasp too (their sweep from
@@ -301,6 +303,14 @@ def _first_complete(
     motion_ms = 0.0
     for k, g in enumerate(ranked, start=1):
         assert g.q_rad is not None and g.X_BG is not None
+        width = widths_m[k - 1]
+        open_w = preshape_opening_m(width, stroke, clearance_m)
+        if checker is not None:  # the approach ends here: a grasp pose in collision fails before any IK
+            with checker.fingers_open(open_w):
+                hit = checker.first_collision(g.q_rad[None], obstacles)
+            if hit is not None:
+                why = f"candidate {k}: the grasp pose collides with {hit[1]} (fingers open {1000 * open_w:.0f} mm)"
+                continue
         pre, lift = _retreats(arm, g, cfg, ik, rng)
         if not (pre.success and lift.success):
             why = f"candidate {k}: no IK for the {'pre-grasp' if not pre.success else 'lift'} pose"
@@ -312,8 +322,6 @@ def _first_complete(
         approach = joined(free, last)
         planner = "straight"
         waypoints = np.stack([q_start_rad, pre.q_rad])
-        width = widths_m[k - 1]
-        open_w = preshape_opening_m(width, stroke, clearance_m)
         if checker is not None:
             with checker.fingers_open(open_w):
                 failed, ms, replanned = _check(arm, checker, q_start_rad, pre.q_rad, free, last, up, obstacles,
