@@ -255,3 +255,43 @@ def test_touching_objects_of_one_colour_and_height_are_told_apart():
         assert min(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m))) for d in dets) < 0.004, o.name
     off = replace(cfg, seam_value=0, neck_depth_px=0.0)
     assert len(locate(segment(frame.rgb, frame.depth_m, intr, table, off), intr, sc.X_BC, cfg=off)) == 2
+
+
+def test_a_flat_top_over_a_wider_base_is_located_by_its_footprint():
+    """Two shapes_tune objects whose flat tops stand off their footprints' centres (random_urdfs 60 and
+    96, scaled): located as prisms (prism_gap_m 0, as before) their top faces' centres lie 5 mm or more
+    from the truth (the footprint's area centroid); the footprint's centroid, 3 mm or more from the top
+    face's, marks them irregular and puts them within 2.5 mm. The easy suite's boxes and cylinders stay
+    prisms (their two centres agree)."""
+    from dataclasses import replace
+
+    from edgegrasp import streams
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import SegmentConfig, table_model
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.suites import suite_scenario, suite_scene
+
+    def located(suite: str, k: int, cfg: SegmentConfig):
+        sc = suite_scenario(suite, 0)
+        intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+        with Cell(replace(sc, objects=())) as cell:
+            empty = add_noise(cell.render(), sc, np.random.default_rng(1))
+            table = table_model(empty.rgb, empty.depth_m, intr)
+            scene = suite_scene(sc, streams.evaluation_scene(k))
+            cell.set_lighting(scene.lighting)
+            cell.set_objects(scene.objects)
+            frame = add_noise(cell.render(), scene, np.random.default_rng(2 + k))
+        return scene.objects, locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+
+    for k, name in ((1, "green_shape060_2"), (27, "green_shape096_1")):
+        got = {}
+        for gap in (0.003, 0.0):
+            objs, dets = located("shapes_tune", k, SegmentConfig(prism_gap_m=gap))
+            o = next(o for o in objs if o.name == name)
+            d = min(dets, key=lambda d: float(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m)))))
+            got[gap] = (d.irregular, 1000 * float(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m)))))
+        assert got[0.003][0] and got[0.003][1] < 2.5, (name, got)
+        assert not got[0.0][0] and got[0.0][1] > 5.0, (name, got)
+    for k in range(3):
+        objs, dets = located("easy", k, SegmentConfig())
+        assert len(dets) == len(objs) and not any(d.irregular for d in dets), [d.irregular for d in dets]

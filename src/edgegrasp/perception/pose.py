@@ -232,10 +232,16 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     raised = h > cfg.min_height_m
     n_raised = int(np.count_nonzero(raised))
     irregular = n_raised >= 3 and m < cfg.irregular_below * n_raised
-    if irregular:
+    footprint = None
+    if n_raised >= 3 and (irregular or cfg.prism_gap_m > 0):
         E = _plane_basis(n_C)
         foot_uv = _at_heights(seg, px[0][raised], h[raised]) @ E.T
-        c_uv, outline_uv = _footprint(foot_uv, pixel_m=median(z) / float(intr.K[0, 0]))
+        footprint = _footprint(foot_uv, pixel_m=median(z) / float(intr.K[0, 0]))
+        # a prism's footprint lies under its top face: their centres (in the plane's coordinates) agree
+        irregular = irregular or float(np.linalg.norm(E @ centre_C - footprint[0])) > cfg.prism_gap_m
+    if irregular:
+        assert footprint is not None
+        c_uv, outline_uv = footprint
         origin_C = -d_plane * n_C  # the plane's point nearest the camera
         on_plane_C = origin_C + c_uv @ E
         outline_B = ((origin_C + outline_uv @ E) @ R_BC.T + p_BC)[:, :2]
@@ -261,10 +267,14 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
 
 def _plane_basis(n: np.ndarray) -> np.ndarray:
     """(2, 3) orthonormal rows spanning the plane with unit normal n (3,)."""
+
+    def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # np.cross costs ~20 us on two 3-vectors
+        return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
     a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(n, a)
+    e1 = cross(n, a)
     e1 /= np.linalg.norm(e1)
-    return np.stack([e1, np.cross(n, e1)])
+    return np.stack([e1, cross(n, e1)])
 
 
 def _at_heights(seg: Segmentation, idx: np.ndarray, h_m: np.ndarray | float,

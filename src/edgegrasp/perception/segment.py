@@ -104,6 +104,11 @@ class SegmentConfig:
     edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges
     max_tilt_deg: float = 10.0  # a top face tilted more than this: noted (Detection.notes), not refused
     irregular_below: float = 0.3  # the top band holds less of the raised pixels than this: not a prism
+    # ... nor when its footprint's area centroid lies more than this from its top face's centre (both in
+    # the table plane): a flat top over a wider or offset base (measured on shapes_tune frames: such
+    # shapes' top-face centres were 6 mm from the truth, their footprints' 0.9 mm; boxes and cylinders
+    # keep the two within 2.2 mm, p95). 0: off (recordings before)
+    prism_gap_m: float = 0.003
     # ... whose height is this quantile of its raised pixels' heights (a peak; 0: the band's median, as
     # for a prism's face: recordings before; that read shapes 4.2 mm low on average)
     irregular_height_quantile: float = 0.99
