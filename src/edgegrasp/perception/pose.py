@@ -233,11 +233,14 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     n_raised = int(np.count_nonzero(raised))
     irregular = n_raised >= 3 and m < cfg.irregular_below * n_raised
     footprint = None
-    if n_raised >= 3 and (irregular or cfg.prism_gap_m > 0):
+    # a prism's footprint lies under its top face: their centres (in the plane's coordinates) agree; not
+    # tested on smoothed heights (noisy depth: the filter blurs the side faces' heights across the edges,
+    # and a box's two centres drift up to 9.5 mm apart at 3x the nominal noise)
+    gap_test = cfg.prism_gap_m > 0 and seg.smooth_px == 1
+    if n_raised >= 3 and (irregular or gap_test):
         E = _plane_basis(n_C)
         foot_uv = _at_heights(seg, px[0][raised], h[raised]) @ E.T
         footprint = _footprint(foot_uv, pixel_m=median(z) / float(intr.K[0, 0]))
-        # a prism's footprint lies under its top face: their centres (in the plane's coordinates) agree
         irregular = irregular or float(np.linalg.norm(E @ centre_C - footprint[0])) > cfg.prism_gap_m
     if irregular:
         assert footprint is not None

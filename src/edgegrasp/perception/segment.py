@@ -107,7 +107,7 @@ class SegmentConfig:
     # ... nor when its footprint's area centroid lies more than this from its top face's centre (both in
     # the table plane): a flat top over a wider or offset base (measured on shapes_tune frames: such
     # shapes' top-face centres were 6 mm from the truth, their footprints' 0.9 mm; boxes and cylinders
-    # keep the two within 2.2 mm, p95). 0: off (recordings before)
+    # keep the two within 2.2 mm, p95); with noisy depth (smoothed heights) not tested. 0: off (recordings before)
     prism_gap_m: float = 0.003
     # ... whose height is this quantile of its raised pixels' heights (a peak; 0: the band's median, as
     # for a prism's face: recordings before; that read shapes 4.2 mm low on average)
