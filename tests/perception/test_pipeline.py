@@ -261,8 +261,8 @@ def test_a_flat_top_over_a_wider_base_is_located_by_its_footprint():
     """Two shapes_tune objects whose flat tops stand off their footprints' centres (random_urdfs 60 and
     96, scaled): located as prisms (prism_gap_m 0, as before) their top faces' centres lie 5 mm or more
     from the truth (the footprint's area centroid); the footprint's centroid, 3 mm or more from the top
-    face's, marks them irregular and puts them within 2.5 mm. The easy suite's boxes and cylinders stay
-    prisms (their two centres agree)."""
+    face's, marks them irregular and puts them within 2.5 mm (prism_gap_m 3 mm; off by default). The easy
+    suite's boxes and cylinders stay prisms (their two centres agree)."""
     from dataclasses import replace
 
     from edgegrasp import streams
@@ -293,5 +293,5 @@ def test_a_flat_top_over_a_wider_base_is_located_by_its_footprint():
         assert got[0.003][0] and got[0.003][1] < 2.5, (name, got)
         assert not got[0.0][0] and got[0.0][1] > 5.0, (name, got)
     for k in range(3):
-        objs, dets = located("easy", k, SegmentConfig())
+        objs, dets = located("easy", k, SegmentConfig(prism_gap_m=0.003))
         assert len(dets) == len(objs) and not any(d.irregular for d in dets), [d.irregular for d in dets]

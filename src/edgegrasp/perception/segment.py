@@ -107,8 +107,10 @@ class SegmentConfig:
     # ... nor when its footprint's area centroid lies more than this from its top face's centre (both in
     # the table plane): a flat top over a wider or offset base (measured on shapes_tune frames: such
     # shapes' top-face centres were 6 mm from the truth, their footprints' 0.9 mm; boxes and cylinders
-    # keep the two within 2.2 mm, p95); with noisy depth (smoothed heights) not tested. 0: off (recordings before)
-    prism_gap_m: float = 0.003
+    # keep the two within 2.2 mm, p95); with noisy depth (smoothed heights) not tested. 0: off, the default:
+    # on the clear task's first 25 held-back shapes scenes 3 mm grasped 3 fewer objects and one attempt
+    # touched a neighbour for 366 samples (not understood yet); it also costs ~3 ms a clutter frame
+    prism_gap_m: float = 0.0
     # ... whose height is this quantile of its raised pixels' heights (a peak; 0: the band's median, as
     # for a prism's face: recordings before; that read shapes 4.2 mm low on average)
     irregular_height_quantile: float = 0.99
