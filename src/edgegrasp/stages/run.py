@@ -116,7 +116,7 @@ LEGACY_PERCEIVE: dict[str, Any] = {
     "containers": lambda p: False,
     "seam_value": lambda p: 0,
     "neck_depth_px": lambda p: 0.0,
-    "prism_gap_m": lambda p: 0.0,
+    # prism_gap_m: off by default, as recordings before it (an entry here, 0.0, when the default turns on)
 }
 
 # plan parameters newer than some recordings, likewise
