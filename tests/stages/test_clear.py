@@ -137,6 +137,52 @@ def test_drops_go_to_the_freest_point_of_the_bin():
         ClearConfig(drop_spread_m=(0.08, 0.0))
 
 
+def test_a_long_held_object_is_dropped_where_it_fits_inside_the_walls_away_from_the_pile():
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.arm.spec import default_arm
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.world import TRAY_WALL_M
+    from edgegrasp.stages.clear import (
+        drop_configurations,
+        fitted_drop_configurations,
+        fitting_drops,
+        hull_points_B_m,
+    )
+
+    cfg, top = ClearConfig(), -0.33
+    arm = ArmModel(default_arm("right"))
+    fits = fitted_drop_configurations(cfg, top)
+    assert len(fits) >= 10 and all(abs(arm.fk(q)[2, 3] - (top + cfg.drop_above_table_m)) < 1e-4 for q in fits.values())
+    # an 8 x 3 x 5 cm box held 1 cm below its top, closed across its 3 cm: its 8 cm lie along x_G
+    size = (0.08, 0.03, 0.05)
+    X_GO = make_X(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.015]))
+    half = np.array(cfg.bin_size_m[:2]) / 2
+    lo = np.array(cfg.bin_xy_B_m) - half + TRAY_WALL_M + cfg.drop_fit_margin_m
+    hi = np.array(cfg.bin_xy_B_m) + half - TRAY_WALL_M - cfg.drop_fit_margin_m
+
+    def inside(q: np.ndarray) -> bool:
+        xy = hull_points_B_m("box", size, arm.fk(q) @ X_GO)[:, :2]
+        return bool(np.all(xy >= lo) and np.all(xy <= hi))
+
+    # the old corners (3.5 cm from the bin's centre) put this box over a wall at some of them
+    assert not all(inside(q) for q in drop_configurations(cfg, top).values())
+    empty = fitting_drops(fits, arm.fk, "box", size, X_GO, lo, hi, [], [])
+    assert 0 < len(empty) < len(fits) and all(inside(fits[k]) for k in empty)
+    # a pile at the bin's centre: the drops whose box would come down on it come last
+    pile = [(np.array(cfg.bin_xy_B_m) - 0.02, np.array(cfg.bin_xy_B_m) + 0.02, top + 0.06)]
+    ranked = fitting_drops(fits, arm.fk, "box", size, X_GO, lo, hi, pile, [np.array([*cfg.bin_xy_B_m, top])])
+    assert set(ranked) == set(empty)
+
+    def over_pile(key: tuple[float, float, float]) -> bool:
+        xy = hull_points_B_m("box", size, arm.fk(fits[key]) @ X_GO)[:, :2]
+        return bool(np.all(xy.min(axis=0) <= pile[0][1] + 0.01) and np.all(xy.max(axis=0) >= pile[0][0] - 0.01))
+
+    over = [over_pile(k) for k in ranked]
+    assert not over[0] and over[-1] and over == sorted(over)
+    with pytest.raises(ValueError, match="drop_grid"):
+        ClearConfig(drop_grid=(0, 5))
+
+
 def test_the_oracle_gives_a_urdf_object_its_true_footprint():
     import math
 

@@ -14,7 +14,8 @@ other detection (as perception saw it: planning.world.detection_shape; the oracl
 shapes), the table and the bin as obstacles, and the target itself along the free motion to the
 pre-grasp (OMPL around them where the straight free motion collides), executed, judged (lift and finger contacts:
 execution.execute_grasp), then carried to the drop pose above the bin (OMPL) clear of what the bin holds
-(the freest drop point first; when none is clear of it, to the freest regardless) and released. An attempt
+(a drop pose where the held object fits inside the bin's walls, over the lowest of what it holds; else
+the freest drop point; when none is clear of what it holds, regardless of it) and released. An attempt
 that misses leaves its object where it lies; its grasp is not planned again (a retry takes the next
 candidate: planning.grasp.same_grasp). After each attempt the arm returns to its ready pose along a
 planned path (straight, else OMPL around the table's objects; the joints are reset only when no path is
@@ -50,7 +51,7 @@ from edgegrasp.atomic import atomic_write_text, output_dir
 from edgegrasp.frames import make_X
 from edgegrasp.planning.motion import plan_motion
 from edgegrasp.planning.trajectory import joined, quintic
-from edgegrasp.planning.world import ShapeAt
+from edgegrasp.planning.world import TRAY_WALL_M, ShapeAt
 from edgegrasp.recording import tables
 from edgegrasp.records import from_row, to_row
 from edgegrasp.scenario import Scenario
@@ -79,6 +80,14 @@ class ClearConfig:
     # drop goes to the one farthest from what the bin holds (as seen), so a pile does not build up
     drop_spread_m: tuple[float, float] = (0.035, 0.07)
     drop_above_table_m: float = 0.14
+    # the drop pose fits the held object: of a grid of drop points (drop_grid: x, y across the bin's
+    # inside) at three gripper yaws (FIT_YAWS_DEG), those where the held object (as planned, fixed to the
+    # TCP) lies inside the bin's walls by this margin, over the lowest of what the bin holds, then the
+    # freest; none fits: the drop points above. 0: the drop points above alone (recordings made before).
+    # The corners 3.5 cm from the walls dropped long objects onto the wall and out of the bin, the
+    # freest point dropped them onto the pile, where they rolled out (fitting_drops)
+    drop_fit_margin_m: float = 0.01
+    drop_grid: tuple[int, int] = (3, 5)
     settle_s: float = 0.5  # after a drop, before the next frame
     carry_speed_fraction: float = 0.25  # of the joint velocity limits, holding the object (by friction)
     # the pipeline's approaches also clear what depth shows on the table and no detection explains
@@ -125,12 +134,27 @@ class ClearConfig:
             raise ValueError(f"bin_size_m must be within 0.02 .. 0.5 m, got {self.bin_size_m}")
         if not all(0 <= d < h / 2 for d, h in zip(self.drop_spread_m, self.bin_size_m[:2], strict=False)):
             raise ValueError(f"drop_spread_m must be within [0, half the bin's size), got {self.drop_spread_m}")
+        if not (0 <= self.drop_fit_margin_m <= 0.05) or not all(1 <= n <= 9 for n in self.drop_grid):
+            raise ValueError(
+                f"drop_fit_margin_m must be within [0, 0.05] m and drop_grid within 1..9 points a side, "
+                f"got {self.drop_fit_margin_m} and {self.drop_grid}"
+            )
 
     def drop_points_B_m(self) -> list[tuple[float, float]]:
         """The drop points (x, y in B, m): the bin's centre first, then the corners at drop_spread_m."""
         (x, y), (dx, dy) = self.bin_xy_B_m, self.drop_spread_m
         corners = [(x + sx * dx, y + sy * dy) for sx in (-1, 1) for sy in (-1, 1)] if dx or dy else []
         return [(x, y), *corners]
+
+    def drop_grid_B_m(self) -> list[tuple[float, float]]:
+        """The fitted drops' points (x, y in B, m): drop_grid points a side, evenly across the bin's inside
+        (its walls, TRAY_WALL_M, and 2.5 cm more in), row by row along y."""
+        inset = TRAY_WALL_M + 0.025
+        axes = [
+            np.linspace(c - h / 2 + inset, c + h / 2 - inset, n) if n > 1 else np.array([c])
+            for c, h, n in zip(self.bin_xy_B_m, self.bin_size_m[:2], self.drop_grid, strict=True)
+        ]
+        return [(float(x), float(y)) for x in axes[0] for y in axes[1]]
 
 
 @dataclass(frozen=True)
@@ -218,12 +242,18 @@ def _inside(p_xy: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
 _K3 = np.ones((3, 3), np.uint8)
 EMPTY_CLOSE_M = 0.002  # a missed grasp whose fingers closed to within this, touching nothing, held nothing
 DROP_TILTS_DEG = (0.0, 15.0, 30.0, 45.0)  # tried in this order: the most upright reachable drop pose
+# the fitted drops' gripper yaws: above the bin this wrist points down only within ~15 deg of yaw 0 and
+# reaches +-30 deg tilted 15-30 deg, 90 deg nowhere (measured on the default bin's grid)
+FIT_YAWS_DEG = (0.0, -30.0, 30.0)
 
 
-def drop_configuration(cfg: ClearConfig, table_z_B_m: float, xy_B_m: tuple[float, float] | None = None) -> np.ndarray:
+def drop_configuration(cfg: ClearConfig, table_z_B_m: float, xy_B_m: tuple[float, float] | None = None,
+                       yaws_rad: tuple[float, ...] = (0.0, math.pi / 2),
+                       tilts_deg: tuple[float, ...] = DROP_TILTS_DEG) -> np.ndarray:  # fmt: skip
     """(6,) rad: the right arm's TCP at a drop point above the bin (xy_B_m; default its centre; IK from
     the ready pose), pointing down or, where the arm cannot reach that, tilted by the smallest of
-    DROP_TILTS_DEG towards one of 8 azimuths; ValueError when none is reachable."""
+    tilts_deg towards one of 8 azimuths, at the first of yaws_rad that solves; ValueError when none
+    is reachable."""
     from edgegrasp.arm.model import ArmModel
     from edgegrasp.arm.spec import default_arm
     from edgegrasp.planning.grasp import ready_configuration
@@ -233,16 +263,16 @@ def drop_configuration(cfg: ClearConfig, table_z_B_m: float, xy_B_m: tuple[float
     p = np.array([*(xy_B_m or cfg.bin_xy_B_m), table_z_B_m + cfg.drop_above_table_m])
     ik = IkConfig(max_attempts=8, budget="iterations")
     why = ""
-    for tilt in DROP_TILTS_DEG:
+    for tilt in tilts_deg:
         for azimuth in np.arange(8) * math.pi / 4 if tilt else [0.0]:
-            for yaw in (0.0, math.pi / 2):
+            for yaw in yaws_rad:
                 X = grasp_pose(p, yaw, math.radians(tilt), float(azimuth))
                 res = solve_ik(arm, X, q_ready, ik, np.random.default_rng(0))
                 if res.success:
                     return res.q_rad  # type: ignore[no-any-return]
                 why = res.reason
     raise ValueError(f"the bin's drop point ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in B is outside the arm's reach, "
-                     f"even tilted {DROP_TILTS_DEG[-1]:.0f} deg ({why})")  # fmt: skip
+                     f"even tilted {tilts_deg[-1]:.0f} deg ({why})")  # fmt: skip
 
 
 def drop_configurations(cfg: ClearConfig, table_z_B_m: float) -> dict[tuple[float, float], np.ndarray]:
@@ -256,6 +286,71 @@ def drop_configurations(cfg: ClearConfig, table_z_B_m: float) -> dict[tuple[floa
         except ValueError:
             continue
     return out
+
+
+def fitted_drop_configurations(cfg: ClearConfig, table_z_B_m: float) -> dict[tuple[float, float, float], np.ndarray]:
+    """{(x, y, gripper yaw rad): configuration} of the fitted drops (ClearConfig.drop_fit_margin_m): every
+    point of drop_grid_B_m at the gripper yaws FIT_YAWS_DEG the arm reaches tilted at most 30 deg
+    (drop_configuration); {} when the margin is 0."""
+    out: dict[tuple[float, float, float], np.ndarray] = {}
+    if cfg.drop_fit_margin_m <= 0:
+        return out
+    for xy in cfg.drop_grid_B_m():
+        for yaw in np.radians(FIT_YAWS_DEG):
+            try:
+                out[(*xy, float(yaw))] = drop_configuration(cfg, table_z_B_m, xy, (float(yaw),), DROP_TILTS_DEG[:3])
+            except ValueError:
+                continue
+    return out
+
+
+def hull_points_B_m(kind: str, size_m: Sequence[float], X_BO: np.ndarray, n_round: int = 16) -> np.ndarray:
+    """(n, 3) m in B: a box's 8 corners, or points on a cylinder's two end circles (n_round each;
+    diameter size_m[0], height size_m[2] along its z), at pose X_BO (4, 4)."""
+    lx, ly, lz = (float(v) for v in size_m)
+    if kind == "cylinder":
+        a = np.arange(n_round) * 2 * math.pi / n_round
+        ring = np.column_stack([lx / 2 * np.cos(a), lx / 2 * np.sin(a)])
+        P = np.vstack([np.column_stack([ring, np.full(n_round, z)]) for z in (-lz / 2, lz / 2)])
+    else:
+        P = np.array([[sx * lx / 2, sy * ly / 2, sz * lz / 2] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    return P @ X_BO[:3, :3].T + X_BO[:3, 3]  # type: ignore[no-any-return]
+
+
+def content_boxes_B(content: dict[str, ShapeAt], X_BW: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """What the bin holds (shapes in W) as (xy lo, xy hi, top z) in B, m: each shape's bounding box."""
+    from edgegrasp.frames import X_from_pybullet
+
+    out = []
+    for s in content.values():
+        P = hull_points_B_m(s.kind, s.size_m, X_BW @ X_from_pybullet(s.position_W_m, s.quat_W_xyzw))
+        out.append((P[:, :2].min(axis=0), P[:, :2].max(axis=0), float(P[:, 2].max())))
+    return out
+
+
+def fitting_drops(drops: dict[tuple[float, float, float], np.ndarray], X_BG_of, held_kind: str,  # type: ignore[no-untyped-def]
+                  held_size_m: Sequence[float], X_GO: np.ndarray, inner_lo: np.ndarray, inner_hi: np.ndarray,
+                  content_B: Sequence[tuple[np.ndarray, np.ndarray, float]],
+                  held_xy_B_m: list[np.ndarray]) -> list[tuple[float, float, float]]:  # fmt: skip
+    """The fitted drops (keys of ``drops``) where the held object (kind, size, at X_BG_of(q) @ X_GO:
+    X_GO (4, 4) the object in the gripper's frame) lies within [inner_lo, inner_hi] (x, y in B, m: the
+    bin's inside less the margin), ordered by the top of the highest content beneath it (content_B:
+    (xy lo, xy hi, top z) in B, m, each; beneath: its bounding box overlapping the object's grown by
+    1 cm), lowest first, then by the distance to the nearest thing the bin holds (held_xy_B_m),
+    farthest first, then in the grid's order. The TCP stays at its height: raised to clear a high pile
+    (tried), objects fell farther and rolled over the far wall (15 clutter scenes: 109 -> 104 removed)."""
+    ranked = []
+    for k, (key, q) in enumerate(drops.items()):
+        xy = hull_points_B_m(held_kind, held_size_m, X_BG_of(q) @ X_GO)[:, :2]
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        if np.any(lo < inner_lo) or np.any(hi > inner_hi):
+            continue
+        under = max((top for c_lo, c_hi, top in content_B if np.all(c_lo <= hi + 0.01) and np.all(c_hi >= lo - 0.01)),
+                    default=-math.inf)  # fmt: skip
+        centre = (lo + hi) / 2
+        gap = min((float(np.hypot(*(np.asarray(h, float)[:2] - centre))) for h in held_xy_B_m), default=0.0)
+        ranked.append((round(under, 3), -round(gap, 3), k, key))
+    return [key for *_, key in sorted(ranked)]
 
 
 def freest_drop(points: list[tuple[float, float]], held_xy_B_m: list[np.ndarray]) -> tuple[float, float]:
@@ -610,6 +705,7 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
     sc, left_out = clear_scenario(run.scenario(), cfg, scene)
     top = sc.table.top_z_B_m
     q_drops = drop_configurations(cfg, top)
+    q_fits = fitted_drop_configurations(cfg, top)
     n_objects = len(sc.objects)
     budget = cfg.max_attempts or 2 * n_objects + 2
     # what stands off the table's top (the cell knows its table, as the planner does) is no target
@@ -814,12 +910,17 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             # it clears the bin's walls on its way in (the arm stays above the bin's box) and what the
             # bin holds: to the drop points freest first, then (when none is clear of them) as before
             # to the freest ignoring them
-            drops = drops_by_freedom(list(q_drops), held_xy)
-            tries = [(xy, content) for xy in drops] if content else []
-            tries.append((drops[0], {}))
+            # (fitted drops first: the held object inside the walls, over the lowest of the content)
+            drops = [q_drops[xy] for xy in drops_by_freedom(list(q_drops), held_xy)]
+            inset = TRAY_WALL_M + cfg.drop_fit_margin_m
+            fitting = fitting_drops(q_fits, inp.arm.fk, held.kind, held.size_m, X_GO, bin_lo + inset,
+                                    bin_hi - inset, content_boxes_B(content, X_BW), held_xy)  # fmt: skip
+            fits = [q_fits[key] for key in fitting[:3]]
+            order = fits + drops
+            tries = [(q, content) for q in order] + [(order[0], {})] if content else [(q, {}) for q in fits + drops[:1]]
             with collision.holding(held.kind, held.size_m, X_GO, frozenset({"bin"})):
-                for xy, around in tries:
-                    carry = plan_motion(robot.joint_state().q_rad, q_drops[xy], spec.lower_rad, spec.upper_rad,
+                for q_drop, around in tries:
+                    carry = plan_motion(robot.joint_state().q_rad, q_drop, spec.lower_rad, spec.upper_rad,
                                         collision, {**obstacles, **site.bin_parts, **around},
                                         settings.plan.motion)  # fmt: skip
                     if carry.ok:
@@ -1010,6 +1111,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             fields.setdefault("neighbour_pad_sigma", 0.0)  # ... and before the obstacles' padding
             fields.setdefault("low_confidence_last", False)  # ... and before low-confidence detections were tried
             fields.setdefault("occupancy_surface_neighbours", 0)  # ... and before the neighbour surface test
+            fields.setdefault("drop_fit_margin_m", 0.0)  # ... and before the drops fitted the held object
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
