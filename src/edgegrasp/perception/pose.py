@@ -237,10 +237,11 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     # tested on smoothed heights (noisy depth: the filter blurs the side faces' heights across the edges,
     # and a box's two centres drift up to 9.5 mm apart at 3x the nominal noise)
     gap_test = cfg.prism_gap_m > 0 and seg.smooth_px == 1
+    pixel_m = median(z) / float(intr.K[0, 0])  # a pixel's side at the face's range
     if n_raised >= 3 and (irregular or gap_test):
         E = _plane_basis(n_C)
         foot_uv = _at_heights(seg, px[0][raised], h[raised]) @ E.T
-        footprint = _footprint(foot_uv, pixel_m=median(z) / float(intr.K[0, 0]))
+        footprint = _footprint(foot_uv, pixel_m=pixel_m)
         irregular = irregular or float(np.linalg.norm(E @ centre_C - footprint[0])) > cfg.prism_gap_m
     if irregular:
         assert footprint is not None
@@ -262,7 +263,6 @@ def _locate_region(seg: Segmentation, r: Region, px: tuple[np.ndarray, ...], int
     x0, y0, _, _ = r.roi
     centroid = (x0 + float(xs.sum()) / len(xs), y0 + float(ys.sum()) / len(ys))  # of the region's pixels
     # 1 sigma: half a pixel at the face's range and the depth noise through the face's median height
-    pixel_m = median(z) / float(intr.K[0, 0])
     std = math.hypot(0.5 * pixel_m, seg.table.noise_m / seg.smooth_px / math.sqrt(m))
     return Detection(centroid, r.area_px, p_BO, yaw, tilt, size, is_round, conf, flags, r.contour_px, "depth", std,
                      _ccw(outline_B), irregular, notes)  # fmt: skip

@@ -380,7 +380,8 @@ def _level_first(ranked: list[GraspIkResult], symmetry: str, yaw_rad: float, lev
     _closing_width tells them), those whose closing axis y_G rises less than asin(level) first (in score
     order), then the rest: each side keeps its places in the ranking."""
     out = list(ranked)
-    sides = [symmetry == "box" and _closes_along(np.asarray(g.X_BG, float)[:3, 1], yaw_rad) for g in ranked]
+    cosines = [_side_cosines(np.asarray(g.X_BG, float)[:3, 1], yaw_rad) for g in ranked]
+    sides = [symmetry == "box" and along > across for along, across in cosines]
     for s in set(sides):
         places = [i for i, x in enumerate(sides) if x == s]
         mine = sorted((ranked[i] for i in places), key=lambda g: abs(float(np.asarray(g.X_BG)[2, 1])) > level)
@@ -397,18 +398,17 @@ def _closing_width(X_BG: np.ndarray, det: Detection, symmetry: str, yaw_rad: flo
     y = np.asarray(X_BG, float)[:3, 1]
     if symmetry == "cylinder":
         return width_m / max(float(np.hypot(y[0], y[1])), 1e-9)
-    c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    if symmetry == "box" and _closes_along(y, yaw_rad):
-        return float(det.size_m[0]) / max(abs(float(y[0] * c[1] - y[1] * c[0])), 1e-9)
-    return width_m / max(abs(float(y @ c)), 1e-9)
+    along, across = _side_cosines(y, yaw_rad)
+    if symmetry == "box" and along > across:  # nearer the length direction: it closes across the length
+        return float(det.size_m[0]) / max(along, 1e-9)
+    return width_m / max(across, 1e-9)
 
 
-def _closes_along(y_B: np.ndarray, yaw_rad: float) -> bool:
-    """Whether a closing axis y_G (3,) in B is nearer a box's length direction a = R_z(yaw) e_x than its
-    width direction c = R_z(yaw) e_y (horizontal components compared)."""
+def _side_cosines(y_B: np.ndarray, yaw_rad: float) -> tuple[float, float]:
+    """(|y . a|, |y . c|): a closing axis y_G (3,) in B against a box's length direction a = R_z(yaw) e_x
+    and its width direction c = R_z(yaw) e_y."""
     along = abs(float(y_B[0] * math.cos(yaw_rad) + y_B[1] * math.sin(yaw_rad)))
-    across = abs(float(-y_B[0] * math.sin(yaw_rad) + y_B[1] * math.cos(yaw_rad)))
-    return along > across
+    return along, abs(float(y_B @ np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])))
 
 
 def _retreats(arm: ArmModel, g: GraspIkResult, cfg: PlanConfig, ik: IkConfig,
