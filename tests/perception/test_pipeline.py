@@ -181,6 +181,53 @@ def test_a_wide_box_s_centre_does_not_lean_towards_the_camera():
     assert np.median(old[:, 0]) > 2.5 and np.median(old[:, 0]) > np.median(new[:, 0]) + 1.5, old
 
 
+def test_a_box_s_length_and_width_are_its_own_under_depth_noise():
+    """The easy suite's boxes (6 scenes) through the true camera model, with the suite's depth noise: their
+    length and width within 1.5 mm of the truth (median; +1.2 measured) and 3.5 mm each (3.1); without the
+    3 x 3 opening of the top face (face_open False, as before) single side-face pixels that noise lets into
+    the top band lie beyond the edge and the hull takes them (+2.1 mm median); the raw render (no noise)
+    has no such bias (+0.1 mm)."""
+    from dataclasses import replace
+
+    from edgegrasp import streams
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import SegmentConfig, table_model
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.suites import suite_scenario, suite_scene
+
+    sc = suite_scenario("easy", 0)
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    err: dict[tuple[bool, bool], list[float]] = {}
+    with Cell(replace(sc, objects=())) as cell:
+        empty_raw = cell.render()
+        empty = add_noise(empty_raw, sc, np.random.default_rng(1))
+        tables = {
+            True: table_model(empty.rgb, empty.depth_m, intr),
+            False: table_model(empty_raw.rgb, empty_raw.depth_m, intr),
+        }
+        for k in range(6):
+            scene = suite_scene(sc, streams.evaluation_scene(k))
+            cell.set_objects(scene.objects)
+            raw = cell.render()
+            noisy = add_noise(raw, scene, np.random.default_rng(2 + k))
+            for with_noise, frame in ((True, noisy), (False, raw)):
+                table = tables[with_noise]
+                for opened in (True, False):
+                    cfg = SegmentConfig(face_open=opened)
+                    dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+                    for o in scene.objects:
+                        if o.kind != "box":
+                            continue
+                        d = min(dets, key=lambda d: float(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m)))))
+                        got, true = sorted(d.size_m[:2]), sorted(o.size_m[:2])
+                        mm = [1e3 * (g - t) for g, t in zip(got, true, strict=True)]
+                        err.setdefault((with_noise, opened), []).extend(mm)
+    now, before, clean = (np.array(err[key]) for key in ((True, True), (True, False), (False, True)))
+    assert abs(np.median(now)) < 1.5 and np.all(np.abs(now) < 3.5), now
+    assert np.median(before) > np.median(now) + 0.4, (np.median(before), np.median(now))
+    assert abs(np.median(clean)) < 0.5, clean
+
+
 def test_an_open_container_is_found_by_its_rim_around_its_floor():
     """A small open container (an 8 x 6 cm tray 4 cm high, 3 mm walls and floor: a cup's or a bowl's
     case) seen from above: its floor stands below the fine threshold, a hole in mask A inside the raised

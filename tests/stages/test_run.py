@@ -40,7 +40,9 @@ def test_format_1_settings_are_todays_defaults_written_down():
 
     from edgegrasp.stages.run import LEGACY_PERCEIVE, LEGACY_PLAN
 
-    changed_since = {"max_height_m": 0.12}  # 0.20 from the real-frame work (a box on end is 0.16 m)
+    # max_height_m 0.20 from the real-frame work (a box on end is 0.16 m); no edge pad (the simulated frames
+    # show no lost pixel at the edges: a pad made every box 3-4 mm too large)
+    changed_since = {"max_height_m": 0.12, "edge_pad_m": 0.002}
     old = RunSettings.from_json_dict(FORMAT_1_SETTINGS)
     now = RunSettings()
     legacy = {k: f(FORMAT_1_SETTINGS["perceive"]) for k, f in LEGACY_PERCEIVE.items()}

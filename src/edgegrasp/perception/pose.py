@@ -388,8 +388,16 @@ def _outline(fy: np.ndarray, fx: np.ndarray, xy_mm: np.ndarray,
     face = np.zeros((int(fy.max()) - oy + 1, int(fx.max()) - ox + 1), np.uint8)
     face[fy - oy, fx - ox] = 1
     inner = cv2.erode(face, _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    hull_mm = cv2.convexHull(xy_mm[inner[fy - oy, fx - ox] == 0])
+    edge = inner[fy - oy, fx - ox] == 0
+    hull_mm = cv2.convexHull(xy_mm[edge])
     yaw, length_mm, width_mm = long_side_yaw(hull_mm)
+    if cfg.face_open:  # the sizes and the outline of the face opened by 3 x 3 (the yaw as before)
+        opened = edge & (cv2.dilate(inner, _K3)[fy - oy, fx - ox] > 0)
+        if np.count_nonzero(opened) >= 3:
+            hull_mm = cv2.convexHull(xy_mm[opened])
+            P = hull_mm.reshape(-1, 2).astype(np.float64)
+            along, across = P @ np.array([math.cos(yaw), math.sin(yaw)]), P @ np.array([-math.sin(yaw), math.cos(yaw)])
+            length_mm, width_mm = float(np.ptp(along)), float(np.ptp(across))
     roundness = float(cv2.contourArea(hull_mm) / max(length_mm * width_mm, 1e-9))  # disc pi/4
     return yaw, length_mm, width_mm, roundness < cfg.round_below, hull_mm
 

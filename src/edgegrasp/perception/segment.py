@@ -96,12 +96,20 @@ class SegmentConfig:
     # a top-band pixel lower than the face's height (the side face's top millimetres the band takes in)
     # meets the plane at its own height, not the face's (where its ray would lie beyond the edge)
     band_own_height: bool = True
+    # the top face's sizes and outline from its pixels opened by 3 x 3 (its yaw from them all): depth noise
+    # lets single side-face pixels into the band beyond the edge, and the hull takes each (boxes' length
+    # and width on 12 easy scenes, no pad: +1.7 mm median with the suite's noise, +0.1 mm without;
+    # opened +0.9-1.2 mm; positions and yaws unchanged). False: as recordings before
+    face_open: bool = True
     # position_std_m includes the camera pose's uncertainty when locate is given it (False: perception's
     # own only, as recordings before did)
     calibration_in_std: bool = True
     min_depth_pixels: int = 10
     round_below: float = 0.85  # hull area / min-area rectangle below this: round (a disc is pi/4)
-    edge_pad_m: float = 0.002  # added to length and width: a pixel's worth at the edges
+    # added to length and width (recordings before: 0.002, "a pixel's worth at the edges"): the simulated
+    # frames show no such loss (box sizes +0.1 mm median without noise and pad), and a pad on top of the
+    # noise's bias made every box 3-4 mm larger than it is
+    edge_pad_m: float = 0.0
     max_tilt_deg: float = 10.0  # a top face tilted more than this: noted (Detection.notes), not refused
     irregular_below: float = 0.3  # the top band holds less of the raised pixels than this: not a prism
     # ... nor when its footprint's area centroid lies more than this from its top face's centre (both in
