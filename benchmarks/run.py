@@ -598,6 +598,11 @@ def bench_suites(quick: bool) -> dict[str, object]:
             float(np.mean([r["err_m"] <= 2 * r["position_std_m"] for r in found])) if found else None
         )
         row["xy_err_median_mm"] = 1e3 * float(np.median([r["xy_err_m"] for r in found])) if found else None
+        # boxes' and cylinders' length and width (a URDF shape's are NaN): the bias and the spread (mm)
+        sides = 1e3 * np.array([r[k] for r in found for k in ("length_err_m", "width_err_m")], float)
+        sides = sides[np.isfinite(sides)]
+        row["size_err_median_mm"] = float(np.median(sides)) if len(sides) else None
+        row["size_abs_err_p95_mm"] = float(np.percentile(np.abs(sides), 95)) if len(sides) else None
         # the paper's pipeline as written, on the same frames (x, y on the table plane only)
         mine_scenes = [r for r in scenes if r["condition"] == row["condition"]]
         pe = np.array([r["paper_xy_err_m"] for r in mine]) * 1e3
@@ -626,7 +631,14 @@ def bench_suites(quick: bool) -> dict[str, object]:
     }
     out = Path(_OUT["dir"], "suites")
     out.mkdir(parents=True, exist_ok=True)
-    units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m", "position_std_m": "m"}
+    units = {
+        "err_m": "m",
+        "yaw_err_deg": "deg",
+        "height_err_m": "m",
+        "position_std_m": "m",
+        "length_err_m": "m",
+        "width_err_m": "m",
+    }
     tables.write(out / "objects.parquet", tables.table({k: [r[k] for r in objs] for k in objs[0]}, units))
     plot_sweep(summary, out / "suites.png")
     atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
@@ -636,7 +648,9 @@ def bench_suites(quick: bool) -> dict[str, object]:
               f"{row['recall_visible']:.3f}; hidden found {row['hidden_found']}/{row['hidden_objects']}, "
               f"{row['hidden_found_unflagged']} unflagged) "
               f"precision {row['precision']:.3f} pos "
-              f"{row['pos_err_median_mm']:.2f}/{row['pos_err_p95_mm']:.2f} mm  partly visible "
+              f"{row['pos_err_median_mm']:.2f}/{row['pos_err_p95_mm']:.2f} mm  size "
+              f"{row['size_err_median_mm'] or float('nan'):+.2f} "
+              f"(|p95| {row['size_abs_err_p95_mm'] or float('nan'):.2f}) mm  partly visible "
               f"{row['partly_visible']} ({row['partly_visible_found_unflagged']} unflagged)  "
               f"fallback {row['fallback_fraction']:.2f}  within 2 sigma {row['within_2_sigma']:.2f}  "
               f"{row['pipeline_median_ms']:.1f} ms  | paper: recall {row['paper_recall']:.3f} precision "

@@ -196,11 +196,17 @@ def _match(
         if found:
             used.add(j)
         yaw = yaw_error_rad(o, dets[j].yaw_rad) if found else None
+        # a box's or cylinder's horizontal sizes against the truth, longer with longer (m; NaN for a URDF
+        # shape, whose detection reports principal-axis extents, not its box)
+        prism = found and o.kind != "urdf"
+        sides = np.sort(dets[j].size_m[:2])[::-1] - np.sort(o.size_m[:2])[::-1] if prism else None
         rows.append({"condition": condition, "seed": seed, "object": o.name, "kind": o.kind, "found": bool(found),
                      "flagged": bool(found and dets[j].flags), "err_m": errs[j] if found else math.nan,
                      "xy_err_m": float(np.hypot(*(dets[j].p_BO_m[:2] - p_true[:2]))) if found else math.nan,
                      "yaw_err_deg": math.degrees(yaw) if yaw is not None else math.nan,
                      "height_err_m": dets[j].size_m[2] - o.size_m[2] if found else math.nan,
+                     "length_err_m": float(sides[0]) if sides is not None else math.nan,
+                     "width_err_m": float(sides[1]) if sides is not None else math.nan,
                 "route": dets[j].route if found else "",
                 "position_std_m": dets[j].position_std_m if found else math.nan})  # fmt: skip
     return rows, len(used)
@@ -282,7 +288,7 @@ def run_evaluation(
         "summary": summary,
         "wall_s": time.perf_counter() - t0,
     }
-    units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m"}
+    units = {"err_m": "m", "yaw_err_deg": "deg", "height_err_m": "m", "length_err_m": "m", "width_err_m": "m"}
     with output_folder(Path(out), "eval-perception", [run.root]) as tmp:
         tables.write(tmp / "objects.parquet", tables.table({k: [r[k] for r in objs] for k in objs[0]}, units))
         tables.write(
