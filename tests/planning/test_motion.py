@@ -81,6 +81,41 @@ def test_refusals_name_the_reason(world):
         MotionConfig(attempts=0)
 
 
+def test_a_start_touching_an_obstacle_is_left_for_a_free_one_nearby(world):
+    """A TCP resting 1 mm from a block (inside the 3 mm margin: the start collides): the path leaves it for a
+    clear configuration within start_escape_rad on every joint (MoveIt's FixStartStateCollision), then
+    plans as usual, the same path every time; without the escape the start is refused as before; a start
+    deep inside the block has no free configuration that near."""
+    arm, sc, cell, checker = world
+    spec = arm.spec
+    q_ready = ready_configuration(arm)
+    q_start = _ik(arm, (0.26, -0.10, -0.20), q_ready)
+    p_tcp = arm.fk(q_start)[:3, 3]
+    # a block whose top face lies 1 mm below the fingertips (5 mm below the TCP)
+    block = _wall(sc, arm, (p_tcp[0], p_tcp[1], p_tcp[2] - 0.006 - 0.02), (0.06, 0.06, 0.04))
+    obstacles = {"table": cell.table, "block": block}
+    assert checker.first_collision(q_start[None], obstacles) is not None
+    cfg = MotionConfig()
+    res = plan_motion(q_start, q_ready, spec.lower_rad, spec.upper_rad, checker, obstacles, cfg)
+    assert res.ok and "start configuration collides with block" in res.reason, res.reason
+    path = res.waypoints_rad
+    assert np.array_equal(path[0], q_start) and np.array_equal(path[-1], q_ready)
+    assert np.max(np.abs(path[1] - q_start)) <= cfg.start_escape_rad + 1e-12
+    assert checker.first_collision(path[1:2], obstacles) is None
+    for a, b in itertools.pairwise(path[1:]):  # from the free one on, every segment clear
+        assert segment_clear(checker, obstacles, a, b)
+    again = plan_motion(q_start, q_ready, spec.lower_rad, spec.upper_rad, checker, obstacles, cfg)
+    assert np.array_equal(again.waypoints_rad, path)
+    off = MotionConfig(start_escape_rad=0.0)
+    res = plan_motion(q_start, q_ready, spec.lower_rad, spec.upper_rad, checker, obstacles, off)
+    assert not res.ok and res.reason == "the start configuration collides with block"
+    deep = {"table": cell.table, "block": _wall(sc, arm, tuple(p_tcp), (0.12, 0.12, 0.12))}
+    res = plan_motion(q_start, q_ready, spec.lower_rad, spec.upper_rad, checker, deep, cfg)
+    assert not res.ok and res.reason == "the start configuration collides with block"
+    with pytest.raises(ValueError, match="start_escape_rad"):
+        MotionConfig(start_escape_rad=-0.1)
+
+
 def test_shortcut_keeps_the_ends_and_skips_what_it_can():
     pts = np.arange(6, dtype=float)[:, None] * np.ones((1, 6))
 

@@ -52,7 +52,8 @@ def test_format_1_settings_are_todays_defaults_written_down():
     # the clutter suite's 75-80 mm cylinders fit the 85 mm stroke)
     # IK and OMPL stopped by wall clock (now by iterations and validity checks: deterministic under load)
     family_then = dataclasses.replace(now.plan.family, ik=dataclasses.replace(now.plan.family.ik, budget="time"))
-    motion_then = dataclasses.replace(now.plan.motion, timeout_s=0.5)
+    # ... and a start in collision refused (now left for a free configuration nearby)
+    motion_then = dataclasses.replace(now.plan.motion, timeout_s=0.5, start_escape_rad=0.0)
     plan_changed_since = {"max_candidates": 12, "tcp_above_table_m": 0.022, "stroke_margin_m": 0.01,
                           "family": family_then, "motion": motion_then}  # fmt: skip
     plan_legacy = {k: f(FORMAT_1_SETTINGS["plan"]) for k, f in LEGACY_PLAN.items()}
@@ -130,3 +131,14 @@ def test_a_replay_starts_from_the_recorded_settings_not_todays_defaults(tmp_path
     got = Run.open(tmp_path / "r").settings()
     assert got.plan.max_candidates == 5 and got.perceive.grow_px == 2
     assert got.calibrate == RunSettings().calibrate
+
+
+def test_a_run_recorded_before_the_start_escape_refuses_a_start_in_collision():
+    """Recorded plan settings without motion.start_escape_rad read it as 0 (a start in collision refused,
+    as then); today's default leaves it for a free configuration nearby."""
+    from edgegrasp.stages.run import _with_legacy
+
+    recorded = RunSettings().to_json_dict()
+    del recorded["plan"]["motion"]["start_escape_rad"]
+    assert RunSettings.from_json_dict(_with_legacy(recorded)).plan.motion.start_escape_rad == 0.0
+    assert RunSettings().plan.motion.start_escape_rad > 0

@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,6 +43,12 @@ class MotionConfig:
     attempts: int = 2  # OMPL runs (each reseeded: seed, seed + 1, ...) before giving up
     range_rad: float = 0.0  # RRT-Connect's extension step in joint space (0: OMPL's choice, 20 % of the extent)
     seed: int = 0
+    # a start in collision (the arm left touching what it just let go of, a held object's shape overlapping
+    # the torso after a lift) is left first for a free configuration within start_escape_rad on every
+    # joint (start_escape_samples seeded samples, nearest first), as MoveIt's FixStartStateCollision
+    # adapter does (its jiggle: 2 % of each joint's range, 100 samples); 0: refused, as before
+    start_escape_rad: float = 0.05
+    start_escape_samples: int = 100
 
     def __post_init__(self) -> None:
         if not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
@@ -53,6 +59,11 @@ class MotionConfig:
             raise ValueError(f"attempts must be at least 1, got {self.attempts}")
         if not (self.range_rad >= 0 and math.isfinite(self.range_rad)):
             raise ValueError(f"range_rad must be >= 0, got {self.range_rad}")
+        if not (0 <= self.start_escape_rad <= 0.5) or self.start_escape_samples < 1:
+            raise ValueError(
+                f"start_escape_rad must be within [0, 0.5] rad and start_escape_samples at least 1, got "
+                f"{self.start_escape_rad} and {self.start_escape_samples}"
+            )
 
 
 @dataclass(frozen=True)
@@ -120,6 +131,15 @@ def plan_motion(
         if np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
             return answer(False, f"the {name} configuration is outside the joint limits", none, "")
         hit = checker.first_collision(q[None], obstacles)
+        if hit is not None and name == "start" and cfg.start_escape_rad > 0:
+            q_free = _free_near(q0, lo, hi, checker, obstacles, cfg)
+            if q_free is not None:
+                rest = plan_motion(q_free, q1, lo, hi, checker, obstacles, replace(cfg, start_escape_rad=0.0))
+                why = f"the start configuration collides with {hit[1]}; left for a free one nearby"
+                if not rest.ok:
+                    return answer(False, f"{why}: {rest.reason}", none, rest.planner, rest.ompl_states)
+                path = np.vstack([q0[None], rest.waypoints_rad])
+                return answer(True, f"{why}: {rest.reason}", path, rest.planner, rest.ompl_states)
         if hit is not None:
             return answer(False, f"the {name} configuration collides with {hit[1]}", none, "")
     if segment_clear(checker, obstacles, q0, q1):
@@ -131,6 +151,20 @@ def plan_motion(
             return answer(True, "planned", path, "ompl", len(raw))
     why = f"no collision-free path found by RRT-Connect in {cfg.attempts} runs of {cfg.max_checks} checks"
     return answer(False, why, none, "ompl")
+
+
+def _free_near(q0: np.ndarray, lo: np.ndarray, hi: np.ndarray, checker: CollisionWorld,
+               obstacles: Mapping[str, Obstacle], cfg: MotionConfig) -> np.ndarray | None:  # fmt: skip
+    """A configuration (6,) rad within cfg.start_escape_rad of q0 on every joint, inside the limits, that the
+    checker finds clear: of start_escape_samples seeded samples (uniform in the box, seed cfg.seed), the
+    nearest to q0 (max-norm) clear one; None when none is."""
+    rng = np.random.default_rng(cfg.seed)
+    dq = rng.uniform(-1.0, 1.0, (cfg.start_escape_samples, len(q0))) * cfg.start_escape_rad
+    for d in dq[np.argsort(np.max(np.abs(dq), axis=1), kind="stable")]:
+        q = np.clip(q0 + d, lo, hi)
+        if checker.first_collision(q[None], obstacles) is None:
+            return q
+    return None
 
 
 @contextmanager

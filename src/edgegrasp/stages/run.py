@@ -93,6 +93,9 @@ def _with_legacy(recorded: dict[str, Any]) -> dict[str, Any]:
             extra = {k: v(params) for k, v in legacy.items() if k not in params}
             if extra:
                 out[stage] = {**params, **extra}
+    motion = out.get("plan", {}).get("motion") if isinstance(out.get("plan"), dict) else None
+    if isinstance(motion, dict) and (extra := {k: v(motion) for k, v in LEGACY_MOTION.items() if k not in motion}):
+        out["plan"] = {**out["plan"], "motion": {**motion, **extra}}
     return out
 
 
@@ -133,6 +136,11 @@ LEGACY_PLAN: dict[str, Any] = {
     "level_closing_deg": lambda p: 0.0,
 }
 
+# the plan's motion parameters (PlanConfig.motion) newer than some recordings, likewise
+LEGACY_MOTION: dict[str, Any] = {
+    "start_escape_rad": lambda p: 0.0,
+}
+
 # What format-1 recordings were made with (edgegrasp 0.1 before settings were recorded), in format 2's
 # records: PlanConfig's and OnlineConfig's grip force is ExecutionConfig's; settle 0.3 s, hold 1 s and the
 # 8 cm success lift were constants of the trial then.
@@ -165,7 +173,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
                                "success_tol": 1e-05, "max_iterations": 60, "max_attempts": 4, "timeout_ms": 2.0,
                                "damping": 0.001, "min_damping": 1e-12, "max_step_rad": 1.0, "stall_ratio": 0.999,
                                "stall_window": 8, "seed": 0}},
-             "replan": False, "motion": {"timeout_s": 0.5, "attempts": 2, "range_rad": 0.0, "seed": 0},
+             "replan": False, "motion": {"timeout_s": 0.5, "attempts": 2, "range_rad": 0.0, "seed": 0,
+                                         "start_escape_rad": 0.0},
              "antipodal": False, "preshape_clearance_m": 0.0,
              "short_approach_m": 0.0, "lift_inward_m": 0.0, "closed_fingers_check": False,
              "tight_preshape_clearance_m": 0.0, "closing_width_limit": False,
