@@ -88,6 +88,10 @@ class ClearConfig:
     # freest point dropped them onto the pile, where they rolled out (fitting_drops)
     drop_fit_margin_m: float = 0.01
     drop_grid: tuple[int, int] = (3, 5)
+    # after the release the TCP first rises this far straight up (MoveIt's post-place retreat), then
+    # returns: the open fingers of a return that swung away at once dragged an object released onto a
+    # high pile out of the bin (clutter scene 13). 0: straight back (recordings made before)
+    release_retreat_m: float = 0.06
     settle_s: float = 0.5  # after a drop, before the next frame
     carry_speed_fraction: float = 0.25  # of the joint velocity limits, holding the object (by friction)
     # the pipeline's approaches also clear what depth shows on the table and no detection explains
@@ -134,6 +138,8 @@ class ClearConfig:
             raise ValueError(f"bin_size_m must be within 0.02 .. 0.5 m, got {self.bin_size_m}")
         if not all(0 <= d < h / 2 for d, h in zip(self.drop_spread_m, self.bin_size_m[:2], strict=False)):
             raise ValueError(f"drop_spread_m must be within [0, half the bin's size), got {self.drop_spread_m}")
+        if not (0 <= self.release_retreat_m <= 0.2):
+            raise ValueError(f"release_retreat_m must be within [0, 0.2] m, got {self.release_retreat_m}")
         if not (0 <= self.drop_fit_margin_m <= 0.05) or not all(1 <= n <= 9 for n in self.drop_grid):
             raise ValueError(
                 f"drop_fit_margin_m must be within [0, 0.05] m and drop_grid within 1..9 points a side, "
@@ -351,6 +357,17 @@ def fitting_drops(drops: dict[tuple[float, float, float], np.ndarray], X_BG_of, 
         gap = min((float(np.hypot(*(np.asarray(h, float)[:2] - centre))) for h in held_xy_B_m), default=0.0)
         ranked.append((round(under, 3), -round(gap, 3), k, key))
     return [key for *_, key in sorted(ranked)]
+
+
+def raised(arm, q_rad: np.ndarray, rise_m: float) -> np.ndarray | None:  # type: ignore[no-untyped-def]
+    """(6,) rad: configuration q_rad with its TCP rise_m higher in B, the same orientation (IK from q_rad);
+    None for no rise or when the arm does not reach it."""
+    if rise_m <= 0:
+        return None
+    X = arm.fk(q_rad)
+    X[2, 3] += rise_m
+    res = solve_ik(arm, X, q_rad, IkConfig(max_attempts=8, budget="iterations"), np.random.default_rng(0))
+    return res.q_rad if res.success else None  # type: ignore[no-any-return]
 
 
 def freest_drop(points: list[tuple[float, float]], held_xy_B_m: list[np.ndarray]) -> tuple[float, float]:
@@ -938,6 +955,12 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             robot.move_joints(traj)
             robot.open_gripper()
             robot.wait(cfg.settle_s)
+            q_up = raised(inp.arm, robot.joint_state().q_rad, cfg.release_retreat_m)
+            if q_up is not None:
+                up, _ = quintic(
+                    [robot.joint_state().q_rad, q_up], v_carry, settings.plan.accel_per_velocity_s * v_carry
+                )
+                robot.move_joints(up)
             p = (X_BW @ cell.object_poses_W()[name])[:3, 3]
             row = replace(row, return_planner=go_ready(obstacles, content))
             if site.holds(p, top):  # in the bin (on what it holds, maybe)
@@ -1112,6 +1135,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             fields.setdefault("low_confidence_last", False)  # ... and before low-confidence detections were tried
             fields.setdefault("occupancy_surface_neighbours", 0)  # ... and before the neighbour surface test
             fields.setdefault("drop_fit_margin_m", 0.0)  # ... and before the drops fitted the held object
+            fields.setdefault("release_retreat_m", 0.0)  # ... and before the retreat after the release
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
