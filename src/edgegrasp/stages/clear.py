@@ -955,12 +955,10 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             robot.move_joints(traj)
             robot.open_gripper()
             robot.wait(cfg.settle_s)
-            q_up = raised(inp.arm, robot.joint_state().q_rad, cfg.release_retreat_m)
-            if q_up is not None:
-                up, _ = quintic(
-                    [robot.joint_state().q_rad, q_up], v_carry, settings.plan.accel_per_velocity_s * v_carry
-                )
-                robot.move_joints(up)
+            q_here = robot.joint_state().q_rad
+            q_up = raised(inp.arm, q_here, cfg.release_retreat_m)
+            if q_up is not None:  # straight up from above the bin
+                robot.move_joints(quintic([q_here, q_up], v_carry, settings.plan.accel_per_velocity_s * v_carry)[0])
             p = (X_BW @ cell.object_poses_W()[name])[:3, 3]
             row = replace(row, return_planner=go_ready(obstacles, content))
             if site.holds(p, top):  # in the bin (on what it holds, maybe)
