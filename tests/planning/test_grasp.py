@@ -379,3 +379,36 @@ def test_a_tilted_grasp_of_a_box_keeps_its_closing_axis_level(arm):
     assert level.grasp.X_BG[2, 2] > -0.99 and abs(level.grasp.X_BG[2, 1]) < math.sin(math.radians(6))
     assert level.closing_width_m == pytest.approx(0.07, abs=1e-6)
     assert abs(ranked.grasp.X_BG[2, 1]) > math.sin(math.radians(15)) and ranked.closing_width_m > 0.073
+
+
+def test_a_tall_object_walled_in_by_lower_ones_is_held_near_its_top(arm):
+    """A 70 mm box with 35 mm blocks 5 mm off each face: every grasp at its centre's height puts a
+    finger into a block; the tilted family again with the TCP tilted_hold_m below its top passes above
+    them (0: refused, naming a block)."""
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.grasp import PlanConfig
+    from edgegrasp.planning.world import ShapeAt
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    sc = default_scenario(0, 0)
+    q0 = ready_configuration(arm)
+    top = sc.table.top_z_B_m
+    h, length, width, low, gap = 0.07, 0.06, 0.04, 0.035, 0.005
+    det = _det((0.25, -0.10, top + h / 2), size=(length, width, h), yaw=0.0)
+    X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
+    a, b = width / 2 + gap + 0.015, length / 2 + gap + 0.015  # the blocks' centres, 3 cm thick
+    sides = [((0.0, a), (length + 0.08, 0.03)), ((0.0, -a), (length + 0.08, 0.03)), ((b, 0.0), (0.03, width)),
+             ((-b, 0.0), (0.03, width))]  # fmt: skip
+    blocks = {f"block {k}": ShapeAt.at("box", (*size, low), X_WO @ make_X(np.eye(3), np.array([*c, (low - h) / 2])))
+              for k, (c, size) in enumerate(sides)}  # fmt: skip
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        obstacles = {"table": cell.table, **blocks}
+        held = plan_grasp(arm, det, q0, world, obstacles)
+        centre = plan_grasp(arm, det, q0, world, obstacles, PlanConfig(tilted_hold_m=0.0))
+    assert not centre.ok and "collides with block" in centre.reason
+    assert held.ok, held.reason
+    assert held.grasp is not None and held.grasp.X_BG is not None
+    assert held.grasp.X_BG[2, 3] - top == pytest.approx(h - PlanConfig().tilted_hold_m, abs=1e-6)

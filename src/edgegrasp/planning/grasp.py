@@ -86,6 +86,11 @@ class PlanConfig:
     # between them, a line contact the object turns about; clutter scene 12's grey box slipped out
     # mid-carry, scene 56's 73 mm box held the fingers open); 0: ranked by score alone (recordings before)
     level_closing_deg: float = 6.0
+    # where no candidate at the centre's height completes, the tilted family again with the TCP this far
+    # below the object's top (a tall object's upper part: the fingers pass above lower neighbours, and a
+    # tilted one's lower finger stays clear of the table); 0: none (recordings before). Oracle, clutter
+    # scenes 0-59: 419 -> 437 of 456 removed
+    tilted_hold_m: float = 0.015
 
 
 @dataclass(frozen=True)
@@ -187,12 +192,15 @@ def plan_grasp(
         closings = [(p[:2], *opt)]
     table_z = p[2] - det.size_m[2] / 2  # the object stands on the table
     # straight-down grasps first (cheap: a few candidates); the tilted family only when none of them
-    # gives a complete plan, its TCP higher (its fingers reach lower)
+    # gives a complete plan, its TCP higher (its fingers reach lower); then, on a tall object, the tilted
+    # family near its top (cfg.tilted_hold_m)
     z_down = max(p[2], table_z + cfg.tcp_above_table_m)
     z_tilted = max(p[2], table_z + cfg.tilted_tcp_above_table_m)
     passes = [(dataclasses.replace(cfg.family, tilt_levels=0), z_down), (cfg.family, z_tilted)]
     if not cfg.family.tilt_levels:
         passes = [(cfg.family, z_down)]
+    elif cfg.tilted_hold_m > 0 and (z_high := p[2] + det.size_m[2] / 2 - cfg.tilted_hold_m) > z_tilted + 0.005:
+        passes.append((cfg.family, z_high))
     per_closing = max(1, cfg.max_candidates // len(closings))
     tried = 0
     why = "no candidate"
