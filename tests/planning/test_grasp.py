@@ -412,3 +412,32 @@ def test_a_tall_object_walled_in_by_lower_ones_is_held_near_its_top(arm):
     assert held.ok, held.reason
     assert held.grasp is not None and held.grasp.X_BG is not None
     assert held.grasp.X_BG[2, 3] - top == pytest.approx(h - PlanConfig().tilted_hold_m, abs=1e-6)
+
+
+def test_the_grasp_and_its_last_approach_clear_the_target_s_own_shape(arm):
+    """A 77 mm tall box at (0.30, 0.15) m is reached only tilted: checked against the others alone
+    (approach_clears_target False, recordings before) the chosen plan's last approach sweeps a finger or
+    the palm through the box (its tilted pads span width cos + height sin); checked against the box too,
+    the chosen plan's whole approach clears it, fingers at the pre-shape."""
+    from edgegrasp.planning.grasp import PlanConfig
+    from edgegrasp.planning.world import detection_shape
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    sc = default_scenario(0, 0)
+    q0 = ready_configuration(arm)
+    top = sc.table.top_z_B_m
+    det = _det((0.30, 0.15, top + 0.0385), size=(0.068, 0.051, 0.077), yaw=0.0)
+    box = detection_shape(det, sc.X_WB)
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        plans = {flag: plan_grasp(arm, det, q0, world, {"table": cell.table}, PlanConfig(approach_clears_target=flag),
+                                  target=box) for flag in (False, True)}  # fmt: skip
+        hits = {}
+        for flag, plan in plans.items():
+            assert plan.ok and plan.approach is not None, plan.reason
+            with world.fingers_open(plan.open_width_m):
+                hits[flag] = world.first_collision(plan.approach.q_rad, {"the box": box})
+    assert hits[False] is not None and hits[False][0] < len(plans[False].approach.q_rad) - 1  # type: ignore[union-attr]
+    assert hits[True] is None

@@ -376,9 +376,10 @@ def test_a_strip_of_surface_beside_a_depth_edge_is_an_obstacle(online_run):
 
 def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(online_run, tmp_path):
     """Clutter scene 4 (three touching boxes among seven objects) in the calibrated cell (the clutter
-    suite shares its camera and table), grasps held at the centre's height only (tilted_hold_m 0: near
-    their tops the fingers pass above the neighbours): once the free objects are gone no grasp of the
-    three plans, one is pushed clear, and the table is cleared; the replay re-plans the push from the
+    suite shares its camera and table), grasps planned as when this test was made (held at the centre's
+    height only, tilted_hold_m 0: near their tops the fingers pass above the neighbours; the last
+    approach not checked against the target): once the free objects are gone no grasp of the three
+    plans, one is pushed clear, and the table is cleared; the replay re-plans the push from the
     recording, bit for bit."""
     import shutil
 
@@ -390,7 +391,7 @@ def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(onl
     shutil.copytree(online_run["run"].root, root)
     info = json.loads((root / "meta" / "info.json").read_text())
     info["scenario"] = suite_scenario("clutter", 0, 3).to_json_dict()
-    info["settings"]["plan"]["tilted_hold_m"] = 0.0
+    info["settings"]["plan"] |= {"tilted_hold_m": 0.0, "approach_clears_target": False}
     (root / "meta" / "info.json").write_text(json.dumps(info))
     run = Run.open(root)
     summary = clear_table(run, tmp_path / "clear", ClearConfig(), echo=lambda s: None, scene=4)

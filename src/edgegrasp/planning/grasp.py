@@ -91,6 +91,13 @@ class PlanConfig:
     # tilted one's lower finger stays clear of the table); 0: none (recordings before). Oracle, clutter
     # scenes 0-59: 419 -> 437 of 456 removed
     tilted_hold_m: float = 0.015
+    # the grasp pose and the last approach clear the target too (a box's or cylinder's; fingers at the
+    # pre-shape), shrunk by approach_target_inset_m a side (the caller's: clear.plan_attempt): a tilted
+    # pair of pads spans a tall box's width cos + height sin, more than the stroke, and its finger swept
+    # the box away (oracle clutter scene 27: 33 mm); a pad or the palm within millimetres of the target
+    # is no sweep. False: against the others only (recordings before)
+    approach_clears_target: bool = True
+    approach_target_inset_m: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -156,12 +163,15 @@ def plan_grasp(
     target: Obstacle | None = None,
     neighbours_B_m: Sequence[np.ndarray] = (),
     avoid_X_BG: Sequence[np.ndarray] = (),
+    approach_target: Obstacle | None = None,
 ) -> GraspPlan:
     """Plan the grasp of one detection (p_BO, yaw, size). Refuses, with the reason, a flagged detection,
     a target outside the saved workspace, an object too wide for the gripper, no IK solution, or every
     candidate colliding. ``obstacles``: everything but the target; ``target`` (optional): the target's
     own shape, which the free motion to the pre-grasp must clear (the last ``approach_m`` and the lift
-    are checked against the others only); ``neighbours_B_m``: the other objects' outlines (k, 2) in B,
+    are checked against the others only; with cfg.approach_clears_target the grasp pose and the last
+    approach of a box or cylinder also against ``approach_target``, default ``target``: the caller's
+    unpadded shape); ``neighbours_B_m``: the other objects' outlines (k, 2) in B,
     for the antipodal closings' clearance; ``avoid_X_BG``: grasps (4, 4) that were executed and missed
     (the closed loop's retry takes the next candidate, not the same grasp again: same_grasp)."""
     cfg = cfg or PlanConfig()
@@ -202,6 +212,11 @@ def plan_grasp(
     elif cfg.tilted_hold_m > 0 and (z_high := p[2] + det.size_m[2] / 2 - cfg.tilted_hold_m) > z_tilted + 0.005:
         passes.append((cfg.family, z_high))
     per_closing = max(1, cfg.max_candidates // len(closings))
+    # what the grasp pose and the last approach must clear: the others, and a prism's own shape
+    own = approach_target if approach_target is not None else target
+    landing = dict(obstacles)
+    if cfg.approach_clears_target and own is not None and not det.irregular:
+        landing["the target"] = own
     tried = 0
     why = "no candidate"
     last_reason = ""
@@ -240,7 +255,7 @@ def plan_grasp(
                 clearances.append(cfg.tight_preshape_clearance_m)
             for clearance in clearances:
                 plan, why, n = _first_complete(arm, fresh, q_start_rad, checker, obstacles, cfg, target, widths,
-                                               clearance)  # fmt: skip
+                                               clearance, landing)  # fmt: skip
                 tried += n
                 if plan is not None:
                     ms = (time.perf_counter() - t0) * 1e3
@@ -293,17 +308,20 @@ def _first_complete(
     target: Obstacle | None,
     widths_m: Sequence[float],
     clearance_m: float,
+    landing: Mapping[str, Obstacle] | None = None,
 ) -> tuple[GraspPlan | None, str, int]:
     """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
     (plan or None, why the last one failed, candidates tried). The grasp pose itself (where the last
     approach ends) is checked first, one sample with the fingers at the pre-shape: in clutter most
     candidates fail there, before their retreats' IK and their paths. The free motion is checked against the
-    target too (``target``), the last approach and the lift against the others only, with the fingers
+    target too (``target``), the grasp pose and the last approach against ``landing`` (default: the
+    others), the lift against the others only, with the fingers
     at the pre-shape (each candidate's closing width ``widths_m`` + ``clearance_m`` a side); with
     ``cfg.closed_fingers_check`` the fingers closed to that width at the grasp too (their sweep from
     the pre-shape ends there: a neighbour touching the target where a finger lands is in the way)."""
     stroke = arm.spec.gripper.stroke_m
     free_obstacles = {**obstacles, "the target": target} if target is not None else obstacles
+    landing = obstacles if landing is None else landing
     v = arm.spec.velocity_limits_rad_s
     ik = IkConfig(max_attempts=4, budget="iterations")
     rng = np.random.default_rng(0)
@@ -315,7 +333,7 @@ def _first_complete(
         open_w = preshape_opening_m(width, stroke, clearance_m)
         if checker is not None:  # the approach ends here: a grasp pose in collision fails before any IK
             with checker.fingers_open(open_w):
-                hit = checker.first_collision(g.q_rad[None], obstacles)
+                hit = checker.first_collision(g.q_rad[None], landing)
             if hit is not None:
                 why = f"candidate {k}: the grasp pose collides with {hit[1]} (fingers open {1000 * open_w:.0f} mm)"
                 continue
@@ -333,7 +351,7 @@ def _first_complete(
         if checker is not None:
             with checker.fingers_open(open_w):
                 failed, ms, replanned = _check(arm, checker, q_start_rad, pre.q_rad, free, last, up, obstacles,
-                                               free_obstacles, cfg, k)  # fmt: skip
+                                               free_obstacles, cfg, k, landing)  # fmt: skip
             motion_ms += ms
             if failed is not None:
                 why = failed
@@ -356,18 +374,21 @@ def _first_complete(
 
 def _check(arm: ArmModel, checker: CollisionWorld, q_start_rad: np.ndarray, q_pre_rad: np.ndarray,
            free: JointTrajectory, last: JointTrajectory, up: JointTrajectory, obstacles: Mapping[str, Obstacle],
-           free_obstacles: Mapping[str, Obstacle], cfg: PlanConfig, k: int):  # type: ignore[no-untyped-def]  # fmt: skip
+           free_obstacles: Mapping[str, Obstacle], cfg: PlanConfig, k: int,
+           landing: Mapping[str, Obstacle] | None = None):  # type: ignore[no-untyped-def]  # fmt: skip
     """One candidate's collision checks: the free motion against obstacles and target (around them with
-    OMPL when only it collides and ``cfg.replan``), the last approach and the lift against the others.
+    OMPL when only it collides and ``cfg.replan``), the last approach against ``landing`` (default: the
+    others), the lift against the others.
     (why the candidate fails or None, OMPL milliseconds, the re-planned motion or None)."""
+    landing = obstacles if landing is None else landing
     # the free motion must clear the target as well (one pass: the obstacles' union with it)
     hit = checker.first_collision(free.q_rad, free_obstacles)
     if hit is None:
-        hit = checker.first_collision(last.q_rad, obstacles)
+        hit = checker.first_collision(last.q_rad, landing)
         hit = None if hit is None else (len(free.t_s) - 1 + hit[0], hit[1])
     in_free = hit is not None and hit[0] < len(free.t_s) - 1
     ms, motion = 0.0, None
-    if in_free and cfg.replan and checker.first_collision(last.q_rad, obstacles) is None:
+    if in_free and cfg.replan and checker.first_collision(last.q_rad, landing) is None:
         motion = plan_motion(q_start_rad, q_pre_rad, arm.spec.lower_rad, arm.spec.upper_rad, checker, free_obstacles,
                              cfg.motion)  # fmt: skip
         ms = motion.planning_ms

@@ -649,8 +649,11 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
         obstacles = {"table": site.table_shape, "bin": site.bin_shape, **(body or {})}
         obstacles |= {n: b for n, b in placed.items() if n != own}
         others = [d.outline_B_m for j, d in enumerate(dets) if j != i and d.outline_B_m is not None]
+        # the grasp and its last approach clear the target's own box or cylinder (the oracle's detections
+        # are the true ones), shrunk by approach_target_inset_m: a sweep, not a graze
+        landing = detection_shape(det, sc.X_WB, -settings.plan.approach_target_inset_m)
         plan = plan_grasp(inp.arm, det, q_start_rad, collision, {**obstacles, **(unexplained or {})}, settings.plan,
-                          inp.workspace, inp.cooperative, placed.get(own), others, avoid_X_BG)  # fmt: skip
+                          inp.workspace, inp.cooperative, placed.get(own), others, avoid_X_BG, landing)  # fmt: skip
         out = replace(out, name=name, plan=plan, tried=out.tried + plan.candidates_tried, obstacles=obstacles,
                       target_shape=placed.get(own))  # fmt: skip
         if plan.ok:

@@ -135,6 +135,7 @@ LEGACY_PLAN: dict[str, Any] = {
     "closing_width_limit": lambda p: False,
     "level_closing_deg": lambda p: 0.0,
     "tilted_hold_m": lambda p: 0.0,
+    "approach_clears_target": lambda p: False,
 }
 
 # the plan's motion parameters (PlanConfig.motion) newer than some recordings, likewise
@@ -179,7 +180,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
              "antipodal": False, "preshape_clearance_m": 0.0,
              "short_approach_m": 0.0, "lift_inward_m": 0.0, "closed_fingers_check": False,
              "tight_preshape_clearance_m": 0.0, "closing_width_limit": False,
-             "level_closing_deg": 0.0, "tilted_hold_m": 0.0},
+             "level_closing_deg": 0.0, "tilted_hold_m": 0.0,
+             "approach_clears_target": False},
     "execute": {"grip_force_N": 20.0, "settle_s": 0.3, "hold_s": 1.0, "success_lift_m": 0.08},
     "online": {"trials": 3, "objects_per_trial": 3, "workspace_samples": 500000, "record_hz": 30.0,
                "trial_capture_compression": "none"},
