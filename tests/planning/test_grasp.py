@@ -441,3 +441,24 @@ def test_the_grasp_and_its_last_approach_clear_the_target_s_own_shape(arm):
                 hits[flag] = world.first_collision(plan.approach.q_rad, {"the box": box})
     assert hits[False] is not None and hits[False][0] < len(plans[False].approach.q_rad) - 1  # type: ignore[union-attr]
     assert hits[True] is None
+
+
+def test_a_shrunk_target_keeps_a_positive_extent_the_collision_world_accepts(arm):
+    """The last approach's target is the detection shrunk 5 mm a side (clear.plan_attempt); an 8 mm tall
+    detection would go negative: each extent stays at 1 mm at least, and the planner checks against it
+    (a 100-scene clear benchmark stopped on PyBullet's "createCollisionShape failed" before)."""
+    from edgegrasp.planning.world import MIN_SHAPE_M, detection_shape
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    sc = default_scenario(0, 0)
+    top = sc.table.top_z_B_m
+    det = _det((0.25, -0.10, top + 0.004), size=(0.03, 0.02, 0.008), yaw=0.0)
+    flat = detection_shape(det, sc.X_WB, -0.005)
+    assert flat.size_m == pytest.approx((0.02, 0.01, MIN_SHAPE_M))
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        plan = plan_grasp(arm, det, ready_configuration(arm), world, {"table": cell.table}, target=flat,
+                          approach_target=flat)  # fmt: skip
+    assert plan.reason

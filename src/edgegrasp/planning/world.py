@@ -82,13 +82,17 @@ def tray_parts(size_m: Vec3, wall_m: float = TRAY_WALL_M) -> list[tuple[Vec3, Ve
     return parts
 
 
+MIN_SHAPE_M = 0.001  # detection_shape's smallest extent
+
+
 def detection_shape(det: Detection, X_WB: np.ndarray, pad_m: float = 0.0) -> ShapeAt:
     """A detection as the planner's primitive in W: a round one as an upright cylinder of its larger
     horizontal size, any other (boxes; irregular shapes by their principal-axis extents, which hold
-    their outline) as a box at its yaw; p_BO is its centre, grown by pad_m on every side."""
+    their outline) as a box at its yaw; p_BO is its centre, grown by pad_m on every side (a negative
+    pad shrinks it, each size to 1 mm at least: a collision shape needs a positive extent)."""
     from edgegrasp.frames import make_X, rot_z
 
-    lx, ly, lz = (float(v) + 2 * pad_m for v in det.size_m)
+    lx, ly, lz = (max(float(v) + 2 * pad_m, MIN_SHAPE_M) for v in det.size_m)
     X_W = X_WB @ make_X(rot_z(det.yaw_rad), np.asarray(det.p_BO_m, float))
     if det.round:
         d = max(lx, ly)
