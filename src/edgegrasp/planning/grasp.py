@@ -210,7 +210,7 @@ def plan_grasp(
     if not cfg.family.tilt_levels:
         passes = [(cfg.family, z_down)]
     elif cfg.tilted_hold_m > 0 and (z_high := p[2] + det.size_m[2] / 2 - cfg.tilted_hold_m) > z_tilted + 0.005:
-        passes.append((cfg.family, z_high))
+        passes.append((cfg.family, z_high))  # only 5 mm or more above the tilted pass (else the same grasps)
     per_closing = max(1, cfg.max_candidates // len(closings))
     # what the grasp pose and the last approach must clear: the others, and a prism's own shape
     own = approach_target if approach_target is not None else target
