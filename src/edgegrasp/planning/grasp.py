@@ -214,9 +214,9 @@ def plan_grasp(
     per_closing = max(1, cfg.max_candidates // len(closings))
     # what the grasp pose and the last approach must clear: the others, and a prism's own shape
     own = approach_target if approach_target is not None else target
-    landing = dict(obstacles)
+    landing = obstacles
     if cfg.approach_clears_target and own is not None and not det.irregular:
-        landing["the target"] = own
+        landing = {**obstacles, "the target": own}
     tried = 0
     why = "no candidate"
     last_reason = ""
@@ -308,20 +308,19 @@ def _first_complete(
     target: Obstacle | None,
     widths_m: Sequence[float],
     clearance_m: float,
-    landing: Mapping[str, Obstacle] | None = None,
+    landing: Mapping[str, Obstacle],
 ) -> tuple[GraspPlan | None, str, int]:
     """The first ranked grasp whose pre-grasp and lift solve and whose motion is collision-free:
     (plan or None, why the last one failed, candidates tried). The grasp pose itself (where the last
     approach ends) is checked first, one sample with the fingers at the pre-shape: in clutter most
     candidates fail there, before their retreats' IK and their paths. The free motion is checked against the
-    target too (``target``), the grasp pose and the last approach against ``landing`` (default: the
-    others), the lift against the others only, with the fingers
+    target too (``target``), the grasp pose and the last approach against ``landing`` (the others, or
+    the others and the target's own shape), the lift against the others only, with the fingers
     at the pre-shape (each candidate's closing width ``widths_m`` + ``clearance_m`` a side); with
     ``cfg.closed_fingers_check`` the fingers closed to that width at the grasp too (their sweep from
     the pre-shape ends there: a neighbour touching the target where a finger lands is in the way)."""
     stroke = arm.spec.gripper.stroke_m
     free_obstacles = {**obstacles, "the target": target} if target is not None else obstacles
-    landing = obstacles if landing is None else landing
     v = arm.spec.velocity_limits_rad_s
     ik = IkConfig(max_attempts=4, budget="iterations")
     rng = np.random.default_rng(0)
@@ -375,12 +374,11 @@ def _first_complete(
 def _check(arm: ArmModel, checker: CollisionWorld, q_start_rad: np.ndarray, q_pre_rad: np.ndarray,
            free: JointTrajectory, last: JointTrajectory, up: JointTrajectory, obstacles: Mapping[str, Obstacle],
            free_obstacles: Mapping[str, Obstacle], cfg: PlanConfig, k: int,
-           landing: Mapping[str, Obstacle] | None = None):  # type: ignore[no-untyped-def]  # fmt: skip
+           landing: Mapping[str, Obstacle]):  # type: ignore[no-untyped-def]  # fmt: skip
     """One candidate's collision checks: the free motion against obstacles and target (around them with
-    OMPL when only it collides and ``cfg.replan``), the last approach against ``landing`` (default: the
-    others), the lift against the others.
+    OMPL when only it collides and ``cfg.replan``), the last approach against ``landing``, the lift
+    against the others.
     (why the candidate fails or None, OMPL milliseconds, the re-planned motion or None)."""
-    landing = obstacles if landing is None else landing
     # the free motion must clear the target as well (one pass: the obstacles' union with it)
     hit = checker.first_collision(free.q_rad, free_obstacles)
     if hit is None:
