@@ -462,3 +462,18 @@ def test_a_shrunk_target_keeps_a_positive_extent_the_collision_world_accepts(arm
         plan = plan_grasp(arm, det, ready_configuration(arm), world, {"table": cell.table}, target=flat,
                           approach_target=flat)  # fmt: skip
     assert plan.reason
+
+
+def test_plan_settings_out_of_range_are_refused_naming_the_field():
+    """PlanConfig refuses what the planner would misuse silently: a negative target inset (it would grow
+    the target), a zero speed, no candidates, NaN; the defaults pass (the recorded formats' settings are
+    read back in tests/stages/test_run.py)."""
+    import dataclasses
+
+    from edgegrasp.planning.grasp import PlanConfig
+
+    PlanConfig()
+    for name, bad in (("approach_target_inset_m", -0.001), ("speed_fraction", 0.0), ("lift_m", math.nan),
+                      ("tilted_hold_m", -0.01), ("level_closing_deg", 120.0), ("max_candidates", 0)):  # fmt: skip
+        with pytest.raises(ValueError, match=name):
+            dataclasses.replace(PlanConfig(), **{name: bad})

@@ -146,10 +146,12 @@ def test_bad_settings_and_recordings_are_one_line_errors(tmp_path):
         return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120)
 
     cases = (("perceive.nope=1", "no parameter"), ("nostage.x=1", "unknown stage"),
-             ("perceive.min_height_m=abc", "not a valid float"), ("garbage", "stage.param=value"))  # fmt: skip
+             ("perceive.min_height_m=abc", "not a valid float"), ("garbage", "stage.param=value"),
+             ("plan.approach_target_inset_m=-0.01", "approach_target_inset_m must be within"))  # fmt: skip
     for item, needle in cases:
         r = run("replay", str(SAMPLE), "--out", str(tmp_path / "o"), "--set", item)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
+        assert not (tmp_path / "o").exists()
     # an unknown recording format version
     bad = tmp_path / "bad"
     shutil.copytree(SAMPLE, bad)

@@ -99,6 +99,29 @@ class PlanConfig:
     approach_clears_target: bool = True
     approach_target_inset_m: float = 0.005
 
+    def __post_init__(self) -> None:
+        """Refuses, naming the field, a value the planner would misuse silently (a negative inset grows
+        the target, a zero speed never arrives): each within the range its comment implies."""
+        ranges: dict[str, tuple[float, float, bool]] = {  # name: (low, high, low excluded)
+            "approach_m": (0.0, 0.3, True), "lift_m": (0.0, 0.5, True), "grip_force_N": (0.0, 1000.0, True),
+            "stroke_margin_m": (0.0, 0.05, False), "speed_fraction": (0.0, 1.0, True),
+            "approach_speed_fraction": (0.0, 1.0, True), "accel_per_velocity_s": (0.0, 100.0, True),
+            "collision_margin_m": (0.0, 0.05, False), "tcp_above_table_m": (0.0, 0.1, False),
+            "tilted_tcp_above_table_m": (0.0, 0.1, False), "preshape_clearance_m": (0.0, 0.05, False),
+            "short_approach_m": (0.0, 0.3, False), "lift_inward_m": (0.0, 0.3, False),
+            "tight_preshape_clearance_m": (0.0, 0.05, False), "level_closing_deg": (0.0, 90.0, False),
+            "tilted_hold_m": (0.0, 0.2, False), "approach_target_inset_m": (0.0, 0.05, False),
+        }  # fmt: skip
+        for name, (lo, hi, open_lo) in ranges.items():
+            v = getattr(self, name)
+            if not (math.isfinite(v) and (v > lo if open_lo else v >= lo) and v <= hi):
+                raise ValueError(f"PlanConfig.{name} must be within {'(' if open_lo else '['}{lo:g}, {hi:g}], got {v}")
+        if self.max_candidates < 1 or self.antipodal_closings < 1:
+            raise ValueError(
+                f"PlanConfig.max_candidates and antipodal_closings must be >= 1, got {self.max_candidates} "
+                f"and {self.antipodal_closings}"
+            )
+
 
 @dataclass(frozen=True)
 class GraspPlan:
