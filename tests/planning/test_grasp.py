@@ -477,3 +477,33 @@ def test_plan_settings_out_of_range_are_refused_naming_the_field():
                       ("tilted_hold_m", -0.01), ("level_closing_deg", 120.0), ("max_candidates", 0)):  # fmt: skip
         with pytest.raises(ValueError, match=name):
             dataclasses.replace(PlanConfig(), **{name: bad})
+
+
+def test_a_refusal_names_each_pass_s_last_failure(arm):
+    """A 12 mm box walled in by 30 mm blocks 4 mm off each face: the straight-down pass and the tilted one
+    fail on different blocks; the refusal names the last failure and, after "before:", the earlier
+    pass's (a low object's tilted candidates often end on the table after its straight-down ones met a
+    neighbour: the refusal names that neighbour too)."""
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.world import ShapeAt
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
+
+    sc = default_scenario(0, 0)
+    top = sc.table.top_z_B_m
+    h, length, width, tall, gap = 0.012, 0.05, 0.03, 0.03, 0.004
+    det = _det((0.25, -0.10, top + h / 2), size=(length, width, h), yaw=0.0)
+    X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
+    a, b = width / 2 + gap + 0.015, length / 2 + gap + 0.015
+    sides = [((0.0, a), (length + 0.08, 0.03)), ((0.0, -a), (length + 0.08, 0.03)), ((b, 0.0), (0.03, width)),
+             ((-b, 0.0), (0.03, width))]  # fmt: skip
+    blocks = {f"block {k}": ShapeAt.at("box", (*size, tall), X_WO @ make_X(np.eye(3), np.array([*c, (tall - h) / 2])))
+              for k, (c, size) in enumerate(sides)}  # fmt: skip
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        plan = plan_grasp(arm, det, ready_configuration(arm), world, {"table": cell.table, **blocks})
+    assert not plan.ok
+    last, _, before = plan.reason.partition("; before: ")
+    assert last.startswith("every grasp candidate failed; last: candidate") and "collides with block" in last
+    assert "collides with block" in before and before.split("block ")[1][0] != last.split("block ")[1][0]

@@ -243,7 +243,10 @@ def plan_grasp(
     tried = 0
     why = "no candidate"
     last_reason = ""
+    earlier: list[str] = []  # each earlier pass's last failure (a neighbour there, the table in the next)
     for fam, z in passes:
+        if tried and why not in earlier:
+            earlier.append(why)
         for xy, symmetry, yaw, width in closings:
             ranked: list[GraspIkResult] = []
             best = solve_grasp_ik(arm, np.array([xy[0], xy[1], z]), yaw, symmetry, fam, None, ranked)  # type: ignore[arg-type]
@@ -287,7 +290,10 @@ def plan_grasp(
                     break  # no IK, not a neighbour: a tighter opening changes nothing
     if tried == 0:
         return refuse(last_reason, in_cooperative_workspace=coop)
-    return refuse(f"every grasp candidate failed; last: {why}", in_cooperative_workspace=coop, candidates_tried=tried)
+    before = [w for w in earlier if w != why]
+    also = f"; before: {' / '.join(before)}" if before else ""
+    return refuse(f"every grasp candidate failed; last: {why}{also}", in_cooperative_workspace=coop,
+                  candidates_tried=tried)  # fmt: skip
 
 
 def same_grasp(X_a: np.ndarray, X_b: np.ndarray, within_m: float = 0.01, within_deg: float = 20.0) -> bool:

@@ -107,6 +107,10 @@ class ClearConfig:
     # recordings made before pushing: 0), each push_m long
     pushes: int = 4
     push_m: float = 0.05
+    # ... a detection counts as blocked when any grasp pass's last failure named a neighbour (a low
+    # object's straight-down candidates meet a neighbour, its tilted ones then the table: oracle clutter
+    # scenes 20-59, 282 -> 284 removed); False: the last pass's only (recordings made before)
+    push_when_any_pass_blocked: bool = True
     # the pipeline's obstacles: each detection's primitive grown by this many of its position's
     # 1-sigma (Detection.position_std_m), at most neighbour_pad_max_m a side (recordings before: 0)
     neighbour_pad_sigma: float = 2.0
@@ -660,7 +664,9 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
             return replace(out, chosen=i)
         out.refused_at.append(np.asarray(det.p_BO_m, float))
         out.refusals.append(f"{name}: {plan.reason}")
-        if any(re.search(rf"(with|touch) {re.escape(n)}(?![\w])", plan.reason) for n in placed if n != own):
+        # a neighbour named by any pass's last failure (PlanConfig's passes: straight down, tilted, ...)
+        said = plan.reason if cfg.push_when_any_pass_blocked else plan.reason.partition("; before: ")[0]
+        if any(re.search(rf"(with|touch) {re.escape(n)}(?![\w])", said) for n in placed if n != own):
             out.blocked.append((i, own, name))
     return out
 
@@ -1137,6 +1143,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             fields.setdefault("occupancy_surface_neighbours", 0)  # ... and before the neighbour surface test
             fields.setdefault("drop_fit_margin_m", 0.0)  # ... and before the drops fitted the held object
             fields.setdefault("release_retreat_m", 0.0)  # ... and before the retreat after the release
+            fields.setdefault("push_when_any_pass_blocked", False)  # ... and before every pass's refusal counted
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
