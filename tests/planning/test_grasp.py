@@ -381,13 +381,27 @@ def test_a_tilted_grasp_of_a_box_keeps_its_closing_axis_level(arm):
     assert abs(ranked.grasp.X_BG[2, 1]) > math.sin(math.radians(15)) and ranked.closing_width_m > 0.073
 
 
+def _walled_in(X_WB: np.ndarray, det, gap_m: float, height_m: float) -> dict:
+    """Four 3 cm thick blocks height_m tall standing on the table gap_m off each face of an axis-aligned
+    box detection (in W, named "block 0".."block 3")."""
+    from edgegrasp.frames import make_X
+    from edgegrasp.planning.world import ShapeAt
+
+    length, width, h = det.size_m
+    X_WO = X_WB @ make_X(np.eye(3), det.p_BO_m)
+    a, b = width / 2 + gap_m + 0.015, length / 2 + gap_m + 0.015  # the blocks' centres
+    sides = [((0.0, a), (length + 0.08, 0.03)), ((0.0, -a), (length + 0.08, 0.03)), ((b, 0.0), (0.03, width)),
+             ((-b, 0.0), (0.03, width))]  # fmt: skip
+    return {f"block {k}": ShapeAt.at("box", (*size, height_m),
+                                     X_WO @ make_X(np.eye(3), np.array([*c, (height_m - h) / 2])))
+            for k, (c, size) in enumerate(sides)}  # fmt: skip
+
+
 def test_a_tall_object_walled_in_by_lower_ones_is_held_near_its_top(arm):
     """A 70 mm box with 35 mm blocks 5 mm off each face: every grasp at its centre's height puts a
     finger into a block; the tilted family again with the TCP tilted_hold_m below its top passes above
     them (0: refused, naming a block)."""
-    from edgegrasp.frames import make_X
     from edgegrasp.planning.grasp import PlanConfig
-    from edgegrasp.planning.world import ShapeAt
     from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.cell import Cell
     from edgegrasp.sim.collision import arm_collision_world
@@ -397,12 +411,7 @@ def test_a_tall_object_walled_in_by_lower_ones_is_held_near_its_top(arm):
     top = sc.table.top_z_B_m
     h, length, width, low, gap = 0.07, 0.06, 0.04, 0.035, 0.005
     det = _det((0.25, -0.10, top + h / 2), size=(length, width, h), yaw=0.0)
-    X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
-    a, b = width / 2 + gap + 0.015, length / 2 + gap + 0.015  # the blocks' centres, 3 cm thick
-    sides = [((0.0, a), (length + 0.08, 0.03)), ((0.0, -a), (length + 0.08, 0.03)), ((b, 0.0), (0.03, width)),
-             ((-b, 0.0), (0.03, width))]  # fmt: skip
-    blocks = {f"block {k}": ShapeAt.at("box", (*size, low), X_WO @ make_X(np.eye(3), np.array([*c, (low - h) / 2])))
-              for k, (c, size) in enumerate(sides)}  # fmt: skip
+    blocks = _walled_in(sc.X_WB, det, gap, low)
     with Cell(sc) as cell:
         world = arm_collision_world(cell, "right", 0.003)
         obstacles = {"table": cell.table, **blocks}
@@ -484,8 +493,6 @@ def test_a_refusal_names_each_pass_s_last_failure(arm):
     fail on different blocks; the refusal names the last failure and, after "before:", the earlier
     pass's (a low object's tilted candidates often end on the table after its straight-down ones met a
     neighbour: the refusal names that neighbour too)."""
-    from edgegrasp.frames import make_X
-    from edgegrasp.planning.world import ShapeAt
     from edgegrasp.scenes import default_scenario
     from edgegrasp.sim.cell import Cell
     from edgegrasp.sim.collision import arm_collision_world
@@ -494,12 +501,7 @@ def test_a_refusal_names_each_pass_s_last_failure(arm):
     top = sc.table.top_z_B_m
     h, length, width, tall, gap = 0.012, 0.05, 0.03, 0.03, 0.004
     det = _det((0.25, -0.10, top + h / 2), size=(length, width, h), yaw=0.0)
-    X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
-    a, b = width / 2 + gap + 0.015, length / 2 + gap + 0.015
-    sides = [((0.0, a), (length + 0.08, 0.03)), ((0.0, -a), (length + 0.08, 0.03)), ((b, 0.0), (0.03, width)),
-             ((-b, 0.0), (0.03, width))]  # fmt: skip
-    blocks = {f"block {k}": ShapeAt.at("box", (*size, tall), X_WO @ make_X(np.eye(3), np.array([*c, (tall - h) / 2])))
-              for k, (c, size) in enumerate(sides)}  # fmt: skip
+    blocks = _walled_in(sc.X_WB, det, gap, tall)
     with Cell(sc) as cell:
         world = arm_collision_world(cell, "right", 0.003)
         plan = plan_grasp(arm, det, ready_configuration(arm), world, {"table": cell.table, **blocks})
