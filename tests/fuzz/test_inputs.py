@@ -5,6 +5,7 @@ nothing outside the output changes."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -17,6 +18,7 @@ from hypothesis import strategies as st
 from edgegrasp.camera.board import BoardSpec
 from edgegrasp.camera.calibration import CameraIntrinsics
 from edgegrasp.handeye.views import read_poses
+from edgegrasp.planning.grasp import PlanConfig
 from edgegrasp.scenario import Scenario, load_scenario
 from edgegrasp.scenes import default_scenario
 
@@ -256,3 +258,26 @@ def check_cli(args: list[str], capsys, tmp: Path) -> None:  # type: ignore[no-un
 @pytest.mark.parametrize("n", [FAST, pytest.param(SLOW, marks=pytest.mark.slow)], ids=["fast", "slow"])
 def test_cli_numbers(capsys, tmp_path, n):
     _wrap(lambda a: check_cli(a, capsys, tmp_path), cli_numbers(), n)()
+
+
+PLAN_NUMBERS = [f.name for f in dataclasses.fields(PlanConfig) if f.type in ("float", "int")]
+
+
+@pytest.mark.parametrize("n", [FAST, pytest.param(SLOW, marks=pytest.mark.slow)], ids=["fast", "slow"])
+def test_any_number_in_a_plan_setting_is_a_plan_or_one_line_naming_the_field(n):
+    """PlanConfig (what `--set plan.X=V` and a recorded settings file build): any float or int in any of
+    its number fields gives a config holding it, or one line naming that field."""
+    assert len(PLAN_NUMBERS) >= 15
+    numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10, 10))
+
+    @profile(n)
+    @given(st.sampled_from(PLAN_NUMBERS), numbers)
+    def check(name, value):
+        got = one_line_or_ok(lambda: dataclasses.replace(PlanConfig(), **{name: value}))
+        if got is None:
+            with pytest.raises(ValueError, match=name):
+                dataclasses.replace(PlanConfig(), **{name: value})
+        else:
+            assert getattr(got, name) == value and math.isfinite(value) and value >= 0
+
+    check()
