@@ -116,10 +116,11 @@ class PlanConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and (v > lo if open_lo else v >= lo) and v <= hi):
                 raise ValueError(f"PlanConfig.{name} must be within {'(' if open_lo else '['}{lo:g}, {hi:g}], got {v}")
-        if self.max_candidates < 1 or self.antipodal_closings < 1:
+        counts = (self.max_candidates, self.antipodal_closings)
+        if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in counts):
             raise ValueError(
-                f"PlanConfig.max_candidates and antipodal_closings must be >= 1, got {self.max_candidates} "
-                f"and {self.antipodal_closings}"
+                f"PlanConfig.max_candidates and antipodal_closings must be whole numbers >= 1, got "
+                f"{self.max_candidates} and {self.antipodal_closings}"
             )
 
 
