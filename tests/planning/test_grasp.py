@@ -381,20 +381,32 @@ def test_a_tilted_grasp_of_a_box_keeps_its_closing_axis_level(arm):
     assert abs(ranked.grasp.X_BG[2, 1]) > math.sin(math.radians(15)) and ranked.closing_width_m > 0.073
 
 
-def _walled_in(X_WB: np.ndarray, det, gap_m: float, height_m: float) -> dict:
-    """Four 3 cm thick blocks height_m tall standing on the table gap_m off each face of an axis-aligned
-    box detection (in W, named "block 0".."block 3")."""
+def _plan_walled_in(arm, size_m: tuple[float, float, float], gap_m: float, wall_m: float, *cfgs) -> tuple:
+    """A box detection (size_m, axis-aligned, on the default scenario's table at (0.25, -0.10)) with four
+    3 cm thick blocks wall_m tall gap_m off each face ("block 0".."block 3"): (table top z in B, a
+    plan_grasp from the ready pose per PlanConfig in cfgs, None: the defaults)."""
     from edgegrasp.frames import make_X
     from edgegrasp.planning.world import ShapeAt
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell
+    from edgegrasp.sim.collision import arm_collision_world
 
-    length, width, h = det.size_m
-    X_WO = X_WB @ make_X(np.eye(3), det.p_BO_m)
+    sc = default_scenario(0, 0)
+    top = sc.table.top_z_B_m
+    length, width, h = size_m
+    det = _det((0.25, -0.10, top + h / 2), size=size_m, yaw=0.0)
+    X_WO = sc.X_WB @ make_X(np.eye(3), det.p_BO_m)
     a, b = width / 2 + gap_m + 0.015, length / 2 + gap_m + 0.015  # the blocks' centres
     sides = [((0.0, a), (length + 0.08, 0.03)), ((0.0, -a), (length + 0.08, 0.03)), ((b, 0.0), (0.03, width)),
              ((-b, 0.0), (0.03, width))]  # fmt: skip
-    return {f"block {k}": ShapeAt.at("box", (*size, height_m),
-                                     X_WO @ make_X(np.eye(3), np.array([*c, (height_m - h) / 2])))
-            for k, (c, size) in enumerate(sides)}  # fmt: skip
+    up = (wall_m - h) / 2  # the blocks stand on the table
+    blocks = {f"block {k}": ShapeAt.at("box", (*size, wall_m), X_WO @ make_X(np.eye(3), np.array([*c, up])))
+              for k, (c, size) in enumerate(sides)}  # fmt: skip
+    with Cell(sc) as cell:
+        world = arm_collision_world(cell, "right", 0.003)
+        obstacles = {"table": cell.table, **blocks}
+        plans = [plan_grasp(arm, det, ready_configuration(arm), world, obstacles, cfg) for cfg in cfgs or (None,)]
+    return top, *plans
 
 
 def test_a_tall_object_walled_in_by_lower_ones_is_held_near_its_top(arm):
@@ -402,21 +414,9 @@ def test_a_tall_object_walled_in_by_lower_ones_is_held_near_its_top(arm):
     finger into a block; the tilted family again with the TCP tilted_hold_m below its top passes above
     them (0: refused, naming a block)."""
     from edgegrasp.planning.grasp import PlanConfig
-    from edgegrasp.scenes import default_scenario
-    from edgegrasp.sim.cell import Cell
-    from edgegrasp.sim.collision import arm_collision_world
 
-    sc = default_scenario(0, 0)
-    q0 = ready_configuration(arm)
-    top = sc.table.top_z_B_m
-    h, length, width, low, gap = 0.07, 0.06, 0.04, 0.035, 0.005
-    det = _det((0.25, -0.10, top + h / 2), size=(length, width, h), yaw=0.0)
-    blocks = _walled_in(sc.X_WB, det, gap, low)
-    with Cell(sc) as cell:
-        world = arm_collision_world(cell, "right", 0.003)
-        obstacles = {"table": cell.table, **blocks}
-        held = plan_grasp(arm, det, q0, world, obstacles)
-        centre = plan_grasp(arm, det, q0, world, obstacles, PlanConfig(tilted_hold_m=0.0))
+    h = 0.07
+    top, held, centre = _plan_walled_in(arm, (0.06, 0.04, h), 0.005, 0.035, None, PlanConfig(tilted_hold_m=0.0))
     assert not centre.ok and "collides with block" in centre.reason
     assert held.ok, held.reason
     assert held.grasp is not None and held.grasp.X_BG is not None
@@ -493,18 +493,7 @@ def test_a_refusal_names_each_pass_s_last_failure(arm):
     fail on different blocks; the refusal names the last failure and, after "before:", the earlier
     pass's (a low object's tilted candidates often end on the table after its straight-down ones met a
     neighbour: the refusal names that neighbour too)."""
-    from edgegrasp.scenes import default_scenario
-    from edgegrasp.sim.cell import Cell
-    from edgegrasp.sim.collision import arm_collision_world
-
-    sc = default_scenario(0, 0)
-    top = sc.table.top_z_B_m
-    h, length, width, tall, gap = 0.012, 0.05, 0.03, 0.03, 0.004
-    det = _det((0.25, -0.10, top + h / 2), size=(length, width, h), yaw=0.0)
-    blocks = _walled_in(sc.X_WB, det, gap, tall)
-    with Cell(sc) as cell:
-        world = arm_collision_world(cell, "right", 0.003)
-        plan = plan_grasp(arm, det, ready_configuration(arm), world, {"table": cell.table, **blocks})
+    _, plan = _plan_walled_in(arm, (0.05, 0.03, 0.012), 0.004, 0.03)
     assert not plan.ok
     last, _, before = plan.reason.partition("; before: ")
     assert last.startswith("every grasp candidate failed; last: candidate") and "collides with block" in last
