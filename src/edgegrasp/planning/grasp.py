@@ -124,6 +124,11 @@ class PlanConfig:
             )
 
 
+# a refusal's separator before the earlier passes' last failures ("every grasp candidate failed; last:
+# <the last pass's>; before: <each earlier pass's> / ...")
+EARLIER_PASSES = "; before: "
+
+
 @dataclass(frozen=True)
 class GraspPlan:
     """A plan, or the reason there is none (``ok`` False: nothing may be sent to the arm)."""
@@ -292,7 +297,7 @@ def plan_grasp(
     if tried == 0:
         return refuse(last_reason, in_cooperative_workspace=coop)
     before = [w for w in earlier if w != why]
-    also = f"; before: {' / '.join(before)}" if before else ""
+    also = f"{EARLIER_PASSES}{' / '.join(before)}" if before else ""
     return refuse(f"every grasp candidate failed; last: {why}{also}", in_cooperative_workspace=coop,
                   candidates_tried=tried)  # fmt: skip
 

@@ -630,7 +630,7 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
     (``avoid_X_BG``: the next candidate instead); the approaches also clear ``unexplained`` (what depth
     shows and no detection explains: unexplained_occupancy). The same inputs give the same answer:
     the live task and its replay both call this."""
-    from edgegrasp.planning.grasp import plan_grasp
+    from edgegrasp.planning.grasp import EARLIER_PASSES, plan_grasp
     from edgegrasp.planning.world import detection_shape, scene_obstacles
     from edgegrasp.stages.trial import nearest, target_order
 
@@ -665,7 +665,7 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
         out.refused_at.append(np.asarray(det.p_BO_m, float))
         out.refusals.append(f"{name}: {plan.reason}")
         # a neighbour named by any pass's last failure (PlanConfig's passes: straight down, tilted, ...)
-        said = plan.reason if cfg.push_when_any_pass_blocked else plan.reason.partition("; before: ")[0]
+        said = plan.reason if cfg.push_when_any_pass_blocked else plan.reason.partition(EARLIER_PASSES)[0]
         if any(re.search(rf"(with|touch) {re.escape(n)}(?![\w])", said) for n in placed if n != own):
             out.blocked.append((i, own, name))
     return out
