@@ -1157,8 +1157,9 @@ def bench_clear(quick: bool) -> dict[str, object]:
     over the stroke: each must be a refusal) and how many to objects within the planner's stroke margin
     (they fit, with less room than it keeps), samples with the arm
     touching an object on the table other than the target (approach and lift; carry and return),
-    returns that needed a reset, perception + planning milliseconds per attempt (median) and OMPL's
-    share and planning time (median, p95). Scenes per suite: 10 (EDGEGRASP_CLEAR_SCENES overrides;
+    returns that needed a reset, tasks stopped with an object stuck in the open hand and grasps not lifted
+    because the fingers stopped at the stroke, perception + planning milliseconds per attempt (median)
+    and OMPL's share and planning time (median, p95). Scenes per suite: 10 (EDGEGRASP_CLEAR_SCENES overrides;
     quick: 1), on every usable core (EDGEGRASP_CLEAR_WORKERS overrides), every suite of CLEAR_SUITES
     (EDGEGRASP_CLEAR_SUITES: a comma-separated choice); one calibrated run per suite
     (seed 0). Writes benchmarks/results/clear/ (attempts.parquet: every attempt of both, report.json)."""
@@ -1170,6 +1171,7 @@ def bench_clear(quick: bool) -> dict[str, object]:
     from edgegrasp.atomic import atomic_write_text
     from edgegrasp.recording import tables
     from edgegrasp.sim.views import env_workers, usable_cores
+    from edgegrasp.stages.clear import STUCK
     from edgegrasp.stages.online import OnlineConfig, claim_run, scenario_for
     from edgegrasp.stages.pool import StagePool, run_graph
     from edgegrasp.stages.run import RunSettings
@@ -1229,6 +1231,10 @@ def bench_clear(quick: bool) -> dict[str, object]:
                     "arm_contact_samples": sum(res["summary"]["arm_contacts_with_others"] for res in mine_s),
                     "carry_contact_samples": sum(res["summary"]["carry_contacts_with_others"] for res in mine_s),
                     "returns_reset": sum(r["return_planner"].startswith("reset") for r in mine),
+                    # tasks stopped with an object jammed in the open hand; grasps not lifted, the fingers
+                    # stopped at the stroke (execution.ExecutionConfig.stroke_clearance_m)
+                    "tasks_stopped_stuck": sum(res["summary"]["stopped"].startswith(STUCK) for res in mine_s),
+                    "grasps_at_the_stroke": sum("stopped at the stroke" in r["reason"] for r in mine),
                     "perceive_plan_ms_median": float(np.median(work)) if work else math.nan,
                     "ompl_fraction": len(ompl) / len(mine) if mine else math.nan,
                     "ompl_ms_median": float(np.median(ompl)) if ompl else math.nan,
@@ -1250,7 +1256,8 @@ def bench_clear(quick: bool) -> dict[str, object]:
                   f"ratio {ratio['removed']:.3f} "
                   f"(of the oracle's {ratio['of_oracle_removed']:.3f}); wrong attempts "
                   f"{p['attempts_on_unreachable_or_too_wide']}, contacts {p['arm_contact_samples']} "
-                  f"(carry {p['carry_contact_samples']}); perceive+plan {p['perceive_plan_ms_median']:.0f} ms, "
+                  f"(carry {p['carry_contact_samples']}), stuck {p['tasks_stopped_stuck']} (oracle "
+                  f"{o['tasks_stopped_stuck']}); perceive+plan {p['perceive_plan_ms_median']:.0f} ms, "
                   f"OMPL {p['ompl_fraction']:.2f} (p95 {p['ompl_ms_p95']:.0f} ms)")  # fmt: skip
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -61,3 +61,59 @@ def test_the_executor_refuses_a_plan_that_is_not_complete_and_its_settings_are_c
                         ({"success_lift_m": 2.0}, "success_lift_m")):  # fmt: skip
         with pytest.raises(ValueError, match=needle):
             ExecutionConfig(**bad)  # type: ignore[arg-type]
+
+
+def _disc_grasp(stroke_clearance_m: float, seen_m: float = 0.080, size_m: float = 0.085) -> tuple:
+    """A disc size_m across (default the gripper's 85 mm stroke) seen seen_m across: planned across its
+    diameter (the pre-shape fully open), executed with stroke_clearance_m, then released (clear.release:
+    opened, raised 6 cm). (result, still held after the release, the disc's rise then in m; None, None
+    when not lifted)."""
+    from dataclasses import replace
+
+    from edgegrasp.arm.model import ArmModel
+    from edgegrasp.planning.grasp import PlanConfig, plan_grasp, ready_configuration
+    from edgegrasp.scenario import ObjectSpec
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.collision import arm_collision_world
+    from edgegrasp.stages.clear import ClearConfig, oracle_detections, release
+
+    disc = ObjectSpec("disc", "cylinder", (size_m, size_m, 0.042), (0.2, 0.3, 0.8, 1.0), (0.30, -0.10), 0.0)
+    sc = replace(default_scenario(0, 0), objects=(disc,))
+    model = ArmModel()
+    q0 = ready_configuration(model)
+    with Cell(sc) as cell:
+        det = oracle_detections(sc, cell.object_poses_W(), {"disc"})[0]
+        seen = replace(det, size_m=(seen_m, seen_m, det.size_m[2]))
+        plan = plan_grasp(
+            model, seen, q0, arm_collision_world(cell, "right", 0.003), {"table": cell.table}, PlanConfig()
+        )
+        assert plan.ok and plan.open_width_m == pytest.approx(0.085), plan.reason
+        robot = PyBulletArm(cell, "right", home_rad=q0)
+        robot.connect()
+        robot.enable()
+        robot.reset()
+        robot.wait(0.3)
+        z0 = cell.object_z_W_m("disc")
+        cfg = ExecutionConfig(stroke_clearance_m=stroke_clearance_m)
+        res = execute_grasp(robot, plan, cfg, lambda: cell.object_z_W_m("disc"), cell.objects["disc"], 0.085)
+        if not res.closed:
+            return res, None, None
+        held = release(robot, model, ClearConfig(), np.full(6, 0.3), np.full(6, 0.6))
+        return res, held, cell.object_z_W_m("disc") - z0
+
+
+def test_fingers_that_do_not_close_lift_nothing_and_back_out():
+    """Closed at the stroke, the disc is held by the pads pushed past it, and opening them never releases
+    it (it rises with the open hand: the jam of clutter scene 93); the executor's check sees the fingers
+    stop at the stroke, lifts nothing and backs out, the disc left on the table, free. An 80 mm
+    disc closes, lifts and is released."""
+    before, held, rose_m = _disc_grasp(0.0)  # recordings before: lifted regardless
+    assert before.success and before.closed and before.opening_m >= 0.085 - 1e-4
+    assert held is True and rose_m is not None and rose_m > 0.12
+    res, _, _ = _disc_grasp(ExecutionConfig().stroke_clearance_m)
+    assert not res.success and not res.closed and res.lift_m == 0.0 and res.contacts == (False, False)
+    assert "stopped at the stroke" in res.reason and "backed out, not lifted" in res.reason
+    fits, held, rose_m = _disc_grasp(ExecutionConfig().stroke_clearance_m, size_m=0.080)
+    assert fits.success and held is False and rose_m is not None and abs(rose_m) < 0.12
+    with pytest.raises(ValueError, match="stroke_clearance_m"):
+        ExecutionConfig(stroke_clearance_m=-0.001)

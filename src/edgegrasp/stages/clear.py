@@ -374,6 +374,20 @@ def raised(arm, q_rad: np.ndarray, rise_m: float) -> np.ndarray | None:  # type:
     return res.q_rad if res.success else None  # type: ignore[no-any-return]
 
 
+def release(robot, arm, cfg: ClearConfig, v_rad_s: np.ndarray, a_rad_s2: np.ndarray) -> bool:  # type: ignore[no-untyped-def]
+    """Open the hand where it is, let the object fall and settle (cfg.settle_s), then rise
+    cfg.release_retreat_m straight up (where the arm reaches that; raised) at joint speeds v_rad_s,
+    accelerations a_rad_s2 (each (6,)). True when a pad still touches something up there (STUCK)."""
+    robot.open_gripper()
+    robot.wait(cfg.settle_s)
+    q_here = robot.joint_state().q_rad
+    q_up = raised(arm, q_here, cfg.release_retreat_m)
+    if q_up is None:
+        return False
+    robot.move_joints(quintic([q_here, q_up], v_rad_s, a_rad_s2)[0])
+    return any(robot.finger_contacts())
+
+
 def freest_drop(points: list[tuple[float, float]], held_xy_B_m: list[np.ndarray]) -> tuple[float, float]:
     """The drop point farthest (in x, y) from everything the bin holds (the first point when it is
     empty; the earlier point on a tie)."""
@@ -708,6 +722,13 @@ def plan_push_attempt(inp, cfg: ClearConfig, sc: Scenario, site: Site, dets: lis
     return PushPlan(False, "; ".join(whys) or "no refused object was blocked by a neighbour"), None, "", "", {}
 
 
+# a pad of the open hand touches something off the table (after a grasp's back-out or lift, or 6 cm above
+# the release): an object jammed between the fingers at the stroke, which opening never releases; carried
+# on, it was dragged through the next attempts' neighbours (pipeline clutter scene 93: 5 misses and ~700
+# samples of the arm touching other objects), so the task stops
+STUCK = "an object is stuck between the open fingers"
+
+
 def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: int = 0,  # type: ignore[no-untyped-def]
                 oracle: bool = False) -> ClearSummary:  # fmt: skip
     """Clear the run's scene (module doc; a suite's scene ``scene``) into folder ``out``; the run must hold
@@ -899,17 +920,24 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             watch[:] = [b for n, b in cell.objects.items() if n != name and n in remaining]
             refused_at.clear()
             res = execute_grasp(robot, plan, settings.execute, lambda n=name: cell.object_z_W_m(n),  # type: ignore[misc]
-                                cell.objects[name])  # fmt: skip
+                                cell.objects[name], spec.gripper.stroke_m)  # fmt: skip
             row = replace(row, lift_m=res.lift_m, execute_s=res.execute_s, opening_mm=1000 * res.opening_m,
                           closing_width_mm=1000 * plan.closing_width_m)  # fmt: skip
             if not res.success:
                 empty = res.opening_m < EMPTY_CLOSE_M and not any(res.contacts)
-                # the fingers closed on nothing: nothing is there to retry (a phantom, or it moved away)
-                failed_at.extend([np.asarray(det.p_BO_m, float)] * (cfg.retries + 1 if empty else 1))
+                # the fingers closed on nothing: nothing is there to retry (a phantom, or it moved away);
+                # they stopped at the stroke: the object spans it as it lies (a retry jammed it in the hand)
+                final = empty or not res.closed
+                failed_at.extend([np.asarray(det.p_BO_m, float)] * (cfg.retries + 1 if final else 1))
                 assert plan.grasp is not None and plan.grasp.X_BG is not None
                 missed.append(plan.grasp.X_BG)
                 why = res.reason + ("; closed on nothing: not retried there" if empty else "")
+                why += "; not retried there" if not res.closed else ""
                 robot.open_gripper()
+                if any(robot.finger_contacts()):  # off the table, the open hand still holds something
+                    done(row, "missed", f"{why}; {STUCK}")
+                    stopped = f"{STUCK} (attempt {k}): the task stops for an operator"
+                    break
                 phase[0] = "carry"
                 row = replace(row, return_planner=go_ready(obstacles))
                 done(row, "missed", why)
@@ -962,12 +990,10 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             v_carry = cfg.carry_speed_fraction * v
             traj, _ = quintic(list(carry.waypoints_rad), v_carry, settings.plan.accel_per_velocity_s * v_carry)
             robot.move_joints(traj)
-            robot.open_gripper()
-            robot.wait(cfg.settle_s)
-            q_here = robot.joint_state().q_rad
-            q_up = raised(inp.arm, q_here, cfg.release_retreat_m)
-            if q_up is not None:  # straight up from above the bin
-                robot.move_joints(quintic([q_here, q_up], v_carry, settings.plan.accel_per_velocity_s * v_carry)[0])
+            if release(robot, inp.arm, cfg, v_carry, settings.plan.accel_per_velocity_s * v_carry):
+                done(row, "dropped", f"released over the bin, it rose with the retreat: {STUCK}")
+                stopped = f"{STUCK} (attempt {k}): the task stops for an operator"
+                break
             p = (X_BW @ cell.object_poses_W()[name])[:3, 3]
             row = replace(row, return_planner=go_ready(obstacles, content))
             if site.holds(p, top):  # in the bin (on what it holds, maybe)
@@ -985,12 +1011,18 @@ def clear_table(run: Run, out: str | Path, cfg: ClearConfig, echo=print, scene: 
             for who, _, why in said or [(r.target, "", r.reason)]:
                 if who:
                     last[who] = f"last attempt {r.attempt}: {r.outcome}, {why}"
-        left = {n: last.get(n, "never a target (not detected, or within 1 cm of the bin)") for n in on_table()}
+        never = "never a target (not detected, or within 1 cm of the bin)"
+        if stopped.startswith(STUCK):
+            never = "not attempted: the task stopped"
+        left = {n: last.get(n, never) for n in on_table()}
         fell = {n: f"fell off the table ({last.get(n, 'not a target')})" for n, X in cell.object_poses_W().items()
                 if (X_BW @ X)[2, 3] < top - 0.02}  # fmt: skip
         left |= fell
+        # in the hand (a task stopped, STUCK)
+        in_hand = {n for n, b in cell.objects.items() if any(robot.finger_contacts(b))}
+        left |= {n: f"{STUCK} ({last.get(n, 'not a target')})" for n in in_hand}
         # what the bin holds at the end (an object that rolled out again is not counted)
-        poses_B = {n: (X_BW @ X)[:3, 3] for n, X in cell.object_poses_W().items()}
+        poses_B = {n: (X_BW @ X)[:3, 3] for n, X in cell.object_poses_W().items() if n not in in_hand}
         removed = int(sum(site.holds(p, top) for p in poses_B.values()))
         summary = ClearSummary(
             suite=sc.suite or "", seed=sc.seed, objects=n_objects, removed=removed, attempts=len(rows),

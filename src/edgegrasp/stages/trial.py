@@ -256,7 +256,9 @@ def execute_trial(
         if not execute:
             return r
         body = cell.objects[r.target]
-        res = execute_grasp(robot, plan, settings.execute, lambda: cell.object_z_W_m(r.target), body)
+        res = execute_grasp(
+            robot, plan, settings.execute, lambda: cell.object_z_W_m(r.target), body, inp.arm.spec.gripper.stroke_m
+        )
         r = replace(r, execute_s=res.execute_s, lift_m=res.lift_m, success=res.success)
         if not res.success:
             r = r.failed("execute", res.reason)
