@@ -402,3 +402,65 @@ def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(onl
     assert summary.arm_contacts_with_others == 0
     replanned = replan_clear(tmp_path / "clear", run)
     assert replanned.identical and [a["pushed"] for a in replanned.attempts].count(True) == 1
+
+
+def test_the_hidden_part_of_a_half_seen_object_stays_an_obstacle(online_run):
+    """Clutter scene 47's first frame through the run's calibration: a 26 x 43 mm box stands behind a
+    56 mm cylinder, and perception sees 20-30 mm of its length; hidden_beside covers the part behind the
+    cylinder (0.48 of the true footprint outside what was seen: the rest is in view, cut off by the
+    segmentation) with boxes up to its top, within 6 cm of it. With the
+    cylinder moved away the box is seen whole and what is added beside it shrinks to under a third (a
+    strip in another neighbour's shadow); a detection's own hidden squares are not its obstacle
+    (_others_hidden)."""
+    import cv2
+    import pybullet as pb
+
+    from edgegrasp import streams
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.stages.clear import Site, _others_hidden, clear_scenario, hidden_beside
+    from edgegrasp.stages.trial import TrialInputs, perceive
+    from edgegrasp.suites import footprint_xy, suite_scenario
+
+    run = online_run["run"]
+    inp, cfg, settings = TrialInputs.load(run), ClearConfig(), run.settings()
+    sc, _ = clear_scenario(suite_scenario("clutter", 0, 3), cfg, 47)
+    site, top = Site.of(sc, cfg), sc.table.top_z_B_m
+    box = next(o for o in sc.objects if o.name == "green_box_0")
+    X_BW = np.linalg.inv(sc.X_WB)
+
+    def look(cell):  # type: ignore[no-untyped-def]
+        frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 1))
+        dets, _ = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
+        i = min(range(len(dets)), key=lambda k: float(np.hypot(*(dets[k].p_BO_m[:2] - box.xy_B_m))))
+        hidden = hidden_beside(frame.depth_m, inp.intr, inp.X_BC, site, top, sc.X_WB, dets, cfg.hidden_beside_m)
+        return dets[i], {n: b for n, b in hidden.items() if n.startswith(f"detection {i} (")}, hidden, i
+
+    with Cell(sc) as cell:
+        cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
+        det, mine, hidden, i = look(cell)
+        pb.resetBasePositionAndOrientation(cell.objects["green_cylinder_3"], [5.0, 5.0, 0.1], [0, 0, 0, 1],
+                                           physicsClientId=cell.client)  # fmt: skip
+        whole, nearby, _, _ = look(cell)
+    assert max(det.size_m[:2]) < 0.032 and mine
+    assert not any(n.startswith(f"detection {i} (") for n in _others_hidden(hidden, f"detection {i}"))
+    # points of the true footprint outside the seen box: most lie in the hidden boxes
+    fp = footprint_xy(box).astype(np.float32).reshape(-1, 1, 2)
+    lo, hi = fp.reshape(-1, 2).min(axis=0), fp.reshape(-1, 2).max(axis=0)
+    g = np.stack(np.meshgrid(np.arange(lo[0], hi[0], 0.002), np.arange(lo[1], hi[1], 0.002)), -1).reshape(-1, 2)
+    g = g[[cv2.pointPolygonTest(fp, (float(x), float(y)), False) > 0 for x, y in g]]
+    c, s = np.cos(det.yaw_rad), np.sin(det.yaw_rad)
+    d = g - det.p_BO_m[:2]
+    seen = (np.abs(d @ [c, s]) <= det.size_m[0] / 2) & (np.abs(d @ [-s, c]) <= det.size_m[1] / 2)
+    rest = g[~seen]
+    covered = np.zeros(len(rest), bool)
+    for b in mine.values():
+        p = (X_BW @ np.array([*b.position_W_m, 1.0]))[:3]
+        covered |= np.all(np.abs(rest - p[:2]) <= np.array(b.size_m[:2]) / 2, axis=1)
+        assert abs(p[2] + b.size_m[2] / 2 - (top + box.size_m[2])) < 0.005  # up to the box's top
+        assert np.hypot(*(p[:2] - det.p_BO_m[:2])) < cfg.hidden_beside_m + max(det.size_m[:2])
+    assert len(rest) > 50 and covered.mean() > 0.4, covered.mean()
+
+    def area(boxes):  # type: ignore[no-untyped-def]
+        return sum(b.size_m[0] * b.size_m[1] for b in boxes.values())
+
+    assert max(whole.size_m[:2]) > 0.038 and area(nearby) < area(mine) / 3

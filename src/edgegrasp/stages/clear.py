@@ -102,6 +102,9 @@ class ClearConfig:
     # recordings before, which also dropped every surface strip next to a depth edge: the visible rim of
     # an object hidden behind a taller one, which perception misses too)
     occupancy_surface_neighbours: int = 4
+    # ... and where a detection may go on out of the camera's sight (hidden_beside): up to this far beyond
+    # it, behind a taller object, as high as its top (0: not; recordings made before: 0)
+    hidden_beside_m: float = 0.06
     # when no grasp plans because neighbours are in the fingers' way, push one of the blocked objects
     # clear of them (planning.push) and look again: at most this many pushes per task (0: never push;
     # recordings made before pushing: 0), each push_m long
@@ -134,6 +137,8 @@ class ClearConfig:
             raise ValueError(
                 f"occupancy_surface_neighbours must be within 0..8, got {self.occupancy_surface_neighbours}"
             )
+        if not (0 <= self.hidden_beside_m <= 0.2):
+            raise ValueError(f"hidden_beside_m must be within [0, 0.2] m, got {self.hidden_beside_m}")
         if not (0 < self.push_m <= 0.2):
             raise ValueError(f"push_m must be within (0, 0.2] m, got {self.push_m}")
         if not all(math.isfinite(v) for v in (*self.bin_xy_B_m, *self.bin_size_m, self.drop_above_table_m)):
@@ -525,6 +530,89 @@ def unexplained_occupancy(depth_m: np.ndarray, table, X_BC: np.ndarray, site: Si
     return out
 
 
+def _inside_primitive(d, xy_B_m: np.ndarray, pad_m: float = 0.0) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """(n,) bool: points xy_B_m (n, 2) inside detection d's footprint (its box at its yaw, or its circle:
+    planning.world.detection_shape), grown by pad_m."""
+    dx, dy = xy_B_m[:, 0] - d.p_BO_m[0], xy_B_m[:, 1] - d.p_BO_m[1]
+    if d.round:
+        return np.hypot(dx, dy) <= max(d.size_m[:2]) / 2 + pad_m  # type: ignore[no-any-return]
+    c, s = math.cos(d.yaw_rad), math.sin(d.yaw_rad)
+    return (np.abs(c * dx + s * dy) <= d.size_m[0] / 2 + pad_m) & (np.abs(-s * dx + c * dy) <= d.size_m[1] / 2 + pad_m)  # type: ignore[no-any-return]
+
+
+def hidden_beside(depth_m: np.ndarray, intr, X_BC: np.ndarray, site: Site, top_z_B_m: float, X_WB: np.ndarray,  # type: ignore[no-untyped-def]
+                  dets: Sequence, reach_m: float = 0.06, cell_m: float = 0.008,  # type: ignore[type-arg]
+                  nearer_m: float = 0.01) -> dict[str, ShapeAt]:  # fmt: skip
+    """Where a detection may go on out of the camera's sight: the table squares (cell_m in B's x, y) up
+    to reach_m beyond detection i's footprint where a point at its top's height is hidden (the depth at
+    its pixel is nearer_m or more nearer to the camera than the point: something taller stands in
+    front), inside no detection's footprint and connected to i's, as boxes in W from the table top to
+    i's top (runs along x_B), named "detection i (hidden beside it, ...)". Perception ends a half-hidden
+    object where the camera stops seeing it (a 25 x 43 mm box seen 25 x 20 behind a 56 mm cylinder:
+    pipeline clutter scene 47), and fingers planned around what was seen grazed the rest; a detection's
+    own hidden squares are its own, not its obstacle. depth_m (H, W) m along the optical axis, intr its
+    camera.calibration.CameraIntrinsics, X_BC (4, 4)."""
+    from edgegrasp.frames import inv_X, project_points
+
+    H, W = depth_m.shape
+    X_CB = inv_X(X_BC)
+    usable = [(i, d) for i, d in enumerate(dets) if site.usable(d)]
+    out: dict[str, ShapeAt] = {}
+    for i, d in usable:
+        top = float(d.p_BO_m[2] + d.size_m[2] / 2)
+        h = top - top_z_B_m
+        if h < 0.005:
+            continue
+        r = max(d.size_m[:2]) / 2 + reach_m
+        n = math.ceil(2 * r / cell_m)
+        lo = np.floor((np.asarray(d.p_BO_m[:2], float) - r) / cell_m) * cell_m  # squares aligned in B
+        ii, jj = np.meshgrid(np.arange(n), np.arange(n))  # (rows: y, columns: x)
+        xy = np.column_stack([lo[0] + (ii.ravel() + 0.5) * cell_m, lo[1] + (jj.ravel() + 0.5) * cell_m])
+        own = _inside_primitive(d, xy)
+        free = ~own & _inside_primitive(d, xy, reach_m)
+        for j, e in usable:
+            if j != i:
+                free &= ~_inside_primitive(e, xy)
+        free &= np.all((xy >= site.table_lo) & (xy <= site.table_hi), axis=1)
+        if not free.any():
+            continue
+        P_C = np.column_stack([xy, np.full(len(xy), top)]) @ X_CB[:3, :3].T + X_CB[:3, 3]
+        uv = np.rint(project_points(P_C, np.eye(4), intr.K, intr.dist)).astype(np.int64)
+        seen = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H) & (P_C[:, 2] > 0)
+        z = np.full(len(xy), np.nan)
+        z[seen] = depth_m[uv[seen, 1], uv[seen, 0]]
+        with np.errstate(invalid="ignore"):
+            hidden = free & (z > 0) & (z < P_C[:, 2] - nearer_m)
+        if not hidden.any():
+            continue
+        # the hidden squares connected (8-neighbours) to the detection's own
+        import cv2
+
+        grid = (hidden | own).reshape(n, n).astype(np.uint8)
+        _, labels = cv2.connectedComponents(grid, connectivity=8)
+        keep = set(np.unique(labels.ravel()[own])) - {0}
+        mask = hidden.reshape(n, n) & np.isin(labels, list(keep))
+        for row in range(n):  # runs along x_B
+            cols = np.flatnonzero(mask[row])
+            if not len(cols):
+                continue
+            breaks = np.flatnonzero(np.diff(cols) > 1)
+            for a, b in zip(np.r_[0, breaks + 1], np.r_[breaks, len(cols) - 1], strict=True):
+                c0, c1 = int(cols[a]), int(cols[b])
+                mid = np.array([lo[0] + (c0 + c1 + 1) / 2 * cell_m, lo[1] + (row + 0.5) * cell_m, top_z_B_m + h / 2])
+                size = ((c1 - c0 + 1) * cell_m, cell_m, h)
+                out[f"detection {i} (hidden beside it, {row}: {c0}..{c1})"] = ShapeAt.at(
+                    "box", size, X_WB @ make_X(np.eye(3), mid)
+                )
+    return out
+
+
+def _others_hidden(unexplained: dict[str, ShapeAt] | None, own: str) -> dict[str, ShapeAt]:
+    """``unexplained`` (seen_unexplained) without the hidden continuation of ``own`` ("detection i"): the
+    target's own hidden squares are its own, not its obstacle."""
+    return {n: b for n, b in (unexplained or {}).items() if not n.startswith(f"{own} (hidden")}
+
+
 def seen_unexplained(
     inp,
     cfg: ClearConfig,
@@ -533,12 +621,16 @@ def seen_unexplained(
     depth_m: np.ndarray,  # type: ignore[no-untyped-def]
     dets: Sequence,
 ) -> dict[str, ShapeAt]:  # type: ignore[type-arg]
-    """unexplained_occupancy of one frame through the run's calibration (inp: trial.TrialInputs), or
-    nothing when cfg.depth_occupancy is off."""
+    """unexplained_occupancy of one frame through the run's calibration (inp: trial.TrialInputs) and the
+    detections' hidden continuations (hidden_beside, cfg.hidden_beside_m > 0), or nothing when
+    cfg.depth_occupancy is off."""
     if not cfg.depth_occupancy:
         return {}
-    return unexplained_occupancy(depth_m, inp.table, inp.X_BC, site, sc.table.top_z_B_m, sc.X_WB, dets,
-                                 surface_neighbours=cfg.occupancy_surface_neighbours)  # fmt: skip
+    out = unexplained_occupancy(depth_m, inp.table, inp.X_BC, site, sc.table.top_z_B_m, sc.X_WB, dets,
+                                surface_neighbours=cfg.occupancy_surface_neighbours)  # fmt: skip
+    if cfg.hidden_beside_m > 0:
+        out |= hidden_beside(depth_m, inp.intr, inp.X_BC, site, sc.table.top_z_B_m, sc.X_WB, dets, cfg.hidden_beside_m)
+    return out
 
 
 def oracle_detections(sc: Scenario, X_WO: dict[str, np.ndarray], names: set[str]) -> list:  # type: ignore[type-arg]
@@ -670,7 +762,8 @@ def plan_attempt(inp, settings: RunSettings, cfg: ClearConfig, sc: Scenario, sit
         # the grasp and its last approach clear the target's own box or cylinder (the oracle's detections
         # are the true ones), shrunk by approach_target_inset_m: a sweep, not a graze
         landing = detection_shape(det, sc.X_WB, -settings.plan.approach_target_inset_m)
-        plan = plan_grasp(inp.arm, det, q_start_rad, collision, {**obstacles, **(unexplained or {})}, settings.plan,
+        seen = _others_hidden(unexplained, own)
+        plan = plan_grasp(inp.arm, det, q_start_rad, collision, {**obstacles, **seen}, settings.plan,
                           inp.workspace, inp.cooperative, placed.get(own), others, avoid_X_BG, landing)  # fmt: skip
         out = replace(out, name=name, plan=plan, tried=out.tried + plan.candidates_tried, obstacles=obstacles,
                       target_shape=placed.get(own))  # fmt: skip
@@ -714,7 +807,8 @@ def plan_push_attempt(inp, cfg: ClearConfig, sc: Scenario, site: Site, dets: lis
             whys.append(f"{name}: no push direction keeps it clear of the others, on the table and in reach")
             continue
         obstacles = {"table": site.table_shape, "bin": site.bin_shape, **(body or {}),
-                     **{n: b for n, b in choice.placed.items() if n != own}, **(unexplained or {})}  # fmt: skip
+                     **{n: b for n, b in choice.placed.items() if n != own},
+                     **_others_hidden(unexplained, own)}  # fmt: skip
         plan = plan_push(inp.arm, feet[i], dirs, top, q_start_rad, collision, obstacles, choice.placed.get(own), pcfg)
         if plan.ok:
             return plan, i, own, name, obstacles
@@ -1176,6 +1270,7 @@ def replan_clear(src_folder: str | Path, run: Run) -> ClearReplan:
             fields.setdefault("drop_fit_margin_m", 0.0)  # ... and before the drops fitted the held object
             fields.setdefault("release_retreat_m", 0.0)  # ... and before the retreat after the release
             fields.setdefault("push_when_any_pass_blocked", False)  # ... and before every pass's refusal counted
+            fields.setdefault("hidden_beside_m", 0.0)  # ... and before the detections' hidden continuations
             sc, cfg = cap.scenario, ClearConfig(**fields)  # type: ignore[arg-type]
             if cell is None:
                 cell = Cell(replace(sc, objects=()))
