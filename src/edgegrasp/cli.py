@@ -827,7 +827,7 @@ def clear(
     ] = 0,
     bin_xy: Annotated[
         str | None,
-        typer.Option("--bin", help="The bin's centre 'x,y' m in the right arm's base B (default 0.52,-0.08)."),
+        typer.Option("--bin", help="The bin's centre 'x,y' m in the right arm's base B (default 0.51,-0.08)."),
     ] = None,
     pushes: Annotated[
         int, typer.Option("--pushes", help="Pushes in all of objects whose neighbours block every grasp (0: never).")

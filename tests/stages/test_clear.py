@@ -153,8 +153,9 @@ def test_a_long_held_object_is_dropped_where_it_fits_inside_the_walls_away_from_
     arm = ArmModel(default_arm("right"))
     fits = fitted_drop_configurations(cfg, top)
     assert len(fits) >= 10 and all(abs(arm.fk(q)[2, 3] - (top + cfg.drop_above_table_m)) < 1e-4 for q in fits.values())
-    # an 8 x 3 x 5 cm box held 1 cm below its top, closed across its 3 cm: its 8 cm lie along x_G
-    size = (0.08, 0.03, 0.05)
+    # a 6 x 3 x 5 cm box held 1 cm below its top, closed across its 3 cm: its 6 cm lie along x_G (across
+    # the 12 cm bin: x_G points along -x_B over it)
+    size = (0.06, 0.03, 0.05)
     X_GO = make_X(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.015]))
     half = np.array(cfg.bin_size_m[:2]) / 2
     lo = np.array(cfg.bin_xy_B_m) - half + TRAY_WALL_M + cfg.drop_fit_margin_m
@@ -376,7 +377,7 @@ def test_a_strip_of_surface_beside_a_depth_edge_is_an_obstacle(online_run):
 
 def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(online_run, tmp_path):
     """Clutter scene 4 (three touching boxes among seven objects) in the calibrated cell (the clutter
-    suite shares its camera and table), grasps planned as when this test was made (held at the centre's
+    suite shares its camera and table), the bin and grasps planned as when this test was made (held at the centre's
     height only, tilted_hold_m 0: near their tops the fingers pass above the neighbours; the last
     approach not checked against the target): once the free objects are gone no grasp of the three
     plans, one is pushed clear, and the table is cleared; the replay re-plans the push from the
@@ -394,7 +395,8 @@ def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(onl
     info["settings"]["plan"] |= {"tilted_hold_m": 0.0, "approach_clears_target": False}
     (root / "meta" / "info.json").write_text(json.dumps(info))
     run = Run.open(root)
-    summary = clear_table(run, tmp_path / "clear", ClearConfig(), echo=lambda s: None, scene=4)
+    old_bin = ClearConfig(bin_xy_B_m=(0.52, -0.08), bin_size_m=(0.14, 0.24, 0.08), drop_grid=(3, 5))  # as then
+    summary = clear_table(run, tmp_path / "clear", old_bin, echo=lambda s: None, scene=4)
     rows = [Attempt.from_row(r) for r in pq.read_table(tmp_path / "clear" / "attempts.parquet").to_pylist()]
     pushed = [r for r in rows if r.outcome == "pushed"]
     assert len(pushed) == 1 and pushed[0].planner.startswith("push") and "moved" in pushed[0].reason

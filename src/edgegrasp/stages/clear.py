@@ -73,9 +73,12 @@ class ClearConfig:
     max_attempts: int = 0
     retries: int = 1
     # beyond the suites' object region (x_B <= 0.44 m), inside the arm's reach with the TCP pointing down
-    bin_xy_B_m: tuple[float, float] = (0.52, -0.08)
-    # 6 cm walls let dropped cylinders roll out; 12 x 18 cm overflowed with the clutter suite's 8 cm boxes
-    bin_size_m: tuple[float, float, float] = (0.14, 0.24, 0.08)
+    bin_xy_B_m: tuple[float, float] = (0.51, -0.08)
+    # 6 cm walls let dropped cylinders roll out; 12 x 18 cm overflowed with the clutter suite's 8 cm boxes;
+    # 14 x 24 cm filled to 9-15 cm after 4-5 objects and its far third (x 0.56 m) was out of reach (27 of
+    # 45 fitted drops reachable): 12 x 34 cm, 3 x 7 fitted drop points (19 of 21 reachable); on 100 clutter
+    # scenes drops outside it 14 -> 9, knocked out of it 12 -> 7
+    bin_size_m: tuple[float, float, float] = (0.12, 0.34, 0.08)
     # the drop points: the bin's centre and the 4 corners of a rectangle this far (x, y) from it; each
     # drop goes to the one farthest from what the bin holds (as seen), so a pile does not build up
     drop_spread_m: tuple[float, float] = (0.035, 0.07)
@@ -87,7 +90,7 @@ class ClearConfig:
     # The corners 3.5 cm from the walls dropped long objects onto the wall and out of the bin, the
     # freest point dropped them onto the pile, where they rolled out (fitting_drops)
     drop_fit_margin_m: float = 0.01
-    drop_grid: tuple[int, int] = (3, 5)
+    drop_grid: tuple[int, int] = (3, 7)
     # after the release the TCP first rises this far straight up (MoveIt's post-place retreat), then
     # returns: the open fingers of a return that swung away at once dragged an object released onto a
     # high pile out of the bin (clutter scene 13). 0: straight back (recordings made before)
