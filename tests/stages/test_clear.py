@@ -466,3 +466,37 @@ def test_the_hidden_part_of_a_half_seen_object_stays_an_obstacle(online_run):
         return sum(b.size_m[0] * b.size_m[1] for b in boxes.values())
 
     assert max(whole.size_m[:2]) > 0.038 and area(nearby) < area(mine) / 3
+
+
+def test_a_thin_cylinder_against_a_box_is_two_detections(online_run):
+    """Clutter scene 60's first frame through the run's calibration: a 23 mm yellow cylinder 69 mm tall
+    touches a 79 x 27 x 61 mm wood box far from the camera; its top is ~18 px, under the min_area_px / 4
+    a top face needs to split a region, and the pair was one 117 x 62 mm detection (a finger grasping
+    the box touched the cylinder in 35 samples). A small top 8 mm above the box's splits it
+    (SegmentConfig.small_top_step_m): each is seen at its size."""
+    from dataclasses import replace
+
+    from edgegrasp import streams
+    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.stages.clear import clear_scenario
+    from edgegrasp.stages.trial import TrialInputs, perceive
+    from edgegrasp.suites import suite_scenario
+
+    run = online_run["run"]
+    inp, cfg, settings = TrialInputs.load(run), ClearConfig(), run.settings()
+    sc, _ = clear_scenario(suite_scenario("clutter", 0, 3), cfg, 60)
+    truth = {o.name: o for o in sc.objects}
+    cyl, box = truth["yellow_cylinder_3"], truth["wood_box_9"]
+    with Cell(sc) as cell:
+        cell.add_bin(cfg.bin_xy_B_m, cfg.bin_size_m)
+        frame = add_noise(cell.render(), sc, streams.TRIAL_NOISE.rng(sc.seed, 10_000))
+
+    def near(dets, o):  # type: ignore[no-untyped-def]
+        return min(dets, key=lambda d: float(np.hypot(*(d.p_BO_m[:2] - o.xy_B_m))))
+
+    dets, _ = perceive(inp, frame.rgb, frame.depth_m, settings.perceive)
+    c, b = near(dets, cyl), near(dets, box)
+    assert c is not b and max(c.size_m[:2]) < 0.03 and abs(max(b.size_m[:2]) - max(box.size_m[:2])) < 0.005
+    assert np.hypot(*(c.p_BO_m[:2] - cyl.xy_B_m)) < 0.005 and np.hypot(*(b.p_BO_m[:2] - box.xy_B_m)) < 0.01
+    before, _ = perceive(inp, frame.rgb, frame.depth_m, replace(settings.perceive, small_top_step_m=0.0))
+    assert near(before, cyl) is near(before, box) and max(near(before, box).size_m[:2]) > 0.1

@@ -76,6 +76,10 @@ class SegmentConfig:
     # ... and a neck's two pieces stand at two levels this far apart (their median heights): one
     # object's lobes share one top (a T-shaped flat shape: two rectangles, one level); 0: any
     neck_step_m: float = 0.0006
+    # a top face of min_area_px / 8 to / 4 pixels splits its region too when it lies this much above or
+    # below every larger one (a 23 mm cylinder's top, foreshortened to ~18 px far from the camera, 8 mm
+    # above a touching box's: clutter scene 60, seen as one 117 x 62 mm object); 0: min_area_px / 4 only
+    small_top_step_m: float = 0.005
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     sat_edge: tuple[int, int, int] = (110, 45, 60)  # (high, low, min value): a saturated | grey step, both lit (0: off)
     roi_margin_px: int = 8
@@ -1050,10 +1054,18 @@ def _two_convex(pieces: np.ndarray, min_px: int, regular: float = 0.0) -> np.nda
 
 
 def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: SegmentConfig) -> np.ndarray | None:
-    """uint8 255 on the watershed lines between two or more top faces (of min_area_px / 4 pixels)
-    inside one region, or None when there is at most one."""
+    """uint8 255 on the watershed lines between two or more top faces (of min_area_px / 4 pixels, or of
+    min_area_px / 8 at least cfg.small_top_step_m from every larger one's median height) inside one
+    region, or None when there is at most one."""
     n, labels, stats, _ = cv2.connectedComponentsWithStats(tops, connectivity=8)
     keep = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= cfg.min_area_px // 4]
+    if keep and cfg.small_top_step_m > 0:
+        levels = [median(hroi[labels == i]) for i in keep]
+        for i in range(1, n):
+            if cfg.min_area_px // 8 <= stats[i, cv2.CC_STAT_AREA] < cfg.min_area_px // 4:
+                h = median(hroi[labels == i])
+                if all(abs(h - level) >= cfg.small_top_step_m for level in levels):
+                    keep.append(i)
     if len(keep) < 2:
         return None
     markers = np.zeros(hroi.shape, np.int32)
