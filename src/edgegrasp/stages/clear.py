@@ -457,6 +457,16 @@ def bin_content(depth_m: np.ndarray, intr, X_BC: np.ndarray, site: Site, top_z_B
     return out
 
 
+def _inside_primitive(d, xy_B_m: np.ndarray, pad_m: float = 0.0) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """(n,) bool: points xy_B_m (n, 2) inside detection d's footprint (its box at its yaw, or its circle:
+    planning.world.detection_shape), grown by pad_m."""
+    dx, dy = xy_B_m[:, 0] - d.p_BO_m[0], xy_B_m[:, 1] - d.p_BO_m[1]
+    if d.round:
+        return np.hypot(dx, dy) <= max(d.size_m[:2]) / 2 + pad_m  # type: ignore[no-any-return]
+    c, s = math.cos(d.yaw_rad), math.sin(d.yaw_rad)
+    return (np.abs(c * dx + s * dy) <= d.size_m[0] / 2 + pad_m) & (np.abs(-s * dx + c * dy) <= d.size_m[1] / 2 + pad_m)  # type: ignore[no-any-return]
+
+
 def unexplained_occupancy(depth_m: np.ndarray, table, X_BC: np.ndarray, site: Site, top_z_B_m: float,  # type: ignore[no-untyped-def]
                           X_WB: np.ndarray, dets: Sequence, cell_m: float = 0.012, floor_m: float = 0.010,  # type: ignore[type-arg]
                           ceiling_m: float = 0.15, margin_m: float = 0.010, edge_m: float = 0.01,
@@ -497,15 +507,8 @@ def unexplained_occupancy(depth_m: np.ndarray, table, X_BC: np.ndarray, site: Si
     keep &= ~np.all((P_B[:, :2] >= site.bin_lo - 0.01) & (P_B[:, :2] <= site.bin_hi + 0.01), axis=1)
     P_B = P_B[keep]
     for d in dets:  # what a detection explains: inside its primitive, grown
-        c, s = math.cos(d.yaw_rad), math.sin(d.yaw_rad)
-        dx, dy = P_B[:, 0] - d.p_BO_m[0], P_B[:, 1] - d.p_BO_m[1]
         top = d.p_BO_m[2] + d.size_m[2] / 2 + margin_m
-        if d.round:
-            inside = np.hypot(dx, dy) <= max(d.size_m[:2]) / 2 + margin_m
-        else:
-            inside = (np.abs(c * dx + s * dy) <= d.size_m[0] / 2 + margin_m) & (
-                np.abs(-s * dx + c * dy) <= d.size_m[1] / 2 + margin_m)  # fmt: skip
-        P_B = P_B[~(inside & (P_B[:, 2] <= top))]
+        P_B = P_B[~(_inside_primitive(d, P_B[:, :2], margin_m) & (P_B[:, 2] <= top))]
     if not len(P_B):
         return {}
     ij = np.floor(P_B[:, :2] / cell_m).astype(np.int64) + 2**20  # cell indices, positive
@@ -533,16 +536,6 @@ def unexplained_occupancy(depth_m: np.ndarray, table, X_BC: np.ndarray, site: Si
     return out
 
 
-def _inside_primitive(d, xy_B_m: np.ndarray, pad_m: float = 0.0) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """(n,) bool: points xy_B_m (n, 2) inside detection d's footprint (its box at its yaw, or its circle:
-    planning.world.detection_shape), grown by pad_m."""
-    dx, dy = xy_B_m[:, 0] - d.p_BO_m[0], xy_B_m[:, 1] - d.p_BO_m[1]
-    if d.round:
-        return np.hypot(dx, dy) <= max(d.size_m[:2]) / 2 + pad_m  # type: ignore[no-any-return]
-    c, s = math.cos(d.yaw_rad), math.sin(d.yaw_rad)
-    return (np.abs(c * dx + s * dy) <= d.size_m[0] / 2 + pad_m) & (np.abs(-s * dx + c * dy) <= d.size_m[1] / 2 + pad_m)  # type: ignore[no-any-return]
-
-
 def hidden_beside(depth_m: np.ndarray, intr, X_BC: np.ndarray, site: Site, top_z_B_m: float, X_WB: np.ndarray,  # type: ignore[no-untyped-def]
                   dets: Sequence, reach_m: float = 0.06, cell_m: float = 0.008,  # type: ignore[type-arg]
                   nearer_m: float = 0.01) -> dict[str, ShapeAt]:  # fmt: skip
@@ -555,6 +548,8 @@ def hidden_beside(depth_m: np.ndarray, intr, X_BC: np.ndarray, site: Site, top_z
     pipeline clutter scene 47), and fingers planned around what was seen grazed the rest; a detection's
     own hidden squares are its own, not its obstacle. depth_m (H, W) m along the optical axis, intr its
     camera.calibration.CameraIntrinsics, X_BC (4, 4)."""
+    import cv2
+
     from edgegrasp.frames import inv_X, project_points
 
     H, W = depth_m.shape
@@ -589,8 +584,6 @@ def hidden_beside(depth_m: np.ndarray, intr, X_BC: np.ndarray, site: Site, top_z
         if not hidden.any():
             continue
         # the hidden squares connected (8-neighbours) to the detection's own
-        import cv2
-
         grid = (hidden | own).reshape(n, n).astype(np.uint8)
         _, labels = cv2.connectedComponents(grid, connectivity=8)
         keep = set(np.unique(labels.ravel()[own])) - {0}
