@@ -190,3 +190,27 @@ def test_a_small_shape_without_a_flat_top_is_found_when_nothing_was_cut_from_its
         assert sum(s["false_positives"] for s in scenes) == 0
     assert len(found[0.15]) == 6, found
     assert found[0.0] < found[0.15], found
+
+
+def test_one_shape_s_top_faces_of_one_colour_are_one_object():
+    """Tuning scenes 3, 5, 18 and 39 each hold a shape with two or three flat top faces at different
+    levels, one colour: the watershed between top faces (perception/segment.py, _split_by_tops) cut it
+    into pieces, each a phantom detection beside the shape's. Ragged faces of one colour now stay one
+    object (SegmentConfig.same_colour_split_regular): no phantom, every shape found; with the rule off
+    (0.0) the phantoms come back."""
+    from dataclasses import replace
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import SegmentConfig
+    from edgegrasp.stages.evaluate import evaluate_suite
+
+    sc = suite_scenario("shapes_tune", 0)
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    phantoms = {}
+    for regular in (0.7, 0.0):
+        cfg = replace(SegmentConfig(), same_colour_split_regular=regular)
+        rows, scenes = evaluate_suite(sc, intr, sc.X_BC, "shapes_tune", [3, 5, 18, 39], cfg)
+        phantoms[regular] = sum(s["false_positives"] for s in scenes)
+        if regular:
+            assert all(r["found"] for r in rows), [r["object"] for r in rows if not r["found"]]
+    assert phantoms[0.7] == 0 and phantoms[0.0] >= 3, phantoms

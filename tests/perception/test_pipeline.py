@@ -266,6 +266,36 @@ def test_an_open_container_is_found_by_its_rim_around_its_floor():
     assert not segment(others.rgb, others.depth_m, intr, table, debug=True).debug["4_containers"].any()
 
 
+YELLOW = (0.85, 0.75, 0.1, 1.0)
+
+
+def _seen(specs):  # type: ignore[no-untyped-def]
+    """A frame of the default cell holding these (name, kind, size_m, xy_B_m) yellow objects, yaw 0, with
+    the table model of its empty frame: (objects, a locate(cfg) -> detections function)."""
+    from dataclasses import replace
+
+    from edgegrasp.camera.calibration import CameraIntrinsics
+    from edgegrasp.perception.segment import table_model
+    from edgegrasp.scenario import ObjectSpec
+    from edgegrasp.scenes import default_scenario
+    from edgegrasp.sim.cell import Cell, add_noise
+
+    base = default_scenario(0, 3)
+    objects = tuple(ObjectSpec(name, kind, size, YELLOW, xy, 0.0) for name, kind, size, xy in specs)
+    empty_sc, sc = replace(base, objects=()), replace(base, objects=objects)
+    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
+    with Cell(empty_sc) as cell:
+        empty = add_noise(cell.render(), empty_sc, np.random.default_rng(1))
+    table = table_model(empty.rgb, empty.depth_m, intr)
+    with Cell(sc) as cell:
+        frame = add_noise(cell.render(), sc, np.random.default_rng(2))
+    return objects, lambda cfg: locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+
+
+def _nearest(dets, o):  # type: ignore[no-untyped-def]
+    return min(dets, key=lambda d: float(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m)))))
+
+
 def test_touching_objects_of_one_colour_and_height_are_told_apart():
     """Two yellow boxes side by side 1 mm apart and 1 mm different in height, and a yellow cylinder
     against a yellow box's end (48 and 50 mm high): no depth step nor hue edge between them, so one top
@@ -274,34 +304,20 @@ def test_touching_objects_of_one_colour_and_height_are_told_apart():
     from the box: four detections, each within 4 mm of its object; with both cuts off, two."""
     from dataclasses import replace
 
-    from edgegrasp.camera.calibration import CameraIntrinsics
-    from edgegrasp.perception.segment import SegmentConfig, table_model
-    from edgegrasp.scenario import ObjectSpec
-    from edgegrasp.scenes import default_scenario
-    from edgegrasp.sim.cell import Cell, add_noise
+    from edgegrasp.perception.segment import SegmentConfig
 
-    base = default_scenario(0, 3)
-    yellow = (0.85, 0.75, 0.1, 1.0)
-    objects = (
-        ObjectSpec("box_a", "box", (0.05, 0.030, 0.040), yellow, (0.32, -0.160), 0.0),
-        ObjectSpec("box_b", "box", (0.05, 0.036, 0.041), yellow, (0.32, -0.126), 0.0),
-        ObjectSpec("cylinder", "cylinder", (0.038, 0.038, 0.048), yellow, (0.24, 0.03), 0.0),
-        ObjectSpec("box_c", "box", (0.06, 0.020, 0.050), yellow, (0.29, 0.03), 0.0),
-    )
-    empty_sc, sc = replace(base, objects=()), replace(base, objects=objects)
-    intr = CameraIntrinsics(sc.camera.K, np.array(sc.camera.dist), sc.camera.size_px)
-    with Cell(empty_sc) as cell:
-        empty = add_noise(cell.render(), empty_sc, np.random.default_rng(1))
-    table = table_model(empty.rgb, empty.depth_m, intr)
-    with Cell(sc) as cell:
-        frame = add_noise(cell.render(), sc, np.random.default_rng(2))
+    objects, seen = _seen([
+        ("box_a", "box", (0.05, 0.030, 0.040), (0.32, -0.160)),
+        ("box_b", "box", (0.05, 0.036, 0.041), (0.32, -0.126)),
+        ("cylinder", "cylinder", (0.038, 0.038, 0.048), (0.24, 0.03)),
+        ("box_c", "box", (0.06, 0.020, 0.050), (0.29, 0.03)),
+    ])  # fmt: skip
     cfg = SegmentConfig()
-    dets = locate(segment(frame.rgb, frame.depth_m, intr, table, cfg), intr, sc.X_BC, cfg=cfg)
+    dets = seen(cfg)
     assert len(dets) == 4, [d.p_BO_m for d in dets]
     for o in objects:
-        assert min(np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m))) for d in dets) < 0.004, o.name
-    off = replace(cfg, seam_value=0, neck_depth_px=0.0)
-    assert len(locate(segment(frame.rgb, frame.depth_m, intr, table, off), intr, sc.X_BC, cfg=off)) == 2
+        assert np.hypot(*(_nearest(dets, o).p_BO_m[:2] - np.array(o.xy_B_m))) < 0.004, o.name
+    assert len(seen(replace(cfg, seam_value=0, neck_depth_px=0.0))) == 2
 
 
 def test_a_flat_top_over_a_wider_base_is_located_by_its_footprint():
@@ -342,3 +358,33 @@ def test_a_flat_top_over_a_wider_base_is_located_by_its_footprint():
     for k in range(3):
         objs, dets = located("easy", k, SegmentConfig(prism_gap_m=0.003))
         assert len(dets) == len(objs) and not any(d.irregular for d in dets), [d.irregular for d in dets]
+
+
+def test_touching_boxes_of_one_colour_at_two_heights_stay_two_at_their_sizes():
+    """A 70 mm yellow box against a 35 mm one, 1 mm apart, and a 60 mm yellow cylinder 2 mm from a
+    30 mm yellow box: one region each pair (no hue edge; the taller one's side face continues the lower
+    top), two without the watershed between top faces. Their top faces are regular (a rectangle, a
+    disc), so it still parts each pair though they share a colour (SegmentConfig.same_colour_split_regular
+    keeps only an irregular shape's ragged faces together): four detections, each within 5 mm of its
+    object. The taller one's side face stands under its top's footprint and is its own
+    (SegmentConfig.under_top_reach_m): each is seen within 5 mm of its length and width; the watershed
+    alone gave the low box the tall one's lower side face (61 x 49 mm for 50 x 36)."""
+    from dataclasses import replace
+
+    from edgegrasp.perception.segment import SegmentConfig
+
+    objects, seen = _seen([
+        ("tall", "box", (0.05, 0.030, 0.070), (0.32, -0.160)),
+        ("low", "box", (0.05, 0.036, 0.035), (0.32, -0.126)),
+        ("cylinder", "cylinder", (0.036, 0.036, 0.060), (0.24, 0.03)),
+        ("box", "box", (0.06, 0.025, 0.030), (0.29, 0.03)),
+    ])  # fmt: skip
+    cfg = SegmentConfig()
+    dets = seen(cfg)
+    assert len(dets) == 4, [d.p_BO_m for d in dets]
+    for o in objects:
+        d = _nearest(dets, o)
+        assert np.hypot(*(d.p_BO_m[:2] - np.array(o.xy_B_m))) < 0.005, o.name
+        assert np.abs(np.sort(d.size_m[:2]) - np.sort(o.size_m[:2])).max() < 0.005, (o.name, d.size_m)
+    low = _nearest(seen(replace(cfg, under_top_reach_m=0.0)), objects[1])
+    assert max(np.sort(low.size_m[:2]) - np.sort(objects[1].size_m[:2])) > 0.008, low.size_m

@@ -47,7 +47,7 @@ def _on_plane(rays: np.ndarray, plane_C: np.ndarray, h: float) -> np.ndarray:
     return rays * t[:, None]
 
 
-def _basis(plane_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def plane_basis(plane_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """An origin (3,) on the plane and an orthonormal in-plane basis E (3, 2)."""
     n = plane_C[:3]
     a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -105,7 +105,7 @@ class Silhouette:
 
     def __init__(self, hull_xy: np.ndarray, plane_C: np.ndarray) -> None:
         rays = np.column_stack([hull_xy, np.ones(len(hull_xy))])
-        self.o, self.E = _basis(plane_C)
+        self.o, self.E = plane_basis(plane_C)
         self.plane = plane_C
         self.p0 = _hull((_on_plane(rays, plane_C, 0.0) - self.o) @ self.E * 1000.0)
         self.area0 = area(self.p0)

@@ -30,12 +30,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from edgegrasp.camera.calibration import CameraIntrinsics
+from edgegrasp.perception.outline import plane_basis
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,19 @@ class SegmentConfig:
     # below every larger one (a 23 mm cylinder's top, foreshortened to ~18 px far from the camera, 8 mm
     # above a touching box's: clutter scene 60, seen as one 117 x 62 mm object); 0: min_area_px / 4 only
     small_top_step_m: float = 0.005
+    # ... but top faces of one colour part their region only when each is regular, a rectangle or a disc
+    # (area over its minimum-area rectangle's or enclosing circle's at least this, and convex): separate
+    # boxes and cylinders have such tops; an irregular shape's several levels are one colour and ragged
+    # (shapes_tune's 50 frames: 16 phantom pieces -> 7, clutter's unchanged; 0.8 parted 4 clutter
+    # objects fewer). 0: any (recordings before)
+    same_colour_split_regular: float = 0.7
+    # ... and a raised pixel whose point, dropped onto the table plane, lies within this of one top face's
+    # footprint (its hull in the plane) and UNDER_TOP_MARGIN_M nearer to it than to any other's belongs to
+    # that face's object before the watershed runs: a wall stands under its top's edge. Without it the
+    # watershed gave the lower object of a touching pair the taller one's lower side face (a 35 mm box
+    # against a 70 mm one: 61 x 49 mm for 50 x 36; clutter's 50 frames: sizes' p95 error 6.5 -> 3.6 mm,
+    # positions' 4.7 -> 3.7 mm, 2 objects more found). 0: off (recordings before)
+    under_top_reach_m: float = 0.006
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     sat_edge: tuple[int, int, int] = (110, 45, 60)  # (high, low, min value): a saturated | grey step, both lit (0: off)
     roi_margin_px: int = 8
@@ -549,7 +564,7 @@ def _fine_regions(f: _FrameState, roi: tuple[int, int, int, int], roi_rough: np.
     tops = _top_faces(hroi, mask_c, level, cfg)
     if cfg.seam_value > 0 or cfg.neck_depth_px > 0:
         tops = _cut_tops(tops, hsv, hroi, cfg)
-    split = _split_by_tops(hroi, mask_c, tops, cfg)
+    split = _split_by_tops(hroi, mask_c, tops, cfg, hsv, lambda: _plane_xy(f, roi))
     if split is not None:
         cut = cv2.bitwise_or(cut, split)
         mask_c = cv2.subtract(mask_c, split)
@@ -1053,10 +1068,101 @@ def _two_convex(pieces: np.ndarray, min_px: int, regular: float = 0.0) -> np.nda
     return np.isin(labels, big).astype(np.uint8) * 255
 
 
-def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: SegmentConfig) -> np.ndarray | None:
+def _colour_groups(labels: np.ndarray, keep: list[int], hsv: np.ndarray, cfg: SegmentConfig) -> list[int]:
+    """Per kept top face (labels' components ``keep``) the marker it floods from: faces of one colour
+    (_same_colour of their circular mean hues) share one unless every one of them is a convex rectangle
+    or disc (_two_convex's test at cfg.same_colour_split_regular), as separate boxes' and cylinders'
+    tops are; an irregular object's several levels are one colour and ragged."""
+    colours = []
+    for i in keep:
+        m = (labels == i).astype(np.uint8)
+        hue, sat = _mean_hue_sat(hsv, m)
+        colours.append((hue, sat, float(cv2.mean(hsv[..., 2], mask=m)[0])))
+    colour = list(keep)  # one label per colour: faces of one colour take the first one's
+    for a in range(len(keep)):
+        for b in range(a + 1, len(keep)):
+            if colour[b] != colour[a] and _same_colour(colours[a], colours[b], cfg):
+                old = colour[b]
+                colour = [colour[a] if c == old else c for c in colour]
+    marker = list(keep)
+    for c in set(colour):
+        faces = [k for k in range(len(keep)) if colour[k] == c]
+        pieces = np.isin(labels, [keep[k] for k in faces]).astype(np.uint8) * 255
+        if len(faces) > 1 and _two_convex(pieces, 1, cfg.same_colour_split_regular) is None:
+            for k in faces:
+                marker[k] = c
+    return marker
+
+
+UNDER_TOP_MARGIN_M = 0.003  # _claim_under_tops: this much nearer one top face's footprint than any other's
+
+
+def _plane_xy(f: _FrameState, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """(h, w, 2) float64 coordinates (m) in the table plane (an in-plane basis, plane_basis) of the ROI's
+    points dropped onto the plane along its normal; NaN where depth is missing."""
+    x0, y0, x1, y1 = roi
+    z = f.depth[y0:y1, x0:x1].astype(np.float64)
+    ray = f.table.rays[y0:y1, x0:x1].astype(np.float64)
+    _, E = plane_basis(f.table.plane_C)
+    return np.stack([ray[..., 0] * z, ray[..., 1] * z, z], axis=-1) @ E  # type: ignore[no-any-return]
+
+
+def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.ndarray, reach_m: float) -> None:
+    """Label in place the unlabelled region pixels (markers 0 inside mask_c) whose plane point xy (h, w, 2)
+    lies within reach_m of one of the n top-face markers' footprints (the convex hull of its pixels'
+    plane points, on a 1 mm grid around it) and UNDER_TOP_MARGIN_M nearer to it than to any other, as
+    long as they connect to that face through pixels claimed alike (a stray noisy point stays unlabelled)."""
+    free = (markers == 0) & (mask_c > 0) & np.isfinite(xy[..., 0])
+    fy, fx = np.nonzero(free)
+    if len(fy) == 0:
+        return
+    q = xy[fy, fx]  # (m, 2)
+    cell_m, pad_m = 0.001, reach_m + 2 * UNDER_TOP_MARGIN_M
+    d = np.full((n, len(fy)), 1.0, np.float32)  # each point's distance (m) from each footprint (1: far)
+    for j in range(1, n + 1):
+        p = xy[(markers == j) & np.isfinite(xy[..., 0])]
+        if len(p) < 3:
+            continue
+        lo, hi = p.min(0) - pad_m, p.max(0) + pad_m  # the face's own grid: beyond it, farther than pad_m
+        w, h = (np.ceil((hi - lo) / cell_m).astype(int) + 1).tolist()
+        outside = np.full((h, w), 255, np.uint8)
+        cv2.fillPoly(outside, [cv2.convexHull(np.round((p - lo) / cell_m).astype(np.int32).reshape(-1, 1, 2))], 0)
+        dist = cv2.distanceTransform(outside, cv2.DIST_L2, 3)
+        near = np.all((q >= lo) & (q <= hi), axis=1)
+        c = np.round((q[near] - lo) / cell_m).astype(np.intp)
+        d[j - 1, near] = dist[c[:, 1], c[:, 0]] * cell_m
+    first, second = np.sort(d, axis=0)[:2]
+    ok = (first <= reach_m) & (second - first >= UNDER_TOP_MARGIN_M)
+    claim = np.zeros(markers.shape, np.uint8)
+    claim[fy[ok], fx[ok]] = np.argmin(d[:, ok], axis=0) + 1
+    for j in np.unique(claim[claim > 0]):
+        _, comp = cv2.connectedComponents(((claim == j) | (markers == j)).astype(np.uint8), connectivity=8)
+        seeds = np.unique(comp[markers == j])
+        markers[np.isin(comp, seeds[seeds > 0]) & (claim == j)] = j
+
+
+def _basin_borders(markers: np.ndarray, n: int) -> np.ndarray:
+    """bool: pixels of basins 1..n with a pixel of another of them among their 8 neighbours (basins that
+    meet without a flood front between them, claimed by footprints, get no -1 line from cv2.watershed)."""
+    lab = np.where((markers > 0) & (markers <= n), markers, 0).astype(np.uint8)
+    hi = cv2.dilate(lab, _K3)
+    lo = cv2.erode(np.where(lab > 0, lab, 255).astype(np.uint8), _K3)
+    return (lab > 0) & (hi > 0) & (lo < 255) & (hi != lo)  # type: ignore[no-any-return]
+
+
+def _split_by_tops(
+    hroi: np.ndarray,
+    mask_c: np.ndarray,
+    tops: np.ndarray,
+    cfg: SegmentConfig,
+    hsv: np.ndarray | None = None,
+    plane_xy: Callable[[], np.ndarray] | None = None,
+) -> np.ndarray | None:
     """uint8 255 on the watershed lines between two or more top faces (of min_area_px / 4 pixels, or of
     min_area_px / 8 at least cfg.small_top_step_m from every larger one's median height) inside one
-    region, or None when there is at most one."""
+    region, or None when there is at most one; with the ROI's hsv, faces of one colour that are not all
+    regular flood as one (_colour_groups); with the ROI's plane points (plane_xy()), the pixels under a
+    top face's footprint are its own before the flood (_claim_under_tops)."""
     n, labels, stats, _ = cv2.connectedComponentsWithStats(tops, connectivity=8)
     keep = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= cfg.min_area_px // 4]
     if keep and cfg.small_top_step_m > 0:
@@ -1068,16 +1174,22 @@ def _split_by_tops(hroi: np.ndarray, mask_c: np.ndarray, tops: np.ndarray, cfg: 
                     keep.append(i)
     if len(keep) < 2:
         return None
+    marker = keep if hsv is None or cfg.same_colour_split_regular <= 0 else _colour_groups(labels, keep, hsv, cfg)
+    ids = {m: j for j, m in enumerate(dict.fromkeys(marker), start=1)}
+    if len(ids) < 2:
+        return None
     markers = np.zeros(hroi.shape, np.int32)
-    for j, i in enumerate(keep, start=1):
-        markers[labels == i] = j
-    markers[cv2.dilate(mask_c, _K3) == 0] = len(keep) + 1  # the table around the region
+    for i, m in zip(keep, marker, strict=True):
+        markers[labels == i] = ids[m]
+    markers[cv2.dilate(mask_c, _K3) == 0] = len(ids) + 1  # the table around the region
+    if plane_xy is not None and cfg.under_top_reach_m > 0:
+        _claim_under_tops(markers, len(ids), mask_c, plane_xy(), cfg.under_top_reach_m)
     # flood over the height map (its steps are the objects' borders; colour says nothing between two
     # faces of one colour), quantised to 8 bits over 0..WATERSHED_RANGE_M
     hq = np.clip(hroi * (255.0 / WATERSHED_RANGE_M), 0, 255).astype(np.uint8)
     cv2.watershed(cv2.merge([hq, hq, hq]), markers)
-    line = ((markers == -1) & (mask_c > 0)).astype(np.uint8) * 255
-    return cv2.dilate(line, _K3)  # 1 px watershed lines leak under 8-connectivity: 3 px wide
+    line = ((markers == -1) | _basin_borders(markers, len(ids))) & (mask_c > 0)
+    return cv2.dilate(line.astype(np.uint8) * 255, _K3)  # 1 px watershed lines leak under 8-connectivity: 3 px wide
 
 
 def _hue_edges(hsv: np.ndarray, step: int) -> np.ndarray:

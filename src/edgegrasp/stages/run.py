@@ -121,6 +121,8 @@ LEGACY_PERCEIVE: dict[str, Any] = {
     "neck_depth_px": lambda p: 0.0,
     "face_open": lambda p: False,
     "small_top_step_m": lambda p: 0.0,
+    "same_colour_split_regular": lambda p: 0.0,
+    "under_top_reach_m": lambda p: 0.0,
     # prism_gap_m: off by default, as recordings before it (an entry here, 0.0, when the default turns on)
 }
 
@@ -165,7 +167,8 @@ FORMAT_1_SETTINGS: dict[str, Any] = {
                  "sat_edge": [0, 0, 0], "area_weighted_centre": False, "band_own_height": False,
                  "irregular_height_quantile": 0.0, "calibration_in_std": False, "containers": False,
                  "rim_tol_m": 0.015, "seam_value": 0, "neck_depth_px": 0.0, "prism_gap_m": 0.0,
-                 "face_open": False, "small_top_step_m": 0.0},
+                 "face_open": False, "small_top_step_m": 0.0,
+                 "same_colour_split_regular": 0.0, "under_top_reach_m": 0.0},
     "plan": {"approach_m": 0.08, "lift_m": 0.1, "stroke_margin_m": 0.01, "speed_fraction": 0.5,
              "approach_speed_fraction": 0.15, "accel_per_velocity_s": 2.0, "collision_margin_m": 0.003,
              "max_candidates": 12, "tcp_above_table_m": 0.022,
