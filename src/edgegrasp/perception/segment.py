@@ -1098,13 +1098,15 @@ UNDER_TOP_MARGIN_M = 0.003  # _claim_under_tops: this much nearer one top face's
 
 
 def _plane_xy(f: _FrameState, roi: tuple[int, int, int, int]) -> np.ndarray:
-    """(h, w, 2) float64 coordinates (m) in the table plane (an in-plane basis, plane_basis) of the ROI's
+    """(h, w, 2) float32 coordinates (m) in the table plane (an in-plane basis, plane_basis) of the ROI's
     points dropped onto the plane along its normal; NaN where depth is missing."""
     x0, y0, x1, y1 = roi
-    z = f.depth[y0:y1, x0:x1].astype(np.float64)
-    ray = f.table.rays[y0:y1, x0:x1].astype(np.float64)
-    _, E = plane_basis(f.table.plane_C)
-    return np.stack([ray[..., 0] * z, ray[..., 1] * z, z], axis=-1) @ E  # type: ignore[no-any-return]
+    z, ray = f.depth[y0:y1, x0:x1], f.table.rays[y0:y1, x0:x1]
+    _, E = plane_basis(f.table.plane_C)  # (3, 2): p . E = (z rx, z ry, z) . E
+    out = np.empty((*z.shape, 2), np.float32)
+    for k in range(2):
+        out[..., k] = z * (ray[..., 0] * np.float32(E[0, k]) + ray[..., 1] * np.float32(E[1, k]) + np.float32(E[2, k]))
+    return out
 
 
 def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.ndarray, reach_m: float) -> None:
@@ -1112,15 +1114,15 @@ def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.nd
     lies within reach_m of one of the n top-face markers' footprints (the convex hull of its pixels'
     plane points, on a 1 mm grid around it) and UNDER_TOP_MARGIN_M nearer to it than to any other, as
     long as they connect to that face through pixels claimed alike (a stray noisy point stays unlabelled)."""
-    free = (markers == 0) & (mask_c > 0) & np.isfinite(xy[..., 0])
-    fy, fx = np.nonzero(free)
+    valid = np.isfinite(xy[..., 0])
+    fy, fx = np.nonzero((markers == 0) & (mask_c > 0) & valid)
     if len(fy) == 0:
         return
     q = xy[fy, fx]  # (m, 2)
     cell_m, pad_m = 0.001, reach_m + 2 * UNDER_TOP_MARGIN_M
     d = np.full((n, len(fy)), 1.0, np.float32)  # each point's distance (m) from each footprint (1: far)
     for j in range(1, n + 1):
-        p = xy[(markers == j) & np.isfinite(xy[..., 0])]
+        p = xy[(markers == j) & valid]
         if len(p) < 3:
             continue
         lo, hi = p.min(0) - pad_m, p.max(0) + pad_m  # the face's own grid: beyond it, farther than pad_m
@@ -1188,7 +1190,10 @@ def _split_by_tops(
     # faces of one colour), quantised to 8 bits over 0..WATERSHED_RANGE_M
     hq = np.clip(hroi * (255.0 / WATERSHED_RANGE_M), 0, 255).astype(np.uint8)
     cv2.watershed(cv2.merge([hq, hq, hq]), markers)
-    line = ((markers == -1) | _basin_borders(markers, len(ids))) & (mask_c > 0)
+    line = markers == -1
+    if plane_xy is not None and cfg.under_top_reach_m > 0:
+        line |= _basin_borders(markers, len(ids))
+    line &= mask_c > 0
     return cv2.dilate(line.astype(np.uint8) * 255, _K3)  # 1 px watershed lines leak under 8-connectivity: 3 px wide
 
 
