@@ -1073,11 +1073,14 @@ def _colour_groups(labels: np.ndarray, keep: list[int], hsv: np.ndarray, cfg: Se
     (_same_colour of their circular mean hues) share one unless every one of them is a convex rectangle
     or disc (_two_convex's test at cfg.same_colour_split_regular), as separate boxes' and cylinders'
     tops are; an irregular object's several levels are one colour and ragged."""
-    colours = []
-    for i in keep:
-        m = (labels == i).astype(np.uint8)
-        hue, sat = _mean_hue_sat(hsv, m)
-        colours.append((hue, sat, float(cv2.mean(hsv[..., 2], mask=m)[0])))
+    # per face: the circular mean hue (OpenCV units), the mean saturation and value (_mean_hue_sat's)
+    on = labels > 0
+    lab, px = labels[on], hsv[on]
+    hue = px[:, 0].astype(np.float32) * np.float32(math.pi / 90)
+    count = np.bincount(lab)
+    sums = [np.bincount(lab, weights=w, minlength=len(count)) for w in (np.sin(hue), np.cos(hue), px[:, 1], px[:, 2])]
+    colours = [((math.degrees(math.atan2(sums[0][i], sums[1][i])) / 2) % 180, sums[2][i] / count[i],
+                sums[3][i] / count[i]) for i in keep]  # fmt: skip
     colour = list(keep)  # one label per colour: faces of one colour take the first one's
     for a in range(len(keep)):
         for b in range(a + 1, len(keep)):
@@ -1112,35 +1115,39 @@ def _plane_xy(f: _FrameState, roi: tuple[int, int, int, int]) -> np.ndarray:
 def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.ndarray, reach_m: float) -> None:
     """Label in place the unlabelled region pixels (markers 0 inside mask_c) whose plane point xy (h, w, 2)
     lies within reach_m of one of the n top-face markers' footprints (the convex hull of its pixels'
-    plane points, on a 1 mm grid around it) and UNDER_TOP_MARGIN_M nearer to it than to any other, as
-    long as they connect to that face through pixels claimed alike (a stray noisy point stays unlabelled)."""
+    plane points, on a 1 mm grid around it) and UNDER_TOP_MARGIN_M nearer to it than to any other; a
+    claim none of its 3 x 3 neighbours' median shares (a stray noisy point) is dropped."""
     valid = np.isfinite(xy[..., 0])
-    fy, fx = np.nonzero((markers == 0) & (mask_c > 0) & valid)
-    if len(fy) == 0:
+    free = (markers == 0) & (mask_c > 0) & valid
+    if not free.any():
         return
-    q = xy[fy, fx]  # (m, 2)
-    cell_m, pad_m = 0.001, reach_m + 2 * UNDER_TOP_MARGIN_M
-    d = np.full((n, len(fy)), 1.0, np.float32)  # each point's distance (m) from each footprint (1: far)
+    cell_m = 0.001
+    g = np.zeros(xy.shape, np.int32)  # the points' 1 mm grid cells
+    np.rint(xy / cell_m, out=g, where=valid[..., None], casting="unsafe")
+    fy, fx = np.nonzero(free)
+    q = g[fy, fx]  # (m, 2)
+    pad = math.ceil((reach_m + 2 * UNDER_TOP_MARGIN_M) / cell_m)
+    d = np.full((n, len(fy)), 1e6, np.float32)  # each point's distance (cells) from each footprint
     for j in range(1, n + 1):
-        p = xy[(markers == j) & valid]
+        p = g[(markers == j) & valid]
         if len(p) < 3:
             continue
-        lo, hi = p.min(0) - pad_m, p.max(0) + pad_m  # the face's own grid: beyond it, farther than pad_m
-        w, h = (np.ceil((hi - lo) / cell_m).astype(int) + 1).tolist()
+        lo = p.min(0) - pad  # the face's own grid: beyond it, farther than pad
+        w, h = (p.max(0) + pad - lo + 1).tolist()
         outside = np.full((h, w), 255, np.uint8)
-        cv2.fillPoly(outside, [cv2.convexHull(np.round((p - lo) / cell_m).astype(np.int32).reshape(-1, 1, 2))], 0)
+        cv2.fillPoly(outside, [cv2.convexHull((p - lo).reshape(-1, 1, 2))], 0)
         dist = cv2.distanceTransform(outside, cv2.DIST_L2, 3)
-        near = np.all((q >= lo) & (q <= hi), axis=1)
-        c = np.round((q[near] - lo) / cell_m).astype(np.intp)
-        d[j - 1, near] = dist[c[:, 1], c[:, 0]] * cell_m
-    first, second = np.sort(d, axis=0)[:2]
-    ok = (first <= reach_m) & (second - first >= UNDER_TOP_MARGIN_M)
+        c = q - lo
+        near = (c[:, 0] >= 0) & (c[:, 0] < w) & (c[:, 1] >= 0) & (c[:, 1] < h)
+        d[j - 1, near] = dist[c[near, 1], c[near, 0]]
+    best = np.argmin(d, axis=0)
+    first = d[best, np.arange(len(fy))]
+    d[best, np.arange(len(fy))] = np.inf
+    ok = (first * cell_m <= reach_m) & ((d.min(0) - first) * cell_m >= UNDER_TOP_MARGIN_M)
     claim = np.zeros(markers.shape, np.uint8)
-    claim[fy[ok], fx[ok]] = np.argmin(d[:, ok], axis=0) + 1
-    for j in np.unique(claim[claim > 0]):
-        _, comp = cv2.connectedComponents(((claim == j) | (markers == j)).astype(np.uint8), connectivity=8)
-        seeds = np.unique(comp[markers == j])
-        markers[np.isin(comp, seeds[seeds > 0]) & (claim == j)] = j
+    claim[fy[ok], fx[ok]] = best[ok] + 1
+    claim[cv2.medianBlur(claim, 3) != claim] = 0
+    markers[claim > 0] = claim[claim > 0]
 
 
 def _basin_borders(markers: np.ndarray, n: int) -> np.ndarray:
