@@ -1112,11 +1112,16 @@ def _plane_xy(f: _FrameState, roi: tuple[int, int, int, int]) -> np.ndarray:
     return out
 
 
-def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.ndarray, reach_m: float) -> None:
+def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.ndarray, hroi: np.ndarray,
+                      reach_m: float) -> None:  # fmt: skip
     """Label in place the unlabelled region pixels (markers 0 inside mask_c) whose plane point xy (h, w, 2)
     lies within reach_m of one of the n top-face markers' footprints (the convex hull of its pixels'
-    plane points, on a 1 mm grid around it) and UNDER_TOP_MARGIN_M nearer to it than to any other; a
-    claim none of its 3 x 3 neighbours' median shares (a stray noisy point) is dropped."""
+    plane points, on a 1 mm grid around it), no higher than that face (its median height in hroi, +
+    UNDER_TOP_MARGIN_M), and UNDER_TOP_MARGIN_M nearer to it than to any other such face, as long as it
+    connects to that face through pixels claimed alike (8-neighbours; claims of two faces that touch are
+    parted by their shared border): a taller neighbour's wall beside a face is not under it, nor a thin
+    wall's far side reached over its rim (the clear task's bin wall against a cylinder), nor a stray
+    noisy point."""
     valid = np.isfinite(xy[..., 0])
     free = (markers == 0) & (mask_c > 0) & valid
     if not free.any():
@@ -1125,29 +1130,39 @@ def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.nd
     g = np.zeros(xy.shape, np.int32)  # the points' 1 mm grid cells
     np.rint(xy / cell_m, out=g, where=valid[..., None], casting="unsafe")
     fy, fx = np.nonzero(free)
-    q = g[fy, fx]  # (m, 2)
+    q, z = g[fy, fx], hroi[fy, fx]  # (m, 2), (m,)
     pad = math.ceil((reach_m + 2 * UNDER_TOP_MARGIN_M) / cell_m)
     d = np.full((n, len(fy)), 1e6, np.float32)  # each point's distance (cells) from each footprint
     for j in range(1, n + 1):
-        p = g[(markers == j) & valid]
+        face = (markers == j) & valid
+        p = g[face]
         if len(p) < 3:
             continue
+        top = median(hroi[face]) + UNDER_TOP_MARGIN_M
         lo = p.min(0) - pad  # the face's own grid: beyond it, farther than pad
         w, h = (p.max(0) + pad - lo + 1).tolist()
         outside = np.full((h, w), 255, np.uint8)
         cv2.fillPoly(outside, [cv2.convexHull((p - lo).reshape(-1, 1, 2))], 0)
         dist = cv2.distanceTransform(outside, cv2.DIST_L2, 3)
         c = q - lo
-        near = (c[:, 0] >= 0) & (c[:, 0] < w) & (c[:, 1] >= 0) & (c[:, 1] < h)
+        near = (c[:, 0] >= 0) & (c[:, 0] < w) & (c[:, 1] >= 0) & (c[:, 1] < h) & (z <= top)
         d[j - 1, near] = dist[c[near, 1], c[near, 0]]
     best = np.argmin(d, axis=0)
     first = d[best, np.arange(len(fy))]
     d[best, np.arange(len(fy))] = np.inf
     ok = (first * cell_m <= reach_m) & ((d.min(0) - first) * cell_m >= UNDER_TOP_MARGIN_M)
-    claim = np.zeros(markers.shape, np.uint8)
-    claim[fy[ok], fx[ok]] = best[ok] + 1
-    claim[cv2.medianBlur(claim, 3) != claim] = 0
-    markers[claim > 0] = claim[claim > 0]
+    lab = np.where((markers > 0) & (markers <= n), markers, 0).astype(np.uint8)
+    lab[fy[ok], fx[ok]] = best[ok] + 1
+    hi, lo = cv2.dilate(lab, _K3), cv2.erode(np.where(lab > 0, lab, 255).astype(np.uint8), _K3)
+    apart = (lab > 0) & (hi != lo) & (markers == 0)  # a claim beside another face's pixels: neither's
+    # opened (3 x 3): a bridge of a pixel or two (mixed depths along a thin wall's rim) does not connect
+    keep = cv2.morphologyEx(((lab > 0) & ~apart).astype(np.uint8), cv2.MORPH_OPEN, _K3) > 0
+    _, comp = cv2.connectedComponents((keep | ((markers > 0) & (markers <= n))).astype(np.uint8), connectivity=8)
+    face_of = np.zeros(int(comp.max()) + 1, np.int32)  # each component's face (0: none)
+    faces = (markers > 0) & (markers <= n)
+    face_of[comp[faces]] = markers[faces]
+    claimed = (markers == 0) & keep & (face_of[comp] == lab)
+    markers[claimed] = lab[claimed]
 
 
 def _basin_borders(markers: np.ndarray, n: int) -> np.ndarray:
@@ -1192,7 +1207,7 @@ def _split_by_tops(
         markers[labels == i] = ids[m]
     markers[cv2.dilate(mask_c, _K3) == 0] = len(ids) + 1  # the table around the region
     if plane_xy is not None and cfg.under_top_reach_m > 0:
-        _claim_under_tops(markers, len(ids), mask_c, plane_xy(), cfg.under_top_reach_m)
+        _claim_under_tops(markers, len(ids), mask_c, plane_xy(), hroi, cfg.under_top_reach_m)
     # flood over the height map (its steps are the objects' borders; colour says nothing between two
     # faces of one colour), quantised to 8 bits over 0..WATERSHED_RANGE_M
     hq = np.clip(hroi * (255.0 / WATERSHED_RANGE_M), 0, 255).astype(np.uint8)
