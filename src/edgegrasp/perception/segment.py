@@ -1156,10 +1156,11 @@ def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.nd
     hi, lo = cv2.dilate(lab, _K3), cv2.erode(np.where(lab > 0, lab, 255).astype(np.uint8), _K3)
     apart = (lab > 0) & (hi != lo) & (markers == 0)  # a claim beside another face's pixels: neither's
     # opened (3 x 3): a bridge of a pixel or two (mixed depths along a thin wall's rim) does not connect
-    keep = cv2.morphologyEx(((lab > 0) & ~apart).astype(np.uint8), cv2.MORPH_OPEN, _K3) > 0
-    _, comp = cv2.connectedComponents((keep | ((markers > 0) & (markers <= n))).astype(np.uint8), connectivity=8)
-    face_of = np.zeros(int(comp.max()) + 1, np.int32)  # each component's face (0: none)
+    keep = np.asarray(cv2.morphologyEx(((lab > 0) & ~apart).astype(np.uint8), cv2.MORPH_OPEN, _K3)) > 0
     faces = (markers > 0) & (markers <= n)
+    _, comp_ = cv2.connectedComponents((keep | faces).astype(np.uint8), connectivity=8)
+    comp = np.asarray(comp_, np.intp)
+    face_of = np.zeros(int(comp.max()) + 1, np.int32)  # each component's face (0: none)
     face_of[comp[faces]] = markers[faces]
     claimed = (markers == 0) & keep & (face_of[comp] == lab)
     markers[claimed] = lab[claimed]
