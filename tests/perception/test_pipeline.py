@@ -366,9 +366,10 @@ def test_touching_boxes_of_one_colour_at_two_heights_stay_two_at_their_sizes():
     top), two without the watershed between top faces. Their top faces are regular (a rectangle, a
     disc), so it still parts each pair though they share a colour (SegmentConfig.same_colour_split_regular
     keeps only an irregular shape's ragged faces together): four detections, each within 5 mm of its
-    object. The taller one's side face stands under its top's footprint and is its own
-    (SegmentConfig.under_top_reach_m): each is seen within 5 mm of its length and width; the watershed
-    alone gave the low box the tall one's lower side face (61 x 49 mm for 50 x 36)."""
+    object. With the footprint claim on (SegmentConfig.under_top_reach_m 6 mm; off by default) the
+    taller one's side face, standing under its top's footprint, is its own: each is seen within 5 mm of
+    its length and width; the watershed alone gives the low box the tall one's lower side face (61 x 49
+    mm for 50 x 36)."""
     from dataclasses import replace
 
     from edgegrasp.perception.segment import SegmentConfig
@@ -379,7 +380,7 @@ def test_touching_boxes_of_one_colour_at_two_heights_stay_two_at_their_sizes():
         ("cylinder", "cylinder", (0.036, 0.036, 0.060), (0.24, 0.03)),
         ("box", "box", (0.06, 0.025, 0.030), (0.29, 0.03)),
     ])  # fmt: skip
-    cfg = SegmentConfig()
+    cfg = SegmentConfig(under_top_reach_m=0.006)
     dets = seen(cfg)
     assert len(dets) == 4, [d.p_BO_m for d in dets]
     for o in objects:

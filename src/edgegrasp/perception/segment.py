@@ -91,10 +91,12 @@ class SegmentConfig:
     # ... and a raised pixel whose point, dropped onto the table plane, lies within this of one top face's
     # footprint (its hull in the plane) and UNDER_TOP_MARGIN_M nearer to it than to any other's belongs to
     # that face's object before the watershed runs: a wall stands under its top's edge. Without it the
-    # watershed gave the lower object of a touching pair the taller one's lower side face (a 35 mm box
-    # against a 70 mm one: 61 x 49 mm for 50 x 36; clutter's 50 frames: sizes' p95 error 6.5 -> 3.6 mm,
-    # positions' 4.7 -> 3.7 mm, 2 objects more found). 0: off (recordings before)
-    under_top_reach_m: float = 0.006
+    # watershed gives the lower object of a touching pair the taller one's lower side face (a 35 mm box
+    # against a 70 mm one: 61 x 49 mm for 50 x 36). On clutter's 50 suite frames with 6 mm: sizes' p95
+    # error 6.5 -> 3.5 mm, positions' 4.7 -> 3.7 mm, 2 objects more found. Off (0) by default: on the
+    # clear task's 100 clutter scenes it removed 698 objects against 721 (refusals 22 -> 35, arm contacts
+    # 19 -> 53 samples), not understood yet (a first version also claimed the bin's wall: fixed)
+    under_top_reach_m: float = 0.0
     hue_edge: int = 20  # a hue step this large (OpenCV units, 0..179) between saturated neighbours too
     sat_edge: tuple[int, int, int] = (110, 45, 60)  # (high, low, min value): a saturated | grey step, both lit (0: off)
     roi_margin_px: int = 8
