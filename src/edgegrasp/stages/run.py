@@ -122,8 +122,8 @@ LEGACY_PERCEIVE: dict[str, Any] = {
     "face_open": lambda p: False,
     "small_top_step_m": lambda p: 0.0,
     "same_colour_split_regular": lambda p: 0.0,
-    "under_top_reach_m": lambda p: 0.0,
-    # prism_gap_m: off by default, as recordings before it (an entry here, 0.0, when the default turns on)
+    # prism_gap_m, under_top_reach_m: off by default, as recordings before them (an entry here, 0.0, when
+    # the default turns on)
 }
 
 # plan parameters newer than some recordings, likewise
