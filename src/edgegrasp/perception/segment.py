@@ -1153,13 +1153,12 @@ def _claim_under_tops(markers: np.ndarray, n: int, mask_c: np.ndarray, xy: np.nd
     first = d[best, np.arange(len(fy))]
     d[best, np.arange(len(fy))] = np.inf
     ok = (first * cell_m <= reach_m) & ((d.min(0) - first) * cell_m >= UNDER_TOP_MARGIN_M)
-    lab = np.where((markers > 0) & (markers <= n), markers, 0).astype(np.uint8)
+    faces = (markers > 0) & (markers <= n)
+    lab = np.where(faces, markers, 0).astype(np.uint8)
     lab[fy[ok], fx[ok]] = best[ok] + 1
-    hi, lo = cv2.dilate(lab, _K3), cv2.erode(np.where(lab > 0, lab, 255).astype(np.uint8), _K3)
-    apart = (lab > 0) & (hi != lo) & (markers == 0)  # a claim beside another face's pixels: neither's
+    apart = _basin_borders(lab, n) & (markers == 0)  # a claim beside another face's pixels: neither's
     # opened (3 x 3): a bridge of a pixel or two (mixed depths along a thin wall's rim) does not connect
     keep = np.asarray(cv2.morphologyEx(((lab > 0) & ~apart).astype(np.uint8), cv2.MORPH_OPEN, _K3)) > 0
-    faces = (markers > 0) & (markers <= n)
     _, comp_ = cv2.connectedComponents((keep | faces).astype(np.uint8), connectivity=8)
     comp = np.asarray(comp_, np.intp)
     face_of = np.zeros(int(comp.max()) + 1, np.int32)  # each component's face (0: none)
