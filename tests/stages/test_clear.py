@@ -4,6 +4,7 @@ is written."""
 
 import itertools
 import json
+from dataclasses import replace
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -376,31 +377,36 @@ def test_a_strip_of_surface_beside_a_depth_edge_is_an_obstacle(online_run):
 
 
 def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(online_run, tmp_path):
-    """Clutter scene 4 (three touching boxes among seven objects) in the calibrated cell (the clutter
-    suite shares its camera and table), the bin and grasps planned as when this test was made (held at the centre's
-    height only, tilted_hold_m 0: near their tops the fingers pass above the neighbours; the last
-    approach not checked against the target): once the free objects are gone no grasp of the three
-    plans, one is pushed clear, and the table is cleared; the replay re-plans the push from the
-    recording, bit for bit."""
+    """Clutter scene 4's three touching boxes alone (the run's own objects) in the calibrated cell (the
+    clutter suite shares its camera and table), the bin and grasps planned as when this test was made
+    (held at the centre's height only, tilted_hold_m 0: near their tops the fingers pass above the
+    neighbours; the last approach not checked against the target): no grasp of the three plans, one is
+    pushed clear, and the table is cleared; the replay re-plans the push from the recording, bit for
+    bit. (The scene's seven objects, the free ones first, pushed the same way until the fingers were
+    coupled; then a miss on the cluster's edge parted it.)"""
     import shutil
 
     from edgegrasp.stages.clear import replan_clear
     from edgegrasp.stages.run import Run
-    from edgegrasp.suites import suite_scenario
+    from edgegrasp.suites import suite_scenario, suite_scene
 
     root = tmp_path / "run"
     shutil.copytree(online_run["run"].root, root)
     info = json.loads((root / "meta" / "info.json").read_text())
-    info["scenario"] = suite_scenario("clutter", 0, 3).to_json_dict()
+    scene = suite_scene(suite_scenario("clutter", 0, 3), 4)
+    cluster = tuple(o for o in scene.objects if o.name in {"red_box_2", "wood_box_4", "yellow_box_6"})
+    info["scenario"] = replace(scene, suite="", objects=cluster).to_json_dict()
     info["settings"]["plan"] |= {"tilted_hold_m": 0.0, "approach_clears_target": False}
     (root / "meta" / "info.json").write_text(json.dumps(info))
     run = Run.open(root)
     old_bin = ClearConfig(bin_xy_B_m=(0.52, -0.08), bin_size_m=(0.14, 0.24, 0.08), drop_grid=(3, 5))  # as then
-    summary = clear_table(run, tmp_path / "clear", old_bin, echo=lambda s: None, scene=4)
+    summary = clear_table(run, tmp_path / "clear", old_bin, echo=lambda s: None)
     rows = [Attempt.from_row(r) for r in pq.read_table(tmp_path / "clear" / "attempts.parquet").to_pylist()]
     pushed = [r for r in rows if r.outcome == "pushed"]
-    assert len(pushed) == 1 and pushed[0].planner.startswith("push") and "moved" in pushed[0].reason
-    assert summary.removed == summary.objects == 7, [(r.target, r.outcome, r.reason[:60]) for r in rows]
+    said = [(r.target, r.outcome, r.reason[:90]) for r in rows]
+    assert len(pushed) == 1 and pushed[0].planner.startswith("push") and "moved" in pushed[0].reason, said
+    assert rows[0].outcome == "pushed", said  # no grasp of the three planned before it
+    assert summary.removed == summary.objects == 3, said
     assert summary.arm_contacts_with_others == 0
     replanned = replan_clear(tmp_path / "clear", run)
     assert replanned.identical and [a["pushed"] for a in replanned.attempts].count(True) == 1
