@@ -52,36 +52,6 @@ def test_the_arm_reports_its_tcp_as_the_kinematics_predicts_and_touches_nothing_
             arm.close_gripper(1e6)
 
 
-def test_the_fingers_hold_a_grip_centred_under_a_side_load_as_one_mechanism():
-    """A parallel gripper's fingers are mirrored (Cell._couple_fingers): a held cube pushed along the
-    closing axis y_G stays between them, centred, the grip's width unchanged. Driven apart, each finger
-    under its own force-limited motor, 1 N carried the cube to one finger's limit."""
-    import pybullet as pb
-
-    with Cell(Scenario(seed=0, objects=())) as cell:
-        arm = PyBulletArm(cell, "right")
-        arm.connect()
-        arm.enable()
-        c = cell.client
-        pb.setGravity(0, 0, 0, physicsClientId=c)  # the cube floats between the open fingers
-        p_W, quat = pb.getLinkState(cell.robot, arm.tcp_link, physicsClientId=c)[4:6]
-        y_G = np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3)[:, 1]
-        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.01] * 3, physicsClientId=c)
-        cube = pb.createMultiBody(0.1, shape, -1, p_W, quat, physicsClientId=c)
-        width = arm.close_gripper(20.0)
-        assert width == pytest.approx(0.02, abs=1e-3)
-        for force_N in (1.0, 5.0):
-            for _ in range(240):  # 1 s of a side load along y_G
-                at = pb.getBasePositionAndOrientation(cube, physicsClientId=c)[0]
-                pb.applyExternalForce(cube, -1, list(force_N * y_G), at, pb.WORLD_FRAME, physicsClientId=c)
-                arm.step()
-            left, right = (pb.getJointState(cell.robot, j, physicsClientId=c)[0] for j in arm.fingers)
-            assert abs(left - right) < 2e-3, (force_N, left, right)  # centred within 1 mm
-            assert left + right == pytest.approx(width, abs=1e-3)
-            offset = (np.array(pb.getBasePositionAndOrientation(cube, physicsClientId=c)[0]) - p_W) @ y_G
-            assert abs(offset) < 1.5e-3
-
-
 def test_the_executor_refuses_a_plan_that_is_not_complete_and_its_settings_are_checked():
     with Cell(Scenario(seed=0)) as cell:
         arm = PyBulletArm(cell, "right")
@@ -133,14 +103,13 @@ def _disc_grasp(stroke_clearance_m: float, seen_m: float = 0.080, size_m: float 
 
 
 def test_fingers_that_do_not_close_lift_nothing_and_back_out():
-    """Closed at the stroke, the pads stand at their limits on the disc: without the check it is lifted
-    (with the fingers driven apart, before Cell._couple_fingers, it also jammed and rose with the open
-    hand: clutter scene 93; coupled, it is released); the executor's check sees the fingers stop at the
-    stroke, lifts nothing and backs out, the disc left on the table, free. An 80 mm disc closes, lifts
-    and is released."""
+    """Closed at the stroke, the disc is held by the pads pushed past it, and opening them never releases
+    it (it rises with the open hand: the jam of clutter scene 93); the executor's check sees the fingers
+    stop at the stroke, lifts nothing and backs out, the disc left on the table, free. An 80 mm
+    disc closes, lifts and is released."""
     before, held, rose_m = _disc_grasp(0.0)  # recordings before: lifted regardless
     assert before.success and before.closed and before.opening_m >= 0.085 - 1e-4
-    assert held is False and rose_m is not None and abs(rose_m) < 0.12
+    assert held is True and rose_m is not None and rose_m > 0.12
     res, _, _ = _disc_grasp(ExecutionConfig().stroke_clearance_m)
     assert not res.success and not res.closed and res.lift_m == 0.0 and res.contacts == (False, False)
     assert "stopped at the stroke" in res.reason and "backed out, not lifted" in res.reason

@@ -2,8 +2,7 @@
 
 Physics: gravity, 1/240 s steps, the arm's joints under POSITION_CONTROL (targets and feed-forward
 velocities from the trajectory, torque limits), the fingers under POSITION_CONTROL with the commanded
-grip force as their force limit, mirrored as one mechanism (Cell._couple_fingers); finger pads and objects
-with friction 1.0. ``observer`` (optional) is
+grip force as their force limit; finger pads and objects with friction 1.0. ``observer`` (optional) is
 called every ``observe_every`` steps with the simulation time: the recording hook.
 """
 

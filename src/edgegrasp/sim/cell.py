@@ -47,9 +47,6 @@ from edgegrasp.sim.camera import (
 )
 
 TEXTURE_PX_PER_SQUARE = 60
-# the force (N) holding a gripper's two fingers mirrored (_couple_fingers): above the fingers' own
-# 20-40 N limits and a held object's loads, so a grip's centre moves only with the hand
-FINGER_COUPLING_N = 200.0
 
 
 @dataclass(frozen=True)
@@ -159,8 +156,6 @@ class Cell:
             pb.getJointInfo(self.robot, j, physicsClientId=c)[1].decode(): j
             for j in range(pb.getNumJoints(self.robot, physicsClientId=c))
         }
-        for side in ("right", "left"):
-            self._couple_fingers(side)
         self.X_WB = scenario.X_WB
         t = scenario.table
         X_W_box = self.X_WB @ make_X(np.eye(3), np.array(t.box_centre_B_m))
@@ -310,19 +305,6 @@ class Cell:
     def object_pose_W(self, o: ObjectSpec) -> np.ndarray:
         """X_WO of an ObjectSpec resting on the table (O at the object's centre)."""
         return object_pose_W(self.scenario, o)
-
-    def _couple_fingers(self, side: str) -> None:
-        """Mirror one gripper's two fingers (a PyBullet gear constraint, ratio -1 between the prismatic
-        joints, which open along +y_G and -y_G): a parallel gripper's fingers are one mechanism (the
-        Robotiq 2F-85's linkage, a rack and pinion), self-centring. Driven alone, each under its own
-        force-limited motor, both saturate on a held object and their common motion has no stiffness:
-        a 1 N side load carried a held 2 cm cube 10 mm off centre, to one finger's limit (the other then
-        closed past it: carried objects slid out of the hand)."""
-        c = self.client
-        left, right = (self.joint_index[f"{side}_finger_{n}_joint"] for n in ("left", "right"))
-        gear = pb.createConstraint(self.robot, left, self.robot, right, pb.JOINT_GEAR, [0, 1, 0], [0, 0, 0],
-                                   [0, 0, 0], physicsClientId=c)  # fmt: skip
-        pb.changeConstraint(gear, gearRatio=-1.0, erp=0.1, maxForce=FINGER_COUPLING_N, physicsClientId=c)
 
     def add_object(self, o) -> int:  # type: ignore[no-untyped-def]
         """Add an ObjectSpec resting on the table (0.1 kg; a URDF object: its file's mass, PyBullet's
