@@ -382,8 +382,9 @@ def test_a_cluster_no_grasp_enters_is_pushed_apart_then_cleared_and_replayed(onl
     (held at the centre's height only, tilted_hold_m 0: near their tops the fingers pass above the
     neighbours; the last approach not checked against the target): no grasp of the three plans, one is
     pushed clear, and the table is cleared; the replay re-plans the push from the recording, bit for
-    bit. (The scene's seven objects, the free ones first, pushed the same way until the fingers were
-    coupled; then a miss on the cluster's edge parted it.)"""
+    bit. (The cluster alone, not the scene's seven objects: so the test does not hang on how the four
+    free objects' grasps leave it; with the gripper's fingers coupled, an experiment since reverted, a
+    miss on the cluster's edge parted it before any push.)"""
     import shutil
 
     from edgegrasp.stages.clear import replan_clear
